@@ -1,0 +1,1 @@
+"""Ranking rules and the public pages, as pure functions of result rows."""

@@ -1,0 +1,1 @@
+"""The evaluation service: FastAPI app, settings, database, queue and workers, and the CLI."""

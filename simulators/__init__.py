@@ -1,0 +1,1 @@
+"""Pure numerics of the competitions: CHEM reaction networks, ROBO arms, their losses, the bundle loader."""

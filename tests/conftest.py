@@ -1,0 +1,88 @@
+"""Test-suite wiring: marker-driven service detection.
+
+Tests marked ``docker``, ``postgres``, ``redis`` or ``browser`` need a real service. Where it is not
+reachable they are skipped with the reason shown in the summary, except when the service is
+required (``CI=true``, or ``LBD_TEST_REQUIRE`` lists it): then they fail, so CI cannot go green by
+skipping.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import shutil
+from pathlib import Path
+
+import pytest
+
+SERVICE_MARKERS = ("docker", "postgres", "redis", "browser")
+REPO = Path(__file__).resolve().parent.parent
+
+
+def required_services() -> set[str]:
+    listed = {s.strip() for s in os.environ.get("LBD_TEST_REQUIRE", "").split(",") if s.strip()}
+    if os.environ.get("CI", "").lower() in {"1", "true", "yes"}:
+        listed |= set(SERVICE_MARKERS)
+    return listed
+
+
+@functools.cache
+def service_problem(name: str) -> str | None:
+    """Why the service cannot be used here, or None when it is available."""
+    if name == "docker":
+        try:
+            import docker
+
+            client = docker.from_env(timeout=5)
+            client.ping()
+        except Exception as exc:
+            return f"no Docker engine answers ({type(exc).__name__}: {exc})"
+        return None
+    if name == "postgres":
+        url = os.environ.get("LBD_TEST_POSTGRES_URL")
+        if not url:
+            return "LBD_TEST_POSTGRES_URL is not set (scripts/services.sh sets it)"
+        try:
+            import sqlalchemy
+
+            engine = sqlalchemy.create_engine(url)
+            with engine.connect() as conn:
+                conn.execute(sqlalchemy.text("SELECT 1"))
+            engine.dispose()
+        except Exception as exc:
+            return f"PostgreSQL at {url} is not reachable ({type(exc).__name__})"
+        return None
+    if name == "redis":
+        url = os.environ.get("LBD_TEST_REDIS_URL")
+        if not url:
+            return "LBD_TEST_REDIS_URL is not set (scripts/services.sh sets it)"
+        try:
+            import redis
+
+            redis.Redis.from_url(url, socket_timeout=2).ping()
+        except Exception as exc:
+            return f"Redis at {url} is not reachable ({type(exc).__name__})"
+        return None
+    if name == "browser":
+        chromium = os.environ.get("LBD_TEST_CHROMIUM") or shutil.which("chromium")
+        if not chromium:
+            return "Chromium is not installed (apt-get install chromium)"
+        try:
+            import playwright.sync_api  # noqa: F401
+        except ImportError:
+            return "the playwright Python package is not installed"
+        return None
+    raise ValueError(name)
+
+
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    required = required_services()
+    for name in SERVICE_MARKERS:
+        if item.get_closest_marker(name) is None:
+            continue
+        problem = service_problem(name)
+        if problem is None:
+            continue
+        if name in required:
+            pytest.fail(f"required service {name} is missing: {problem}", pytrace=False)
+        pytest.skip(f"{name}: {problem}")
