@@ -1,0 +1,1 @@
+"""Server-rendered pages: leaderboard, submission pages with plots, organizer and participant pages."""
