@@ -1,0 +1,86 @@
+"""The leaderboard as a pure function of a phase's evaluated submissions and its counting rule.
+
+Rules (docs/DESIGN.md, "Rank"):
+
+* per team, one entry counts (:class:`~leaderboard.entries.CountingRule`);
+* lower scores rank higher; scores are compared at full precision, never as printed;
+* equal scores share a rank (standard competition ranking: 1, 2, 2, 4), and among them the team
+  whose counting submission came earlier is listed first;
+* teams without a usable score (missing or NaN) come after every scored team and share the rank
+  after the last scored one, listed by earlier submission.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from collections.abc import Iterable, Mapping, Sequence
+from datetime import datetime
+
+from leaderboard.entries import CountingRule, Entry, Ranked
+
+__all__ = ["CountingRule", "Entry", "Ranked", "counting_entry", "rank"]
+
+
+def _time_key(entry: Entry) -> tuple[datetime, int, int]:
+    return (entry.submitted_at, entry.order, entry.submission_id)
+
+
+def counting_entry(entries: Sequence[Entry], rule: CountingRule | str) -> Entry:
+    """The entry of one team that counts under ``rule`` (``entries`` must be non-empty)."""
+    if not entries:
+        raise ValueError("a team without entries has no counting entry")
+    rule = CountingRule(rule)
+    scored = [e for e in entries if e.has_score]
+    latest = max(entries, key=_time_key)
+    if rule is CountingRule.SELECTED:
+        selected = [e for e in entries if e.selected]
+        if selected:
+            return max(selected, key=_time_key)
+        rule = CountingRule.LAST
+    if not scored:
+        return latest
+    if rule is CountingRule.BEST:
+        # the lowest score; among equal scores the earliest submission
+        return min(scored, key=lambda e: (e.score, *_time_key(e)))
+    return max(scored, key=_time_key)
+
+
+def _score_key(entry: Entry) -> tuple[bool, float]:
+    """Scored before unscored, then by score; all unscored entries compare equal."""
+    if entry.score is None or math.isnan(entry.score):
+        return (True, math.inf)
+    return (False, entry.score)
+
+
+def rank(
+    entries: Iterable[Entry],
+    rule: CountingRule | str,
+    *,
+    submission_counts: Mapping[str, int] | None = None,
+) -> list[Ranked]:
+    """Rank teams: one :class:`Ranked` row per team present in ``entries``, best first.
+
+    ``submission_counts`` (team -> count) overrides the default count, the number of the team's
+    entries, e.g. to include submissions still being evaluated.
+    """
+    by_team: dict[str, list[Entry]] = defaultdict(list)
+    for entry in entries:
+        by_team[entry.team].append(entry)
+    counting = sorted(
+        (counting_entry(team_entries, rule) for team_entries in by_team.values()),
+        key=lambda e: (*_score_key(e), *_time_key(e), e.team),
+    )
+    rows: list[Ranked] = []
+    previous: tuple[bool, float] | None = None
+    current_rank = 0
+    for position, entry in enumerate(counting, start=1):
+        key = _score_key(entry)
+        count = len(by_team[entry.team])
+        if submission_counts is not None:
+            count = submission_counts.get(entry.team, count)
+        if key != previous:
+            current_rank = position
+            previous = key
+        rows.append(Ranked(rank=current_rank, team=entry.team, entry=entry, submission_count=count))
+    return rows
