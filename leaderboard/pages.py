@@ -1,0 +1,191 @@
+"""Renders the pages: one Jinja2 environment (autoescape on, strict undefined), one function per page.
+
+Every function takes view data (dataclasses of this package) and returns HTML text; none of them
+reads a database or a request. Values are formatted here, in plain Python, so the templates stay
+simple loops — that is what keeps a 10,000-team board well under 100 ms.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from datetime import datetime
+from functools import cache
+from pathlib import Path
+from typing import Any, NamedTuple
+
+from jinja2 import Environment, FileSystemLoader, StrictUndefined
+from markupsafe import Markup
+
+from leaderboard import formatting, urls
+from leaderboard.board import Board
+from leaderboard.frame import Frame
+from leaderboard.organizer_page import ResultSetsPage, StatusPage
+from leaderboard.participant_page import MePage
+from leaderboard.static_files import version
+from leaderboard.submission_page import SubmissionPage
+
+TEMPLATES_DIR = Path(__file__).resolve().parent / "templates"
+RULE_TEXT: Mapping[str, str] = {
+    "best": "the best scored submission",
+    "last": "the last scored submission",
+    "selected": "the submission the team selected",
+}
+
+
+def when(moment: datetime | None) -> Markup:
+    """``<time datetime=…>`` of a moment, or an em dash when it is unknown."""
+    if moment is None:
+        return Markup(formatting.MISSING)
+    return Markup('<time datetime="{}">{}</time>').format(
+        formatting.iso(moment), formatting.timestamp(moment)
+    )
+
+
+def static_url(name: str) -> str:
+    return urls.static(name, version(name))
+
+
+@cache
+def environment() -> Environment:
+    """The shared, autoescaping template environment (templates in ``leaderboard/templates``)."""
+    env = Environment(
+        # a path next to this file, not PackageLoader: under pytest ``tests/leaderboard`` can make
+        # ``leaderboard`` resolve as a namespace package without this directory
+        loader=FileSystemLoader(TEMPLATES_DIR),
+        autoescape=True,
+        undefined=StrictUndefined,
+        trim_blocks=True,
+        lstrip_blocks=True,
+        auto_reload=False,
+    )
+    env.globals.update(
+        urls=urls,
+        static_url=static_url,
+        iso=formatting.iso,
+        timestamp=formatting.timestamp,
+        number=formatting.number,
+        duration=formatting.duration,
+        when=when,
+        relative=formatting.relative,
+    )
+    return env
+
+
+def render(template: str, frame: Frame, **context: Any) -> str:
+    """Render ``template`` with the page ``frame`` and ``context``."""
+    return environment().get_template(template).render(frame=frame, **context)
+
+
+class BoardLine(NamedTuple):
+    """One board row as display text. Only ``team`` and ``href`` may hold user-chosen characters."""
+
+    rank: str
+    team: str
+    href: str
+    score: str
+    cells: tuple[str, ...]
+    submissions: int
+    time: str
+    iso: str
+
+
+def board_lines(board: Board) -> list[BoardLine]:
+    """The board's rows as display strings, in rank order.
+
+    The page's script sorts numeric columns by their printed text (missing values last) and the
+    score column by rank, which the ranking computed at full precision. This loop runs 10,000
+    times per page, hence the local names.
+    """
+    spec = f".{board.precision}f"
+    missing, inf = formatting.MISSING, math.inf
+
+    def number(value: float | None) -> str:
+        if value is None or value != value or value == inf or value == -inf:
+            return missing if value is None or value != value else formatting.number(value, 0)
+        return format(value, spec)
+
+    minute = formatting.minute_utc
+    submission = urls.submission
+    lines: list[BoardLine] = []
+    append = lines.append
+    for r in board.rows:
+        when = minute(r.submitted_at)
+        append(
+            BoardLine(
+                "" if r.rank is None else str(r.rank),
+                r.team,
+                "" if r.submission_id is None else submission(r.submission_id),
+                number(r.score),
+                tuple(map(number, r.columns)),
+                r.submissions,
+                f"{when} UTC" if when else missing,
+                f"{when[:10]}T{when[11:]}Z" if when else "",
+            )
+        )
+    return lines
+
+
+def render_board(board: Board, frame: Frame) -> str:
+    """The leaderboard page of one track and phase."""
+    labels = [c.label for c in board.columns]
+    return render(
+        "leaderboard.html.j2",
+        frame,
+        board=board,
+        rows=[] if board.hidden else board_lines(board),
+        rule_text=RULE_TEXT.get(board.counting_rule, board.counting_rule),
+        columns_caption="per-column means (" + ", ".join(labels) + ")",
+        current_board=(board.track, board.phase),
+    )
+
+
+def render_submission(page: SubmissionPage, frame: Frame) -> str:
+    """A submission's page: status and progress, verdict, per-system table, plots, log, provenance."""
+    return render("submission.html.j2", frame, page=page, current_board=(page.track, page.phase))
+
+
+def render_status(page: StatusPage, frame: Frame) -> str:
+    """The organizer's status page: queue, running evaluations, workers, failures."""
+    return render("organizer.html.j2", frame, page=page)
+
+
+def render_result_sets(page: ResultSetsPage, frame: Frame) -> str:
+    """A phase's result sets with promote/publish actions and the diff of two of them."""
+    return render("result_sets.html.j2", frame, page=page)
+
+
+def render_me(page: MePage, frame: Frame, *, version: str = "") -> str:
+    """The participant's page: quota and upload forms, their submissions, downloads."""
+    live = sum(1 for s in page.submissions if s.state in ("queued", "running"))
+    return render("me.html.j2", frame, page=page, live_active=live, version=version)
+
+
+def render_sign_in(frame: Frame, *, error: str = "", next_url: str = "") -> str:
+    return render("sign_in.html.j2", frame, error=error, next_url=next_url)
+
+
+def render_message(
+    frame: Frame,
+    *,
+    title: str,
+    detail: str,
+    status: int = 200,
+    link_url: str = "",
+    link_text: str = "",
+) -> str:
+    """A short page for errors (404, 403) and confirmations."""
+    return render(
+        "message.html.j2",
+        frame,
+        title=title,
+        detail=detail,
+        status=status,
+        link_url=link_url,
+        link_text=link_text,
+    )
+
+
+def render_home(frame: Frame) -> str:
+    """The front page when no board can be shown (no competition loaded)."""
+    return render("home.html.j2", frame, boards=frame.boards)

@@ -1,0 +1,80 @@
+"""The participant pages as data: my submissions, quota per phase, the upload forms, the
+downloads, and the problem shown when an upload is refused (the API's own problem, verbatim)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from datetime import datetime
+
+
+@dataclass(frozen=True)
+class MySubmission:
+    id: int
+    track: str
+    phase: str
+    filename: str
+    created_at: datetime | None
+    state: str
+    verdict: str | None
+    score: float | None
+    score_hidden: bool
+    precision: int
+
+
+@dataclass(frozen=True)
+class PhaseSlot:
+    """Where a team stands in one phase: open or not, uploads used of the quota, the next slot."""
+
+    track: str
+    phase: str
+    label: str
+    is_open: bool
+    opens_at: datetime | None
+    closes_at: datetime | None
+    used: int
+    limit: int | None  # None = unlimited
+    accept: str  # the file input's accept= (".csv" / ".zip")
+    hint: str
+    next_slot: str  # human text: "now", "when the phase opens …", "none left …"
+
+    @property
+    def remaining(self) -> int | None:
+        return None if self.limit is None else max(0, self.limit - self.used)
+
+    @property
+    def can_upload(self) -> bool:
+        return self.is_open and (self.remaining is None or self.remaining > 0)
+
+
+@dataclass(frozen=True)
+class Download:
+    track: str
+    name: str
+    label: str
+    size: int | None = None
+
+
+@dataclass(frozen=True)
+class Problem:
+    """An RFC 9457 problem as the API returned it, plus where it applies on the page."""
+
+    title: str
+    detail: str
+    code: str
+    status: int
+    where: str = ""
+    track: str = ""
+    phase: str = ""
+
+
+@dataclass(frozen=True)
+class MePage:
+    name: str
+    team: str | None
+    now: datetime
+    slots: tuple[PhaseSlot, ...]
+    submissions: tuple[MySubmission, ...]
+    downloads: tuple[Download, ...]
+    problem: Problem | None = None
+    accepted: int | None = None  # id of a submission just accepted
+    warnings: tuple[str, ...] = ()

@@ -1,0 +1,199 @@
+// lbd-eval pages: progressive enhancement only. Without this script every page still shows its
+// data; the script adds sorting and instant search on tables, and live updates while evaluations
+// run. No build step, no dependencies.
+"use strict";
+
+(function () {
+  // ---------------------------------------------------------------- sorting
+  const MISSING = new Set(["", "—", "-", "∞"]);
+
+  function numericKey(text) {
+    const t = text.trim();
+    if (MISSING.has(t)) return Infinity; // missing and NaN scores rank last, as on the server
+    const v = parseFloat(t.replace("−", "-").replace(/[^0-9eE.+-]/g, ""));
+    return Number.isNaN(v) ? Infinity : v;
+  }
+
+  function cellText(row, index) {
+    const cell = row.cells[index];
+    return cell ? cell.textContent : "";
+  }
+
+  function sortTable(table, column, descending) {
+    const body = table.tBodies[0];
+    if (!body) return;
+    const header = table.tHead.rows[0].cells[column];
+    const keyColumn = header.dataset.sortColumn ? Number(header.dataset.sortColumn) : column;
+    const numeric = table.tHead.rows[0].cells[keyColumn].dataset.type === "num";
+    const rows = Array.from(body.rows);
+    const keyed = rows.map((row, i) => {
+      const text = cellText(row, keyColumn);
+      return { row, i, key: numeric ? numericKey(text) : text.trim().toLocaleLowerCase() };
+    });
+    const sign = descending ? -1 : 1;
+    keyed.sort((a, b) => {
+      if (a.key < b.key) return -sign;
+      if (a.key > b.key) return sign;
+      return a.i - b.i; // stable: ties keep their rank order
+    });
+    const fragment = document.createDocumentFragment();
+    for (const k of keyed) fragment.appendChild(k.row);
+    body.appendChild(fragment);
+    for (const th of table.tHead.rows[0].cells) th.removeAttribute("aria-sort");
+    header.setAttribute("aria-sort", descending ? "descending" : "ascending");
+    table.dataset.sortedBy = String(column);
+    table.dataset.sortedDesc = descending ? "1" : "0";
+  }
+
+  function enhanceSortable(table) {
+    if (table.dataset.enhanced) return;
+    table.dataset.enhanced = "1";
+    const headers = table.tHead ? table.tHead.rows[0].cells : [];
+    Array.from(headers).forEach((th, column) => {
+      const button = document.createElement("button");
+      button.type = "button";
+      button.className = "sort";
+      button.textContent = th.textContent;
+      button.title = "Sort by " + th.textContent.trim();
+      th.textContent = "";
+      th.appendChild(button);
+      button.addEventListener("click", () => {
+        const same = table.dataset.sortedBy === String(column);
+        sortTable(table, column, same ? table.dataset.sortedDesc !== "1" : false);
+      });
+    });
+  }
+
+  // ---------------------------------------------------------------- search
+  function applyFilter(input) {
+    const table = document.getElementById(input.dataset.filter);
+    if (!table || !table.tBodies[0]) return;
+    const needle = input.value.trim().toLocaleLowerCase();
+    let shown = 0;
+    const rows = table.tBodies[0].rows;
+    for (const row of rows) {
+      const match = !needle || cellText(row, 1).toLocaleLowerCase().includes(needle);
+      row.hidden = !match;
+      if (match) shown += 1;
+    }
+    const count = document.getElementById(table.id + "-count");
+    if (count) {
+      const total = count.dataset.total || String(rows.length);
+      count.textContent = shown + " of " + total + (total === "1" ? " team" : " teams");
+    }
+  }
+
+  function enhanceFilter(input) {
+    if (input.dataset.enhanced) return;
+    input.dataset.enhanced = "1";
+    input.addEventListener("input", () => applyFilter(input));
+    if (input.form) {
+      input.form.addEventListener("submit", (event) => {
+        // Filter in place; keep the query in the address so a reload shows the same rows.
+        event.preventDefault();
+        applyFilter(input);
+        const url = new URL(window.location.href);
+        if (input.value.trim()) url.searchParams.set("q", input.value.trim());
+        else url.searchParams.delete("q");
+        history.replaceState(null, "", url);
+      });
+    }
+  }
+
+  function enhance(root) {
+    root.querySelectorAll("table[data-sortable]").forEach(enhanceSortable);
+    root.querySelectorAll("input[data-filter]").forEach(enhanceFilter);
+  }
+
+  // ---------------------------------------------------------------- live updates
+  function reapplyState(state) {
+    for (const [id, s] of Object.entries(state.sorts)) {
+      const table = document.getElementById(id);
+      if (table) sortTable(table, s.column, s.desc);
+    }
+    document.querySelectorAll("input[data-filter]").forEach((input) => {
+      if (input.value.trim()) applyFilter(input);
+    });
+  }
+
+  function captureState() {
+    const sorts = {};
+    document.querySelectorAll("table[data-sortable][data-sorted-by]").forEach((table) => {
+      if (table.id) {
+        sorts[table.id] = {
+          column: Number(table.dataset.sortedBy),
+          desc: table.dataset.sortedDesc === "1",
+        };
+      }
+    });
+    return { sorts };
+  }
+
+  async function swapParts() {
+    const response = await fetch(window.location.href, { headers: { Accept: "text/html" } });
+    if (!response.ok) return false;
+    const doc = new DOMParser().parseFromString(await response.text(), "text/html");
+    const state = captureState();
+    document.querySelectorAll("[data-live-part]").forEach((part) => {
+      const fresh = doc.getElementById(part.id);
+      if (fresh) {
+        part.replaceWith(fresh);
+        enhance(fresh);
+      }
+    });
+    reapplyState(state);
+    return true;
+  }
+
+  function updateProgress(status) {
+    const bar = document.querySelector("progress[data-live-progress]");
+    if (!bar || status.total == null) return;
+    bar.max = Math.max(1, status.total);
+    bar.value = status.done || 0;
+    const text = document.getElementById(bar.dataset.liveProgress);
+    if (text && status.label) text.textContent = status.label;
+  }
+
+  function startLive(main) {
+    const url = main.dataset.liveUrl;
+    let version = main.dataset.liveVersion || "";
+    if (!url || Number(main.dataset.liveActive || "0") <= 0) return;
+    const period = Number(main.dataset.livePeriod || "2000");
+    async function tick() {
+      let status;
+      try {
+        const response = await fetch(url, { headers: { Accept: "application/json" } });
+        if (!response.ok) throw new Error(String(response.status));
+        status = await response.json();
+      } catch (err) {
+        window.setTimeout(tick, period * 3); // transient: back off, keep trying
+        return;
+      }
+      updateProgress(status);
+      if (status.version !== version) {
+        version = status.version;
+        if (status.reload) {
+          window.location.reload();
+          return;
+        }
+        try {
+          await swapParts();
+        } catch (err) {
+          /* keep the old content; try again next tick */
+        }
+      }
+      if (status.active > 0) window.setTimeout(tick, period);
+      else main.dataset.liveActive = "0";
+    }
+    window.setTimeout(tick, period);
+  }
+
+  document.addEventListener("DOMContentLoaded", () => {
+    enhance(document);
+    document.querySelectorAll("input[data-filter]").forEach((input) => {
+      if (input.value.trim()) applyFilter(input);
+    });
+    const main = document.querySelector("main[data-live-url]");
+    if (main) startLive(main);
+  });
+})();
