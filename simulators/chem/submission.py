@@ -1,0 +1,399 @@
+"""Parse a participant's CHEM CSV into the control matrix the scorer takes, or say what is wrong.
+
+What is accepted (what real 2021 uploads look like): any extra columns in any order (an unnamed
+leading index column, the template's ``System, t, Y, X1..X14, target``, repeated columns), a UTF-8
+byte-order mark, CRLF or CR line ends, quoted fields, blank lines, whitespace around cells,
+integer-valued U cells (``0`` scores exactly like ``0.0``; the 2021 evaluator crashed on an
+all-integer file), and rows repeated with identical U values.
+
+What is changed, with a warning that says how often and where (2021 behaviour, SPEC.md 1.7-1.8):
+
+* ``chem.empty_value``: an empty U cell is missing, i.e. 0 in the dynamics and in the cost.
+* ``chem.nan_value``: a spelled-out missing value (``nan``, ``NaN``, ``NA``, ``N/A``, ``null``,
+  ``None`` ... the strings pandas read as NaN in 2021) is treated exactly like an empty cell.
+* ``chem.clipped``: a value outside [-10, 10] is clipped in the dynamics (its raw value still
+  enters the first interval's control cost, as in 2021).
+* ``chem.duplicate_rows``: an ID repeated with identical U values is scored once.
+* ``chem.repeated_column``: a U or ID column that appears twice with identical values everywhere.
+
+What is rejected, each as a :class:`~simulators.errors.SubmissionError` whose ``rule`` is one of
+:data:`RULES` (stable codes, used by the API) and whose location names the line (1-based, header =
+line 1 of a file without leading blank lines) and column: see :data:`RULES`.
+
+Stricter than 2021 on purpose: a repeated ID whose U values differ (2021 silently merged the rows,
+taking each column's first non-empty value) is rejected, because which values were meant is a guess.
+"""
+
+from __future__ import annotations
+
+import codecs
+import csv
+import io
+import math
+import re
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Final
+
+import numpy as np
+
+from simulators.bundle import ChemTrack
+from simulators.chem.model import FloatArray
+from simulators.errors import Location, SubmissionError, SubmissionWarning
+
+DEFAULT_MAX_BYTES: Final = 8 * 1024 * 1024
+#: at most this many places (or IDs) are listed in one error or warning
+MAX_REPORTED: Final = 5
+ID_COLUMN: Final = "ID"
+
+RULES: Final[dict[str, str]] = {
+    "chem.no_csv_file": "the submission directory contains no .csv file",
+    "chem.too_large": "the file is larger than the upload limit",
+    "chem.not_utf8": "the file is not UTF-8 text",
+    "chem.empty_file": "the file is empty",
+    "chem.no_rows": "the file has a header but no data rows",
+    "chem.wrong_delimiter": "the file is not comma-separated",
+    "chem.malformed_csv": "the file cannot be read as CSV",
+    "chem.missing_columns": "the ID column or a U1..U8 column is missing",
+    "chem.conflicting_columns": "a column appears twice with different values",
+    "chem.field_count": "a row has a different number of fields than the header",
+    "chem.empty_id": "a data row has no ID",
+    "chem.unknown_ids": "IDs that are not instances of this competition",
+    "chem.missing_ids": "instances without a row",
+    "chem.conflicting_duplicate": "an ID appears on several rows with different U values",
+    "chem.not_a_number": "a U value is not a number",
+    "chem.not_finite": "a U value is infinite",
+}
+WARNINGS: Final[dict[str, str]] = {
+    "chem.empty_value": "empty U values count as 0",
+    "chem.nan_value": "spelled-out missing values (nan, NA, ...) count as 0, like empty cells",
+    "chem.clipped": "U values outside the control box are clipped in the dynamics",
+    "chem.duplicate_rows": "IDs repeated with identical U values are scored once",
+    "chem.repeated_column": "a required column appears twice with identical values",
+}
+
+#: the strings pandas' read_csv turns into NaN by default (the 2021 reader), compared after strip
+NA_STRINGS: Final = frozenset(
+    {
+        "#N/A", "#N/A N/A", "#NA", "-1.#IND", "-1.#QNAN", "-NaN", "-nan", "1.#IND", "1.#QNAN",
+        "<NA>", "N/A", "NA", "NULL", "NaN", "None", "n/a", "nan", "null", "NAN",
+    }
+)  # fmt: skip
+_NUMBER: Final = re.compile(r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?")
+_INFINITY: Final = re.compile(r"[+-]?(?:inf|infinity)", re.IGNORECASE)
+_OTHER_DELIMITERS: Final = ((";", "semicolons"), ("\t", "tabs"), ("|", "vertical bars"))
+
+
+@dataclass(frozen=True)
+class ChemSubmission:
+    """A parsed CHEM submission: raw U values aligned with ``track.instances``, and warnings."""
+
+    controls: FloatArray  # (n_instances, 8); NaN = missing (0 in dynamics and cost)
+    warnings: tuple[SubmissionWarning, ...]
+    filename: str
+    n_rows: int  # data rows read (duplicates included)
+
+
+@dataclass
+class _Tally:
+    """Occurrences of one warning: how many, and the first few places."""
+
+    count: int = 0
+    locations: list[Location] = field(default_factory=list)
+
+    def add(self, location: Location) -> None:
+        self.count += 1
+        if len(self.locations) < MAX_REPORTED:
+            self.locations.append(location)
+
+
+def _first_few(items: Sequence[str]) -> str:
+    shown = ", ".join(items[:MAX_REPORTED])
+    return shown + (", ..." if len(items) > MAX_REPORTED else "")
+
+
+def _decode(data: bytes, filename: str) -> str:
+    if data.startswith(codecs.BOM_UTF8):
+        data = data[len(codecs.BOM_UTF8) :]
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        line_start = data.rfind(b"\n", 0, exc.start) + 1
+        hint = ""
+        if data.startswith((codecs.BOM_UTF16_LE, codecs.BOM_UTF16_BE)):
+            hint = " (it looks like UTF-16)"
+        raise SubmissionError(
+            "chem.not_utf8",
+            f"byte 0x{data[exc.start]:02x} at line {line}, byte {exc.start - line_start + 1} of "
+            f"the line is not valid UTF-8{hint}; save the file as UTF-8 (plain CSV)",
+            Location(file=filename, row=line),
+            byte_offset=exc.start,
+        ) from None
+
+
+def _records(text: str, filename: str) -> Iterator[tuple[int, list[str]]]:
+    """Non-blank CSV records with the (last) physical line number each ends on."""
+    reader = csv.reader(io.StringIO(text, newline=""))
+    while True:
+        try:
+            record = next(reader)
+        except StopIteration:
+            return
+        except csv.Error as exc:
+            raise SubmissionError(
+                "chem.malformed_csv",
+                f"cannot read line {reader.line_num + 1} as CSV: {exc}",
+                Location(file=filename, row=reader.line_num + 1),
+            ) from None
+        if any(cell.strip() for cell in record):
+            yield reader.line_num, record
+
+
+def _column_indices(
+    header: list[str], line: int, filename: str, control_dim: int
+) -> tuple[dict[str, list[int]], list[str]]:
+    """Positions of the ID and U columns (all occurrences); raises when one is missing."""
+    names = [h.strip() for h in header]
+    required = [ID_COLUMN, *(f"U{j}" for j in range(1, control_dim + 1))]
+    positions = {name: [i for i, h in enumerate(names) if h == name] for name in required}
+    missing = [name for name in required if not positions[name]]
+    if missing:
+        if len(header) == 1 or ID_COLUMN not in names:
+            for delimiter, word in _OTHER_DELIMITERS:
+                if delimiter in header[0]:
+                    raise SubmissionError(
+                        "chem.wrong_delimiter",
+                        f"the header is separated by {word}, not commas; save the file as "
+                        "comma-separated CSV (with '.' as the decimal point)",
+                        Location(file=filename, row=line),
+                        delimiter=delimiter,
+                    )
+        lower = {h.lower(): h for h in names}
+        near = [lower[m.lower()] for m in missing if m.lower() in lower]
+        hint = (
+            f" (found {', '.join(repr(n) for n in near)}: names are case-sensitive)" if near else ""
+        )
+        raise SubmissionError(
+            "chem.missing_columns",
+            f"the header lacks the column(s) {', '.join(missing)}; a CHEM submission needs "
+            f"{ID_COLUMN} and U1..U{control_dim}{hint}",
+            Location(file=filename, row=line),
+            missing=missing,
+        )
+    return positions, required
+
+
+class _Cells:
+    """Parses U cells; the first bad cell raises. Warnings are tallied only for rows that are kept."""
+
+    def __init__(self, filename: str, clip: tuple[float, float]) -> None:
+        self.filename = filename
+        self.clip = clip
+        self.tallies = {
+            "chem.empty_value": _Tally(),
+            "chem.nan_value": _Tally(),
+            "chem.clipped": _Tally(),
+        }
+
+    def parse(self, raw: str, line: int, column: str) -> tuple[float, str | None]:
+        """The value of one cell and the warning it earns (``None`` for a plain number)."""
+        cell = raw.strip()
+        if not cell:
+            return math.nan, "chem.empty_value"
+        if cell in NA_STRINGS:
+            return math.nan, "chem.nan_value"
+        place = Location(file=self.filename, row=line, column=column)
+        shown = cell if len(cell) <= 40 else cell[:37] + "..."
+        if _INFINITY.fullmatch(cell):
+            raise SubmissionError(
+                "chem.not_finite", f"{column} is {shown!r}: values must be finite", place
+            )
+        if not _NUMBER.fullmatch(cell):
+            hint = " (use '.' as the decimal point)" if re.fullmatch(r"[+-]?\d*,\d+", cell) else ""
+            raise SubmissionError(
+                "chem.not_a_number", f"{column} is {shown!r}, not a number{hint}", place
+            )
+        value = float(cell)
+        if not math.isfinite(value):
+            raise SubmissionError(
+                "chem.not_finite", f"{column} is {shown!r}, too large to be a finite number", place
+            )
+        if not self.clip[0] <= value <= self.clip[1]:
+            return value, "chem.clipped"
+        return value, None
+
+    def keep(self, notes: list[tuple[str, str]], line: int) -> None:
+        for rule, column in notes:
+            self.tallies[rule].add(Location(file=self.filename, row=line, column=column))
+
+    def warnings(self) -> list[SubmissionWarning]:
+        lo, hi = self.clip
+        messages = {
+            "chem.empty_value": "empty U value(s) count as 0 (no inflow, no cost)",
+            "chem.nan_value": "U value(s) spelled as missing (nan, NA, ...) count as 0, like "
+            "empty cells",
+            "chem.clipped": f"U value(s) outside [{lo:g}, {hi:g}] are clipped in the dynamics; "
+            "as in 2021 the first impulse interval's control cost uses the unclipped value",
+        }
+        return [
+            SubmissionWarning(rule, f"{t.count} {messages[rule]}", t.count, tuple(t.locations))
+            for rule, t in self.tallies.items()
+            if t.count
+        ]
+
+
+def parse_submission(
+    data: bytes,
+    track: ChemTrack,
+    *,
+    filename: str = "submission.csv",
+    max_bytes: int = DEFAULT_MAX_BYTES,
+) -> ChemSubmission:
+    """Parse the bytes of a CHEM CSV for ``track``; raises :class:`SubmissionError` on bad input."""
+    if len(data) > max_bytes:
+        raise SubmissionError(
+            "chem.too_large",
+            f"the file has {len(data)} bytes, more than the limit of {max_bytes}",
+            Location(file=filename),
+            size=len(data),
+            limit=max_bytes,
+        )
+    text = _decode(data, filename)
+    if not text.strip():
+        raise SubmissionError("chem.empty_file", "the file is empty", Location(file=filename))
+    records = _records(text, filename)
+    header_line, header = next(records)
+    dim = track.control_dim
+    positions, required = _column_indices(header, header_line, filename, dim)
+    u_names = required[1:]
+    cells = _Cells(filename, track.control_clip)
+    known = track.instance_by_id
+    rows_of: dict[str, tuple[int, FloatArray]] = {}
+    unknown: list[tuple[str, int]] = []
+    duplicates = _Tally()
+    n_rows = 0
+    for line, record in records:
+        n_rows += 1
+        if len(record) != len(header):
+            raise SubmissionError(
+                "chem.field_count",
+                f"line {line} has {len(record)} fields, the header has {len(header)}",
+                Location(file=filename, row=line),
+                fields=len(record),
+                expected=len(header),
+            )
+        ids = {record[i].strip() for i in positions[ID_COLUMN]}
+        if len(ids) > 1:
+            raise SubmissionError(
+                "chem.conflicting_columns",
+                f"the {ID_COLUMN} columns disagree on line {line}",
+                Location(file=filename, row=line, column=ID_COLUMN),
+            )
+        (inst_id,) = ids
+        if not inst_id:
+            raise SubmissionError(
+                "chem.empty_id", f"line {line} has no {ID_COLUMN}",
+                Location(file=filename, row=line, column=ID_COLUMN),
+            )  # fmt: skip
+        u = np.empty(dim)
+        notes: list[tuple[str, str]] = []
+        for j, name in enumerate(u_names):
+            first, *others = positions[name]
+            u[j], note = cells.parse(record[first], line, name)
+            if note:
+                notes.append((note, name))
+            for other in others:
+                again, _ = cells.parse(record[other], line, name)
+                if not (again == u[j] or (math.isnan(again) and math.isnan(u[j]))):
+                    raise SubmissionError(
+                        "chem.conflicting_columns",
+                        f"column {name} appears more than once and its copies differ on line "
+                        f"{line} ({record[first].strip()!r} vs {record[other].strip()!r})",
+                        Location(file=filename, row=line, column=name),
+                    )
+        if inst_id not in known:
+            unknown.append((inst_id, line))
+            continue
+        if inst_id in rows_of:
+            first_line, first_u = rows_of[inst_id]
+            if not np.array_equal(first_u, u, equal_nan=True):
+                j = int(np.nonzero(~((first_u == u) | (np.isnan(first_u) & np.isnan(u))))[0][0])
+                raise SubmissionError(
+                    "chem.conflicting_duplicate",
+                    f"ID {inst_id} is on line {first_line} and line {line} with different "
+                    f"values ({u_names[j]}: {first_u[j]!r} vs {u[j]!r}); keep one row per ID",
+                    Location(file=filename, row=line, column=u_names[j]),
+                    id=inst_id,
+                    first_row=first_line,
+                )
+            duplicates.add(Location(file=filename, row=line))
+            continue
+        rows_of[inst_id] = (line, u)
+        cells.keep(notes, line)
+    if n_rows == 0:
+        raise SubmissionError(
+            "chem.no_rows",
+            "the file has a header but no data rows",
+            Location(file=filename, row=header_line),
+        )
+    if unknown:
+        hint = ""
+        if any(i + "!" in known for i, _ in unknown):
+            hint = " (IDs end with '!': keep the ID column as text, exactly as in the template)"
+        raise SubmissionError(
+            "chem.unknown_ids",
+            f"{len(unknown)} row(s) have IDs that are not instances of this competition: "
+            f"{_first_few([f'{i} (line {ln})' for i, ln in unknown])}{hint}",
+            Location(file=filename, row=unknown[0][1], column=ID_COLUMN),
+            count=len(unknown),
+            ids=[i for i, _ in unknown[:MAX_REPORTED]],
+        )
+    missing = [inst.id for inst in track.instances if inst.id not in rows_of]
+    if missing:
+        raise SubmissionError(
+            "chem.missing_ids",
+            f"{len(missing)} of the {len(track.instances)} instance IDs have no row (all are "
+            f"required, in every phase): {_first_few(missing)}",
+            Location(file=filename, column=ID_COLUMN),
+            count=len(missing),
+            ids=missing[:MAX_REPORTED],
+        )
+    controls = np.array([rows_of[inst.id][1] for inst in track.instances], dtype=np.float64)
+    controls.setflags(write=False)
+    warnings = cells.warnings()
+    if duplicates.count:
+        warnings.append(
+            SubmissionWarning(
+                "chem.duplicate_rows",
+                f"{duplicates.count} row(s) repeat an ID with identical U values; each ID is "
+                "scored once",
+                duplicates.count,
+                tuple(duplicates.locations),
+            )
+        )
+    repeated = [name for name in required if len(positions[name]) > 1]
+    if repeated:
+        warnings.append(
+            SubmissionWarning(
+                "chem.repeated_column",
+                f"column(s) {', '.join(repeated)} appear more than once; the copies agree on "
+                "every row and are ignored",
+                len(repeated),
+                tuple(Location(file=filename, row=header_line, column=c) for c in repeated),
+            )
+        )
+    return ChemSubmission(controls, tuple(warnings), filename, n_rows)
+
+
+def find_submission_file(directory: Path) -> Path:
+    """The CSV the 2021 scorer read from a submission directory: the first ``*.csv``, sorted, recursive."""
+    found = sorted((p for p in directory.rglob("*.csv") if p.is_file()), key=lambda p: p.as_posix())
+    if not found:
+        raise SubmissionError(
+            "chem.no_csv_file",
+            f"no .csv file in the submission directory {directory.name}",
+            Location(file=directory.name),
+        )
+    return found[0]
