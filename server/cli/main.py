@@ -14,6 +14,7 @@ import click
 COMMANDS: dict[str, str] = {
     "score": "server.cli.score:score",
     "bundle": "server.cli.bundle:bundle",
+    "images": "server.cli.images:images",
 }
 
 

@@ -1,0 +1,448 @@
+"""``lbd images``: build the deployment's container images offline, skipping what is built already.
+
+No container registry is reachable from our machines (and none from an air-gapped competition
+host), so every image the compose stack runs is made from Debian packages and PyPI wheels only:
+``deploy/offline/<name>.sh`` writes a minimal bookworm rootfs with mmdebstrap and ``docker import``s
+it (the technique of the runner image). This module decides *whether* to run a recipe: each image
+is identified by a content hash of its recipe, its pins and, for the application image, the
+source tree and bundles that go into it. An image carrying that hash as the label
+``org.lbd-eval.recipe-hash`` is reused (re-tagged), so CI pays for a build only when an input
+changed. Tags: ``lbd-eval/<name>:<hash12>`` (immutable) and ``lbd-eval/<name>:latest`` (what
+``docker-compose.yml`` runs by default).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+import tomllib
+from collections.abc import Iterable, Sequence
+from dataclasses import asdict, dataclass
+from importlib import metadata
+from pathlib import Path
+
+import click
+
+HASH_LABEL = "org.lbd-eval.recipe-hash"
+REPOSITORY = "lbd-eval"
+#: files and directories (relative to the checkout) whose content every recipe depends on
+COMMON_INPUTS = ("deploy/offline/common.sh",)
+#: what the application image is built from (hashed and copied into the build context)
+APP_SOURCES = (
+    "simulators",
+    "sandbox",
+    "leaderboard",
+    "server",
+    "migrations",
+    "bundles",
+    "pyproject.toml",
+    "README.md",
+)
+SKIPPED_PARTS = {"__pycache__", ".mypy_cache", ".pytest_cache", ".ruff_cache", "build"}
+SKIPPED_SUFFIXES = (".pyc", ".pyo")
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """One image we know how to build offline."""
+
+    name: str
+    script: str
+    inputs: tuple[str, ...]
+    #: the application image needs a copy of the source tree as its build context
+    needs_context: bool = False
+
+    @property
+    def repository(self) -> str:
+        return f"{REPOSITORY}/{self.name}"
+
+
+RECIPES: dict[str, Recipe] = {
+    "app": Recipe(
+        "app",
+        "deploy/offline/app.sh",
+        (
+            "deploy/offline/app.sh",
+            "deploy/offline/requirements-app.txt",
+            "deploy/offline/wheel-platforms.txt",
+            *APP_SOURCES,
+        ),
+        needs_context=True,
+    ),
+    "postgres": Recipe(
+        "postgres",
+        "deploy/offline/postgres.sh",
+        (
+            "deploy/offline/postgres.sh",
+            "deploy/entrypoints/postgres-entrypoint.sh",
+            "deploy/entrypoints/postgres-healthcheck.sh",
+        ),
+    ),
+    "redis": Recipe(
+        "redis",
+        "deploy/offline/redis.sh",
+        (
+            "deploy/offline/redis.sh",
+            "deploy/entrypoints/redis-entrypoint.sh",
+            "deploy/entrypoints/redis-healthcheck.sh",
+        ),
+    ),
+}
+
+
+@dataclass(frozen=True)
+class ImageState:
+    """What ``lbd images`` knows about one recipe: its hash and the image carrying it, if any."""
+
+    name: str
+    recipe_hash: str
+    tag: str
+    latest: str
+    image_id: str | None
+    built: bool = False
+    seconds: float = 0.0
+
+
+class ImageBuildError(click.ClickException):
+    """A recipe failed or its inputs are missing; the message says which and where."""
+
+
+def checkout_root() -> Path:
+    """The source checkout the recipes live in (``lbd images`` needs one, not just a wheel)."""
+    root = Path(__file__).resolve().parents[2]
+    if not (root / "deploy" / "offline" / "common.sh").is_file():
+        raise ImageBuildError(
+            f"no deploy/offline recipes under {root}: run `lbd images` from a source checkout "
+            "of lbd-eval (an installed wheel does not carry them)"
+        )
+    return root
+
+
+def _listed_files(root: Path, paths: Sequence[str]) -> list[str]:
+    """Files under ``paths``: git's tracked and untracked-but-not-ignored files, else a walk."""
+    try:
+        out = subprocess.run(
+            ["git", "-C", str(root), "ls-files", "-z", "-co", "--exclude-standard", "--", *paths],
+            check=True,
+            capture_output=True,
+        ).stdout
+        names = [n for n in out.decode().split("\0") if n]
+    except (OSError, subprocess.CalledProcessError):
+        names = []
+        for path in paths:
+            base = root / path
+            if base.is_file():
+                names.append(path)
+            for file in base.rglob("*") if base.is_dir() else ():
+                if file.is_file():
+                    names.append(file.relative_to(root).as_posix())
+    return sorted(
+        n
+        for n in set(names)
+        if not SKIPPED_PARTS.intersection(Path(n).parts)
+        and not n.endswith(SKIPPED_SUFFIXES)
+        and (root / n).is_file()
+    )
+
+
+def recipe_files(root: Path, recipe: Recipe) -> list[str]:
+    """Every file whose content the image depends on, relative to ``root``, sorted."""
+    inputs = (*COMMON_INPUTS, *recipe.inputs)
+    missing = [p for p in inputs if not (root / p).exists()]
+    if missing:
+        raise ImageBuildError(f"recipe {recipe.name}: missing inputs {', '.join(missing)}")
+    return _listed_files(root, inputs)
+
+
+def recipe_hash(root: Path, files: Iterable[str]) -> str:
+    """sha256 over (path, executable bit, content) of ``files``: the image's identity."""
+    digest = hashlib.sha256(b"lbd-eval image recipe v1\0")
+    for name in files:
+        path = root / name
+        digest.update(name.encode() + b"\0")
+        digest.update(b"x" if os.access(path, os.X_OK) else b"-")
+        file_digest = hashlib.sha256()
+        with path.open("rb") as fh:
+            for chunk in iter(lambda: fh.read(1 << 20), b""):
+                file_digest.update(chunk)
+        digest.update(file_digest.digest())
+    return digest.hexdigest()
+
+
+def _docker() -> str:
+    return os.environ.get("DOCKER", "docker")
+
+
+def _run(args: Sequence[str]) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(list(args), text=True, capture_output=True, check=False)
+
+
+def image_with_hash(repository: str, hash_: str) -> str | None:
+    """The id of a local image of ``repository`` labelled with ``hash_``, or None."""
+    proc = _run(
+        [
+            _docker(),
+            "image",
+            "ls",
+            "--no-trunc",
+            "--filter",
+            f"reference={repository}",
+            "--filter",
+            f"label={HASH_LABEL}={hash_}",
+            "--format",
+            "{{.ID}}",
+        ]
+    )
+    if proc.returncode != 0:
+        raise ImageBuildError(f"docker image ls failed: {proc.stderr.strip()}")
+    ids = proc.stdout.split()
+    return ids[0] if ids else None
+
+
+def state_of(root: Path, recipe: Recipe) -> ImageState:
+    hash_ = recipe_hash(root, recipe_files(root, recipe))
+    tag = f"{recipe.repository}:{hash_[:12]}"
+    return ImageState(
+        name=recipe.name,
+        recipe_hash=hash_,
+        tag=tag,
+        latest=f"{recipe.repository}:latest",
+        image_id=image_with_hash(recipe.repository, hash_),
+    )
+
+
+def _copy_context(root: Path, files: Iterable[str], dest: Path) -> None:
+    for name in files:
+        target = dest / name
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(root / name, target)
+
+
+def build(
+    root: Path, recipe: Recipe, *, force: bool = False, log: Path | None = None
+) -> ImageState:
+    """Build ``recipe`` unless an image with its content hash exists; tag it ``latest`` either way."""
+    files = recipe_files(root, recipe)
+    state = state_of(root, recipe)
+    started = time.monotonic()
+    built = False
+    if state.image_id is None or force:
+        env = {
+            **os.environ,
+            "IMG": state.tag,
+            "RECIPE_HASH": state.recipe_hash,
+            "DOCKER": _docker(),
+            "PIP": f"{sys.executable} -m pip",
+        }
+        with tempfile.TemporaryDirectory(prefix=f"lbd-{recipe.name}-", dir="/var/tmp") as tmp:
+            if recipe.needs_context:
+                context = Path(tmp) / "context"
+                _copy_context(root, files, context)
+                env["CONTEXT"] = str(context)
+            log_path = log or Path(tmp) / "build.log"
+            with log_path.open("w") as out:
+                recipe_run = subprocess.run(
+                    ["bash", str(root / recipe.script)],
+                    env=env,
+                    stdout=out,
+                    stderr=subprocess.STDOUT,
+                    check=False,
+                )
+            if recipe_run.returncode != 0:
+                tail = "\n".join(log_path.read_text(errors="replace").splitlines()[-30:])
+                raise ImageBuildError(
+                    f"recipe {recipe.script} failed (exit {recipe_run.returncode}); "
+                    f"last lines:\n{tail}"
+                )
+        built = True
+        image_id = image_with_hash(recipe.repository, state.recipe_hash)
+        if image_id is None:
+            raise ImageBuildError(f"recipe {recipe.script} succeeded but tagged no image")
+    else:
+        image_id = state.image_id
+    for tag in (state.tag, state.latest):
+        proc = _run([_docker(), "tag", image_id, tag])
+        if proc.returncode != 0:
+            raise ImageBuildError(f"docker tag {tag} failed: {proc.stderr.strip()}")
+    seconds = round(time.monotonic() - started, 1) if built else 0.0
+    return dataclasses.replace(state, image_id=image_id, built=built, seconds=seconds)
+
+
+# -- the wheel lock of the application image --------------------------------------------------
+
+
+def wheel_platforms(root: Path) -> list[str]:
+    lines = (root / "deploy/offline/wheel-platforms.txt").read_text().splitlines()
+    return [line.strip() for line in lines if line.strip() and not line.startswith("#")]
+
+
+#: the interpreter of the image (Debian bookworm's python3), for evaluating dependency markers:
+#: pip evaluates them for the interpreter it runs in, and ``redis`` for one needs
+#: ``async-timeout`` below Python 3.11.3 only
+TARGET_MARKER_ENV = {
+    "python_version": "3.11",
+    "python_full_version": "3.11.2",
+    "implementation_name": "cpython",
+    "implementation_version": "3.11.2",
+    "platform_python_implementation": "CPython",
+    "sys_platform": "linux",
+    "platform_system": "Linux",
+    "platform_machine": "x86_64",
+    "os_name": "posix",
+}
+
+
+def _canonical(name: str) -> str:
+    return name.lower().replace("_", "-").replace(".", "-")
+
+
+def _resolve(root: Path, requirements: Sequence[str], constraints: Sequence[str]) -> list[dict]:  # type: ignore[type-arg]
+    with tempfile.TemporaryDirectory(prefix="lbd-lock-") as tmp:
+        reqs, cons, report = Path(tmp, "reqs.txt"), Path(tmp, "cons.txt"), Path(tmp, "report.json")
+        reqs.write_text("\n".join(requirements) + "\n")
+        cons.write_text("\n".join(constraints) + "\n")
+        args = [
+            sys.executable,
+            "-m",
+            "pip",
+            "install",
+            "--quiet",
+            "--dry-run",
+            "--ignore-installed",
+        ]
+        args += ["--report", str(report), "--target", str(Path(tmp, "t")), "--only-binary=:all:"]
+        args += ["--python-version", "3.11", "--implementation", "cp", "--abi", "cp311"]
+        for platform in wheel_platforms(root):
+            args += ["--platform", platform]
+        proc = _run([*args, "-r", str(reqs), "-c", str(cons)])
+        if proc.returncode != 0:
+            raise ImageBuildError(f"pip could not resolve the image's wheels:\n{proc.stderr}")
+        installed: list[dict] = json.loads(report.read_text())["install"]  # type: ignore[type-arg]
+        return installed
+
+
+def _missing_for_target(resolved: Sequence[dict]) -> list[str]:  # type: ignore[type-arg]
+    """Requirements the target interpreter needs that pip (judging by its own) left out."""
+    from packaging.requirements import Requirement
+
+    names = {_canonical(item["metadata"]["name"]) for item in resolved}
+    missing = []
+    for item in resolved:
+        extras = ["", *item.get("requested_extras", [])]
+        for spec in item["metadata"].get("requires_dist", []):
+            req = Requirement(spec)
+            if _canonical(req.name) in names:
+                continue
+            if req.marker is None or any(
+                req.marker.evaluate({**TARGET_MARKER_ENV, "extra": extra}) for extra in extras
+            ):
+                missing.append(f"{req.name}{req.specifier}")
+    return missing
+
+
+def lock_requirements(root: Path) -> str:
+    """Resolve the project's dependencies to cp311 manylinux wheels, pinned with hashes.
+
+    Versions are constrained to those installed in the running environment, so the image runs
+    what the test suite ran. Needs PyPI (or a wheel index) once; the lock is committed.
+    """
+    project = tomllib.loads((root / "pyproject.toml").read_text())["project"]
+    requirements: list[str] = list(project["dependencies"])
+    own = _canonical(project["name"])
+    constraints = sorted(
+        f"{dist.metadata['Name']}=={dist.version}"
+        for dist in metadata.distributions()
+        if dist.metadata["Name"] and _canonical(dist.metadata["Name"]) not in {own, "pip"}
+    )
+    resolved = _resolve(root, requirements, constraints)
+    for _ in range(5):
+        missing = _missing_for_target(resolved)
+        if not missing:
+            break
+        requirements += missing
+        resolved = _resolve(root, requirements, constraints)
+    else:
+        raise ImageBuildError(f"dependency markers for the image do not settle: {missing}")
+    lines = [
+        "# Wheels of the lbd-eval application image (deploy/offline/app.sh), installed with",
+        "# --require-hashes. Generated by `lbd images lock` from pyproject.toml's dependencies for",
+        "# Debian bookworm's Python 3.11.2, constrained to the versions of the environment the tests",
+        "# ran in. Do not edit by hand.",
+    ]
+    for item in sorted(resolved, key=lambda i: _canonical(i["metadata"]["name"])):
+        name, version = item["metadata"]["name"], item["metadata"]["version"]
+        sha = item["download_info"]["archive_info"]["hashes"]["sha256"]
+        lines.append(f"{name}=={version} \\\n    --hash=sha256:{sha}")
+    return "\n".join(lines) + "\n"
+
+
+# -- CLI ----------------------------------------------------------------------------------------
+
+
+def _selected(names: Sequence[str]) -> list[Recipe]:
+    unknown = [n for n in names if n not in RECIPES]
+    if unknown:
+        raise click.BadParameter(
+            f"unknown image {', '.join(unknown)} (known: {', '.join(RECIPES)})", param_hint="NAME"
+        )
+    return [RECIPES[n] for n in (names or RECIPES)]
+
+
+@click.group()
+def images() -> None:
+    """Build the compose stack's images (app, postgres, redis) offline."""
+
+
+@images.command("build")
+@click.argument("names", nargs=-1, metavar="[NAME]...")
+@click.option("--force", is_flag=True, help="Rebuild even when an image with the same hash exists.")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object per image.")
+def build_command(names: tuple[str, ...], force: bool, as_json: bool) -> None:
+    """Build the images NAME (default: all), skipping any whose content hash is built already.
+
+    Needs a Docker engine, mmdebstrap, and the Debian mirror and PyPI (or their local mirrors);
+    no container registry. Tags lbd-eval/NAME:HASH12 and lbd-eval/NAME:latest.
+    """
+    root = checkout_root()
+    for recipe in _selected(names):
+        if not as_json:
+            click.echo(f"{recipe.repository}: ", nl=False)
+        state = build(root, recipe, force=force)
+        if as_json:
+            click.echo(json.dumps(asdict(state)))
+        else:
+            how = f"built in {state.seconds:.0f} s" if state.built else "up to date"
+            click.echo(f"{how}, {state.tag} = {state.latest} ({state.image_id})")
+
+
+@images.command("status")
+@click.argument("names", nargs=-1, metavar="[NAME]...")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object per image.")
+def status_command(names: tuple[str, ...], as_json: bool) -> None:
+    """Show each image's content hash and whether an image with that hash exists (exit 1 if not)."""
+    root = checkout_root()
+    missing = False
+    for recipe in _selected(names):
+        state = state_of(root, recipe)
+        missing |= state.image_id is None
+        if as_json:
+            click.echo(json.dumps(asdict(state)))
+        else:
+            click.echo(f"{state.tag}: {state.image_id or 'not built'}")
+    sys.exit(1 if missing else 0)
+
+
+@images.command("lock")
+def lock_command() -> None:
+    """Rewrite deploy/offline/requirements-app.txt (pinned wheels with hashes) from pyproject.toml."""
+    root = checkout_root()
+    path = root / "deploy/offline/requirements-app.txt"
+    path.write_text(lock_requirements(root))
+    click.echo(str(path))
