@@ -14,6 +14,8 @@ import click
 COMMANDS: dict[str, str] = {
     "score": "server.cli.score:score",
     "bundle": "server.cli.bundle:bundle",
+    "serve": "server.cli.serve:serve",
+    "admin": "server.cli.admin:admin",
     "images": "server.cli.images:images",
 }
 

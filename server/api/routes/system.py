@@ -1,0 +1,46 @@
+"""Liveness and metrics (outside ``/api/v1``)."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter
+from fastapi.responses import PlainTextResponse
+from pydantic import BaseModel
+from sqlalchemy import text
+
+from server.api.deps import Ctx, ReadSession
+from server.db.base import utcnow
+from server.db.migrate import current_revision, head_revision
+from server.services import metrics
+
+router = APIRouter(tags=["system"])
+
+
+class Health(BaseModel):
+    status: str
+    database: str
+    schema_revision: str | None
+    schema_current: bool
+
+
+@router.get("/healthz", response_model=Health)
+def healthz(session: ReadSession, ctx: Ctx) -> Health:
+    """200 when the database answers and its schema is current."""
+    session.execute(text("SELECT 1"))
+    revision = current_revision(ctx.db.engine)
+    return Health(
+        status="ok",
+        database=ctx.db.dialect,
+        schema_revision=revision,
+        schema_current=revision == head_revision(),
+    )
+
+
+@router.get(
+    "/metrics",
+    response_class=PlainTextResponse,
+    responses={200: {"content": {metrics.CONTENT_TYPE: {}}}},
+)
+def get_metrics(session: ReadSession, ctx: Ctx) -> PlainTextResponse:
+    """Prometheus text: queue depth, evaluations by state and verdict, durations, heartbeats."""
+    body = metrics.render(session, ctx.settings, utcnow())
+    return PlainTextResponse(body, media_type=metrics.CONTENT_TYPE)

@@ -1,0 +1,54 @@
+"""The application factory: ``create_app(settings)`` builds the FastAPI app (API + pages).
+
+It neither migrates the database nor starts workers: ``lbd serve`` does that before serving, and
+tests build apps around their own database and dispatcher.
+"""
+
+from __future__ import annotations
+
+from fastapi import FastAPI
+
+import server.web.routes
+from server.api import problems
+from server.api.routes import accounts, competitions, leaderboards, organizer, submissions, system
+from server.context import ServiceContext
+from server.db.engine import Database
+from server.evaluation.versions import package_version
+from server.queue.dispatch import Dispatcher
+from server.settings import Settings
+
+DESCRIPTION = """Evaluation server for Learning-by-Doing style control competitions.
+
+Authenticate with `Authorization: Bearer <token>`. Every error is RFC 9457
+`application/problem+json` with a stable `code`; a rejected upload's `code` is the rule it broke
+and `location` says where. A submission's verdict is data (200), not an HTTP error.
+"""
+
+
+def create_app(
+    settings: Settings,
+    *,
+    database: Database | None = None,
+    dispatcher: Dispatcher | None = None,
+    context: ServiceContext | None = None,
+) -> FastAPI:
+    ctx = context or ServiceContext.build(settings, db=database, dispatcher=dispatcher)
+    app = FastAPI(
+        title="lbd-eval",
+        version=package_version(),
+        description=DESCRIPTION,
+        openapi_url="/openapi.json",
+    )
+    app.state.ctx = ctx
+    problems.install(app)
+    for router in (
+        system.router,
+        accounts.router,
+        competitions.router,
+        submissions.router,
+        leaderboards.router,
+        organizer.router,
+    ):
+        app.include_router(router)
+    app.include_router(server.web.routes.router)
+    return app

@@ -1,0 +1,58 @@
+"""``lbd admin``: bootstrap operations that work on the database directly (no server needed)."""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+
+@click.group()
+def admin() -> None:
+    """Administer the database directly (LBD_DATABASE_URL / LBD_DATA_DIR)."""
+
+
+@admin.command("create-user")
+@click.argument("name")
+@click.option(
+    "--team", default=None, help="team of the user (created if new); participants need one"
+)
+@click.option(
+    "--role",
+    type=click.Choice(["participant", "organizer"]),
+    default="participant",
+    show_default=True,
+)
+@click.option("--json", "as_json", is_flag=True, help="print one JSON object instead of the token")
+def create_user(name: str, team: str | None, role: str, as_json: bool) -> None:
+    """Create a user and print ONLY its new API token (or, with --json, one JSON object)."""
+    from server.bootstrap import open_database
+    from server.db.models import Role
+    from server.services import accounts
+    from server.services.audit import Actor
+    from server.services.errors import ServiceError
+    from server.settings import Settings
+
+    settings = Settings()
+    db = open_database(settings)
+    try:
+        with db.write() as session:
+            user, token = accounts.create_user(session, name, Role(role), team, Actor("cli:admin"))
+            out = {"id": user.id, "name": user.name, "role": role, "team": team, "token": token}
+    except ServiceError as exc:
+        raise click.ClickException(f"{exc.code}: {exc.detail}") from None
+    finally:
+        db.dispose()
+    click.echo(json.dumps(out) if as_json else token)
+
+
+@admin.command("migrate")
+def migrate_command() -> None:
+    """Apply the database migrations (``lbd serve`` does this at start too)."""
+    from server.bootstrap import open_database
+    from server.db.migrate import current_revision
+    from server.settings import Settings
+
+    db = open_database(Settings())
+    click.echo(f"schema at revision {current_revision(db.engine)}")
+    db.dispose()

@@ -1,0 +1,98 @@
+"""``lbd serve``: the API and pages on uvicorn, with embedded worker processes and the janitor.
+
+Before serving it migrates the database, loads the bundled competition, creates the first
+organizer (printing its token once), and says how ROBO controllers will run here: in Docker, or,
+without a Docker engine, not at all unless the organizer allowed the local runner.
+"""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+from typing import Any
+
+import click
+
+
+@click.command()
+@click.option("--host", default=None, help="interface to listen on [LBD_HOST, 127.0.0.1]")
+@click.option("--port", type=int, default=None, help="port [LBD_PORT, 8000]")
+@click.option(
+    "--workers", type=int, default=None, help="embedded worker processes [LBD_WORKERS, 1]"
+)
+@click.option("--database-url", default=None, help="SQLAlchemy URL [LBD_DATABASE_URL, SQLite]")
+@click.option("--data-dir", type=click.Path(path_type=Path), default=None, help="[LBD_DATA_DIR]")
+@click.option(
+    "--allow-local-runner",
+    is_flag=True,
+    default=None,
+    help="without Docker, run ROBO controllers as plain processes: NO isolation, trusted code only",
+)
+@click.option("--log-level", default="info", show_default=True)
+def serve(
+    host: str | None,
+    port: int | None,
+    workers: int | None,
+    database_url: str | None,
+    data_dir: Path | None,
+    allow_local_runner: bool | None,
+    log_level: str,
+) -> None:
+    """Run the evaluation server (API, pages, workers) on embedded defaults."""
+    import uvicorn
+
+    from server.app import create_app
+    from server.bootstrap import first_organizer, load_competition, open_database
+    from server.queue.capabilities import detect
+    from server.queue.embedded import EmbeddedExecutor
+    from server.settings import QueueMode, Settings
+
+    logging.basicConfig(
+        level=log_level.upper(), format="%(asctime)s %(levelname)s %(name)s %(message)s"
+    )
+    overrides: dict[str, Any] = {
+        "host": host,
+        "port": port,
+        "workers": workers,
+        "database_url": database_url,
+        "data_dir": data_dir,
+        "allow_local_runner": allow_local_runner,
+    }
+    settings = Settings(**{k: v for k, v in overrides.items() if v is not None})
+    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    db = open_database(settings)
+    if settings.load_competition:
+        competition = load_competition(db, settings)
+        click.echo(
+            f"competition {competition.slug} loaded (bundle {competition.bundle_checksum[:12]})",
+            err=True,
+        )
+    if settings.create_organizer:
+        with db.write() as session:
+            token = first_organizer(session)
+        if token:
+            click.echo(
+                f"created organizer 'organizer'; its API token, shown only this once: {token}"
+            )
+    caps = detect(settings)
+    if caps.robo_runner == "docker":
+        click.echo("ROBO controllers run in Docker containers (isolated)", err=True)
+    else:
+        click.echo(f"WARNING: {caps.robo_problem}", err=True)
+    executor = None
+    if settings.queue is QueueMode.EMBEDDED:
+        executor = EmbeddedExecutor(settings, db, caps)
+        executor.start()
+        click.echo(f"{executor.n_workers} embedded worker process(es) started", err=True)
+    else:
+        click.echo("queue mode celery: run workers with `lbd worker`", err=True)
+    app = create_app(settings, database=db, dispatcher=executor)
+    click.echo(f"serving on http://{settings.host}:{settings.port}", err=True)
+    try:
+        uvicorn.run(
+            app, host=settings.host, port=settings.port, log_level=log_level, access_log=False
+        )
+    finally:
+        if executor is not None:
+            executor.stop()
+        db.dispose()

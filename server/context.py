@@ -1,0 +1,43 @@
+"""What a running service holds: settings, database, blob store, dispatcher, bundles.
+
+Built once by the entry point and handed to :func:`server.app.create_app`; request handlers get it
+from ``request.app.state.ctx``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from server.db.engine import Database
+from server.evaluation.bundles import cached_bundle
+from server.queue.dispatch import Dispatcher, NullDispatcher
+from server.settings import Settings
+from server.storage.blobs import BlobStore
+from simulators.bundle import Bundle
+
+
+@dataclass
+class ServiceContext:
+    settings: Settings
+    db: Database
+    blobs: BlobStore
+    dispatcher: Dispatcher = field(default_factory=NullDispatcher)
+
+    @classmethod
+    def build(
+        cls, settings: Settings, *, db: Database | None = None, dispatcher: Dispatcher | None = None
+    ) -> ServiceContext:
+        return cls(
+            settings=settings,
+            db=db or Database(settings.resolved_database_url()),
+            blobs=BlobStore(settings.data_dir / "blobs"),
+            dispatcher=dispatcher or NullDispatcher(),
+        )
+
+    def bundle(self, path: str, checksum: str | None = None) -> Bundle:
+        return cached_bundle(path, checksum)
+
+    @property
+    def downloads_dir(self) -> Path:
+        return self.settings.data_dir / "downloads"

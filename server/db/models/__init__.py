@@ -1,0 +1,43 @@
+"""All tables; importing this package registers every model on ``Base.metadata``."""
+
+from server.db.models.accounts import ApiToken, Role, Team, User
+from server.db.models.audit import AuditEvent
+from server.db.models.competition import (
+    Competition,
+    Counting,
+    Phase,
+    QuotaCounter,
+    Track,
+    Visibility,
+)
+from server.db.models.results import ItemResult, SystemResult
+from server.db.models.submissions import (
+    ACTIVE_STATES,
+    Evaluation,
+    EvaluationState,
+    ResultSet,
+    Submission,
+)
+from server.db.models.workers import WorkerRecord
+
+__all__ = [
+    "ACTIVE_STATES",
+    "ApiToken",
+    "AuditEvent",
+    "Competition",
+    "Counting",
+    "Evaluation",
+    "EvaluationState",
+    "ItemResult",
+    "Phase",
+    "QuotaCounter",
+    "ResultSet",
+    "Role",
+    "Submission",
+    "SystemResult",
+    "Team",
+    "Track",
+    "User",
+    "Visibility",
+    "WorkerRecord",
+]

@@ -1,0 +1,32 @@
+"""Everything the evaluate step needs to know about one evaluation, read from the database at
+claim time so that evaluating needs no database access at all."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+RunnerName = Literal["docker", "local"]
+
+
+@dataclass(frozen=True)
+class EvaluationJob:
+    evaluation_id: int
+    submission_id: int
+    track: str  # "chem" | "robo"
+    phase: str  # "validation" | "final"
+    filename: str
+    sha256: str
+    blob_path: Path
+    bundle_path: Path
+    bundle_checksum: str
+    evaluator_version: str
+    budgets: dict[str, Any] = field(default_factory=dict)
+    limits: dict[str, Any] = field(default_factory=dict)
+    runner: RunnerName | None = None  # ROBO only: how controllers run on this worker
+    jobs: int = 1
+    keep_curves: bool = True
+    log_tail_bytes: int = 8192
+    worker_id: str = ""
+    attempt: int = 1

@@ -1,0 +1,62 @@
+"""Cheap, synchronous upload checks run by the API before anything is stored.
+
+CHEM: the CSV is parsed completely (header, IDs, numbers; SPEC.md Part 1) -- it is data, and
+parsing is fast. ROBO: the zip is inspected without extracting or running anything (layout, entry
+point, zip hazards, image name). A violation raises :class:`simulators.errors.SubmissionError`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from sandbox.submission import UploadLimits, inspect_upload
+from simulators.bundle import Bundle
+from simulators.chem.submission import parse_submission
+from simulators.errors import SubmissionWarning
+
+
+@dataclass(frozen=True)
+class UploadCheck:
+    """What validation learned: stored with the submission as ``upload_info``."""
+
+    info: dict[str, Any] = field(default_factory=dict)
+    warnings: list[dict[str, Any]] = field(default_factory=list)
+
+
+def _warning_dicts(warnings: Any) -> list[dict[str, Any]]:
+    out = []
+    for w in warnings or ():
+        if isinstance(w, SubmissionWarning):
+            out.append(w.as_dict())
+        elif isinstance(w, dict):
+            out.append(w)
+        else:
+            out.append({"rule": "warning", "message": str(w)})
+    return out
+
+
+def check_chem(bundle: Bundle, data: bytes, *, filename: str, max_bytes: int) -> UploadCheck:
+    parsed = parse_submission(data, bundle.chem, filename=filename, max_bytes=max_bytes)
+    return UploadCheck(
+        info={"kind": "chem_csv"}, warnings=_warning_dicts(getattr(parsed, "warnings", ()))
+    )
+
+
+def check_robo(data: bytes, *, filename: str, max_bytes: int) -> UploadCheck:
+    info = inspect_upload(data, filename=filename, limits=UploadLimits(max_upload_bytes=max_bytes))
+    details = info.as_dict()
+    return UploadCheck(
+        info={"kind": "robo_zip", **details},
+        warnings=[{"rule": "upload", "message": w} for w in info.warnings],
+    )
+
+
+def check_upload(
+    track: str, bundle: Bundle, data: bytes, *, filename: str, max_bytes: int
+) -> UploadCheck:
+    if track == "chem":
+        return check_chem(bundle, data, filename=filename, max_bytes=max_bytes)
+    if track == "robo":
+        return check_robo(data, filename=filename, max_bytes=max_bytes)
+    raise ValueError(f"unknown track {track!r}")

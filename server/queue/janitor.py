@@ -1,0 +1,148 @@
+"""The janitor: repairs what crashes and lost messages leave behind, so nothing stays stuck.
+
+One sweep, in one transaction:
+
+* ``running`` rows whose lease expired (the worker died or hangs) or whose run deadline passed:
+  back to ``queued`` while attempts remain, else ``done`` with ``platform_error`` /
+  ``worker_lost`` and the quota refunded;
+* ``queued`` rows past their dispatch deadline: dispatched again (the broker may have lost the
+  message), or, once queued longer than ``queue_timeout_seconds``, ``platform_error`` /
+  ``no_worker`` with the quota refunded.
+
+Rows are locked ``FOR UPDATE SKIP LOCKED`` (PostgreSQL), so several janitors can run safely.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from datetime import datetime, timedelta
+
+from sqlalchemy import or_, select
+from sqlalchemy.orm import Session
+
+from sandbox.verdicts import Verdict
+from server.db.hooks import after_commit
+from server.db.models import Evaluation, EvaluationState
+from server.queue.deadlines import dispatch_deadline
+from server.queue.recording import refund_if_charged
+from server.services import audit
+from server.services.audit import SYSTEM
+from server.settings import Settings
+
+
+@dataclass
+class SweepReport:
+    requeued: list[int] = field(default_factory=list)
+    failed: list[int] = field(default_factory=list)
+    redispatched: list[int] = field(default_factory=list)
+
+    @property
+    def changed(self) -> bool:
+        return bool(self.requeued or self.failed or self.redispatched)
+
+
+def _fail(session: Session, evaluation: Evaluation, code: str, message: str, now: datetime) -> None:
+    evaluation.state = EvaluationState.DONE
+    evaluation.verdict = Verdict.PLATFORM_ERROR.value
+    evaluation.message = f"{code}: {message}"
+    evaluation.location = {}
+    evaluation.finished_at = now
+    evaluation.lease_token = None
+    evaluation.lease_expires_at = None
+    evaluation.deadline_at = None
+    refunded = refund_if_charged(session, evaluation)
+    audit.record(
+        session,
+        SYSTEM,
+        "evaluation.failed",
+        f"evaluation:{evaluation.id}",
+        code=code,
+        message=message,
+        attempts=evaluation.attempts,
+        refunded=refunded,
+    )
+
+
+def sweep(
+    session: Session,
+    settings: Settings,
+    *,
+    now: datetime,
+    dispatch: Callable[[Sequence[int]], None] | None = None,
+) -> SweepReport:
+    report = SweepReport()
+    stuck = session.scalars(
+        select(Evaluation)
+        .where(
+            Evaluation.state == EvaluationState.RUNNING,
+            or_(Evaluation.lease_expires_at < now, Evaluation.deadline_at < now),
+        )
+        .order_by(Evaluation.id)
+        .with_for_update(skip_locked=True)
+    ).all()
+    for evaluation in stuck:
+        lease_lapsed = evaluation.lease_expires_at is not None and evaluation.lease_expires_at < now
+        why = "lease_expired" if lease_lapsed else "run_deadline_passed"
+        owner = evaluation.lease_owner
+        if evaluation.attempts >= settings.max_attempts:
+            _fail(
+                session,
+                evaluation,
+                "worker_lost",
+                f"{why} on {owner} after {evaluation.attempts} attempts",
+                now,
+            )
+            report.failed.append(evaluation.id)
+            continue
+        evaluation.state = EvaluationState.QUEUED
+        evaluation.lease_owner = None
+        evaluation.lease_token = None
+        evaluation.lease_expires_at = None
+        evaluation.queued_at = now
+        evaluation.deadline_at = dispatch_deadline(settings, now)
+        evaluation.progress_done = 0
+        audit.record(
+            session,
+            SYSTEM,
+            "evaluation.requeued",
+            f"evaluation:{evaluation.id}",
+            why=why,
+            worker=owner,
+            attempts=evaluation.attempts,
+        )
+        report.requeued.append(evaluation.id)
+
+    overdue = session.scalars(
+        select(Evaluation)
+        .where(
+            Evaluation.state == EvaluationState.QUEUED,
+            or_(Evaluation.deadline_at.is_(None), Evaluation.deadline_at < now),
+        )
+        .order_by(Evaluation.priority, Evaluation.queued_at, Evaluation.id)
+        .with_for_update(skip_locked=True)
+    ).all()
+    oldest_allowed = now - timedelta(seconds=settings.queue_timeout_seconds)
+    for evaluation in overdue:
+        if evaluation.queued_at < oldest_allowed:
+            _fail(
+                session,
+                evaluation,
+                "no_worker",
+                f"no worker took it in {settings.queue_timeout_seconds:.0f} s",
+                now,
+            )
+            report.failed.append(evaluation.id)
+            continue
+        evaluation.dispatches += 1
+        evaluation.deadline_at = dispatch_deadline(settings, now)
+        report.redispatched.append(evaluation.id)
+    if report.redispatched:
+        audit.record(
+            session, SYSTEM, "queue.redispatched", "queue", evaluations=report.redispatched
+        )
+    ids = report.requeued + report.redispatched
+    if dispatch is not None and ids:
+        after_commit(session, lambda: dispatch(ids))
+    session.flush()
+    return report

@@ -1,0 +1,276 @@
+"""A worker: claims evaluations, runs the evaluate step with a heartbeat, records the outcome.
+
+The same class serves every queue mode: the embedded executor's processes call :meth:`Worker.run`
+(poll + wake-ups), a Celery task would call :meth:`Worker.process` with the evaluation id it was
+sent. Evaluation happens outside any database transaction; a heartbeat thread renews the lease
+and writes progress, and tells the evaluation to stop if the lease was lost (taken by the janitor,
+or the evaluation cancelled).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import os
+import socket
+import threading
+import time
+import traceback
+from collections.abc import Callable
+from datetime import datetime
+from pathlib import Path
+
+from sqlalchemy import select, update
+
+from sandbox.verdicts import Verdict
+from server.db.base import utcnow
+from server.db.engine import Database
+from server.db.models import Competition, Evaluation, Phase, Submission, Track, WorkerRecord
+from server.evaluation.job import EvaluationJob
+from server.evaluation.outcome import Outcome
+from server.queue import leases, recording
+from server.queue.capabilities import Capabilities
+from server.queue.leases import Claim
+from server.queue.recording import Recorded
+from server.settings import Settings
+from server.storage.blobs import BlobStore
+
+log = logging.getLogger(__name__)
+
+ProgressFn = Callable[[int, int], None]
+StopFn = Callable[[], bool]
+EvaluateFn = Callable[[EvaluationJob, ProgressFn, StopFn], Outcome]
+
+
+def default_worker_id() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+def _default_evaluate(job: EvaluationJob, progress: ProgressFn, should_stop: StopFn) -> Outcome:
+    from server.evaluation.run import evaluate
+
+    return evaluate(job, progress=progress, should_stop=should_stop)
+
+
+@dataclasses.dataclass
+class _Current:
+    claim: Claim
+    lost: threading.Event
+    progress: tuple[int, int] | None = None
+
+
+class Worker:
+    def __init__(
+        self,
+        db: Database,
+        settings: Settings,
+        capabilities: Capabilities,
+        *,
+        worker_id: str | None = None,
+        evaluate: EvaluateFn = _default_evaluate,
+        blobs: BlobStore | None = None,
+    ) -> None:
+        self.db = db
+        self.settings = settings
+        self.capabilities = capabilities
+        self.worker_id = worker_id or default_worker_id()
+        self.evaluate = evaluate
+        self.blobs = blobs or BlobStore(settings.data_dir / "blobs")
+        self.stopping = threading.Event()
+        self._current: _Current | None = None
+        self._heart: threading.Thread | None = None
+        self._heart_stop = threading.Event()
+
+    # ---------------------------------------------------------------- registration, heartbeat
+
+    def register(self) -> None:
+        now = utcnow()
+        with self.db.write() as session:
+            record = session.get(WorkerRecord, self.worker_id)
+            if record is None:
+                record = WorkerRecord(id=self.worker_id, host=socket.gethostname(), pid=os.getpid())
+                session.add(record)
+            record.started_at = now
+            record.heartbeat_at = now
+            record.stopped_at = None
+            record.capabilities = self.capabilities.as_dict()
+            record.current_evaluation_id = None
+
+    def start_heartbeat(self) -> None:
+        self._heart_stop.clear()
+        self._heart = threading.Thread(
+            target=self._heartbeat_loop, name="lbd-heartbeat", daemon=True
+        )
+        self._heart.start()
+
+    def stop_heartbeat(self) -> None:
+        self._heart_stop.set()
+        if self._heart is not None:
+            self._heart.join(timeout=10)
+
+    def unregister(self) -> None:
+        with self.db.write() as session:
+            session.execute(
+                update(WorkerRecord)
+                .where(WorkerRecord.id == self.worker_id)
+                .values(stopped_at=utcnow(), current_evaluation_id=None)
+            )
+
+    def beat(self) -> None:
+        """One heartbeat: the worker row, and the lease of the current evaluation (if any)."""
+        current = self._current
+        now = utcnow()
+        with self.db.write() as session:
+            session.execute(
+                update(WorkerRecord)
+                .where(WorkerRecord.id == self.worker_id)
+                .values(
+                    heartbeat_at=now,
+                    current_evaluation_id=current.claim.evaluation_id if current else None,
+                )
+            )
+            if current is not None and not current.lost.is_set():
+                ok = leases.renew(
+                    session, self.settings, current.claim, now=now, progress=current.progress
+                )
+                if not ok:
+                    log.warning("lease of evaluation %s lost", current.claim.evaluation_id)
+                    current.lost.set()
+
+    def _heartbeat_loop(self) -> None:
+        while not self._heart_stop.wait(self.settings.heartbeat_seconds):
+            try:
+                self.beat()
+            except Exception:
+                log.exception("heartbeat failed")
+
+    # ---------------------------------------------------------------- one evaluation
+
+    def _job(self, claim: Claim) -> EvaluationJob:
+        with self.db.read() as session:
+            evaluation, submission, phase, track, competition = session.execute(
+                select(Evaluation, Submission, Phase, Track, Competition)
+                .join(Submission, Evaluation.submission_id == Submission.id)
+                .join(Phase, Evaluation.phase_id == Phase.id)
+                .join(Track, Phase.track_id == Track.id)
+                .join(Competition, Track.competition_id == Competition.id)
+                .where(Evaluation.id == claim.evaluation_id)
+            ).one()
+            return EvaluationJob(
+                evaluation_id=evaluation.id,
+                submission_id=submission.id,
+                track=track.name,
+                phase=phase.name,
+                filename=submission.filename,
+                sha256=submission.sha256,
+                blob_path=self.blobs.path(submission.sha256),
+                bundle_path=Path(competition.bundle_path),
+                bundle_checksum=competition.bundle_checksum,
+                evaluator_version=evaluation.evaluator_version,
+                budgets=dict(phase.budgets),
+                limits=dict(phase.limits),
+                runner=self.capabilities.robo_runner if track.name == "robo" else None,
+                jobs=self.settings.robo_jobs,
+                keep_curves=self.settings.keep_curves,
+                log_tail_bytes=self.settings.log_tail_bytes,
+                worker_id=self.worker_id,
+                attempt=claim.attempt,
+            )
+
+    def process(self, evaluation_id: int | None = None) -> Recorded | None:
+        """Claim (``evaluation_id`` or the next queued row), evaluate and record; None if idle."""
+        claimed_at = utcnow()
+        with self.db.write() as session:
+            claim = leases.claim(
+                session,
+                self.settings,
+                worker_id=self.worker_id,
+                tracks=self.capabilities.tracks,
+                now=claimed_at,
+                evaluation_id=evaluation_id,
+            )
+        if claim is None:
+            return None
+        current = _Current(claim=claim, lost=threading.Event())
+        self._current = current
+        started = time.monotonic()
+        try:
+            job = self._job(claim)
+
+            def progress(done: int, total: int) -> None:
+                current.progress = (int(done), int(total))
+
+            def should_stop() -> bool:
+                return current.lost.is_set() or self.stopping.is_set()
+
+            try:
+                outcome = self.evaluate(job, progress, should_stop)
+            except Exception as exc:
+                log.exception("evaluation %s crashed the evaluator", claim.evaluation_id)
+                outcome = Outcome.platform_error(
+                    f"evaluator crashed: {type(exc).__name__}: {exc}",
+                    traceback=traceback.format_exc(limit=8)[-4000:],
+                )
+            finished_at = utcnow()
+            outcome = self._with_provenance(outcome, job, claimed_at, finished_at, started)
+            with self.db.write() as session:
+                if self.stopping.is_set() and outcome.verdict is Verdict.PLATFORM_ERROR:
+                    leases.release(session, self.settings, claim, now=finished_at, why="shutdown")
+                    return Recorded.REQUEUED
+                result = recording.record(
+                    session,
+                    self.settings,
+                    claim,
+                    outcome,
+                    now=finished_at,
+                    progress=current.progress,
+                )
+                if result is Recorded.RECORDED:
+                    session.execute(
+                        update(WorkerRecord)
+                        .where(WorkerRecord.id == self.worker_id)
+                        .values(evaluations_done=WorkerRecord.evaluations_done + 1)
+                    )
+            log.info("evaluation %s: %s (%s)", claim.evaluation_id, result, outcome.verdict)
+            return result
+        finally:
+            self._current = None
+
+    def _with_provenance(
+        self,
+        outcome: Outcome,
+        job: EvaluationJob,
+        claimed_at: datetime,
+        finished_at: datetime,
+        started: float,
+    ) -> Outcome:
+        provenance = {
+            "submission_sha256": job.sha256,
+            "evaluator_version": job.evaluator_version,
+            "bundle_checksum": job.bundle_checksum,
+            "budgets": job.budgets,
+            "limits": job.limits,
+            "runner": job.runner,
+            **outcome.provenance,
+            "worker_id": self.worker_id,
+            "timings": {
+                "claimed_at": claimed_at.isoformat(),
+                "finished_at": finished_at.isoformat(),
+                "seconds": round(time.monotonic() - started, 6),
+            },
+        }
+        return dataclasses.replace(outcome, provenance=provenance)
+
+    # ---------------------------------------------------------------- the loop
+
+    def run(self, wait: Callable[[float], None], *, keep_going: Callable[[], bool]) -> None:
+        """Process evaluations until ``keep_going()`` is False; ``wait(timeout)`` idles."""
+        while keep_going() and not self.stopping.is_set():
+            try:
+                did = self.process()
+            except Exception:
+                log.exception("worker loop error")
+                did = None
+                time.sleep(1.0)
+            if did is None:
+                wait(self.settings.poll_seconds)

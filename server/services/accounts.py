@@ -1,0 +1,94 @@
+"""Teams, users and tokens: creation by organizers (or ``lbd admin``), authentication by token."""
+
+from __future__ import annotations
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from server.db.base import utcnow
+from server.db.models import ApiToken, Role, Team, User
+from server.services import audit
+from server.services.audit import Actor
+from server.services.errors import ConflictError, NotFoundError
+from server.services.tokens import display_prefix, hash_token, new_token
+
+
+def get_or_create_team(session: Session, name: str, actor: Actor) -> Team:
+    team = session.scalar(select(Team).where(Team.name == name))
+    if team is None:
+        team = Team(name=name)
+        session.add(team)
+        session.flush()
+        audit.record(session, actor, "team.created", f"team:{team.id}", name=name)
+    return team
+
+
+def create_team(session: Session, name: str, actor: Actor) -> Team:
+    if session.scalar(select(Team.id).where(Team.name == name)) is not None:
+        raise ConflictError(f"team {name!r} exists", code="team_exists")
+    return get_or_create_team(session, name, actor)
+
+
+def create_user(
+    session: Session, name: str, role: Role, team_name: str | None, actor: Actor
+) -> tuple[User, str]:
+    """A new user (and its team if new) with a first token; returns the token in clear, once."""
+    if session.scalar(select(User.id).where(User.name == name)) is not None:
+        raise ConflictError(f"user {name!r} exists", code="user_exists")
+    if role is Role.PARTICIPANT and not team_name:
+        raise ConflictError("a participant needs a team", code="team_required")
+    team = get_or_create_team(session, team_name, actor) if team_name else None
+    user = User(name=name, role=role, team=team)
+    session.add(user)
+    session.flush()
+    audit.record(
+        session,
+        actor,
+        "user.created",
+        f"user:{user.id}",
+        name=name,
+        role=role.value,
+        team=team_name,
+    )
+    _, token = issue_token(session, user, "initial", actor)
+    return user, token
+
+
+def issue_token(session: Session, user: User, label: str, actor: Actor) -> tuple[ApiToken, str]:
+    token = new_token()
+    row = ApiToken(
+        user=user, token_hash=hash_token(token), prefix=display_prefix(token), label=label
+    )
+    session.add(row)
+    session.flush()
+    audit.record(session, actor, "token.issued", f"user:{user.id}", token_id=row.id, label=label)
+    return row, token
+
+
+def revoke_token(session: Session, token_id: int, actor: Actor) -> ApiToken:
+    row = session.get(ApiToken, token_id)
+    if row is None:
+        raise NotFoundError(f"no token {token_id}")
+    if row.revoked_at is None:
+        row.revoked_at = utcnow()
+        audit.record(session, actor, "token.revoked", f"user:{row.user_id}", token_id=row.id)
+    return row
+
+
+def authenticate(session: Session, token: str) -> User | None:
+    """The active user owning an unrevoked ``token``, else None."""
+    row = session.execute(
+        select(ApiToken, User)
+        .join(User, ApiToken.user_id == User.id)
+        .where(ApiToken.token_hash == hash_token(token))
+    ).first()
+    if row is None:
+        return None
+    api_token, user = row.tuple()
+    if api_token.revoked_at is not None or not user.active:
+        return None
+    return user
+
+
+def has_organizer(session: Session) -> bool:
+    return session.scalar(select(User.id).where(User.role == Role.ORGANIZER).limit(1)) is not None

@@ -1,0 +1,123 @@
+"""Load a competition bundle into the database: the competition, its tracks and phases.
+
+Idempotent: an existing competition (same slug) is left as the organizers configured it; missing
+tracks or phases are added. Every phase gets an initial official result set.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from server.db.models import (
+    Competition,
+    Counting,
+    Phase,
+    ResultSet,
+    Track,
+    Visibility,
+)
+from server.services import audit
+from server.services.audit import SYSTEM
+from simulators.bundle import Bundle
+
+
+@dataclass(frozen=True)
+class PhaseDefaults:
+    title: str
+    visibility: Visibility
+    quota: int | None
+    counting: Counting
+
+
+#: The 2021 competition's phases: the public leaderboard phase and the hidden final phase.
+PHASE_DEFAULTS: dict[str, PhaseDefaults] = {
+    "validation": PhaseDefaults("Validation (leaderboard)", Visibility.PUBLIC, 100, Counting.BEST),
+    "final": PhaseDefaults("Final (hidden systems)", Visibility.ON_PUBLISH, 10, Counting.LAST),
+}
+TRACK_TITLES = {
+    "chem": "CHEM: controlling reaction networks",
+    "robo": "ROBO: controlling robot arms",
+}
+UPLOAD_LIMITS = {"chem": 16 * 1024 * 1024, "robo": 64 * 1024 * 1024}
+
+
+def robo_budgets(bundle: Bundle, phase: str) -> dict[str, Any]:
+    """The 2021 harness budgets (SPEC.md 2.9) for a ROBO phase."""
+    limits = bundle.robo.limits
+    n = len(bundle.robo.trajectories_for(phase))  # type: ignore[arg-type]
+    return {
+        "first_answer_s": limits.first_request_s,
+        "step_s": limits.step_s,
+        "step_factor": limits.step_factor,
+        "single_answer_max_s": limits.single_request_max_s,
+        "per_trajectory_s": limits.per_trajectory_s,
+        "total_s": limits.per_trajectory_s * n,
+        "trajectories": n,
+        "strict_2021": False,
+    }
+
+
+def ensure_competition(session: Session, bundle: Bundle) -> Competition:
+    """The competition of ``bundle``, created (with tracks, phases, result sets) if missing."""
+    competition = session.scalar(select(Competition).where(Competition.slug == bundle.name))
+    if competition is None:
+        competition = Competition(
+            slug=bundle.name,
+            title=f"Learning by Doing {bundle.name.removeprefix('lbd')}",
+            bundle_path=str(bundle.root),
+            bundle_checksum=bundle.checksum,
+        )
+        session.add(competition)
+        session.flush()
+        audit.record(session, SYSTEM, "competition.created", f"competition:{competition.id}")
+    elif competition.bundle_checksum != bundle.checksum or competition.bundle_path != str(
+        bundle.root
+    ):
+        audit.record(
+            session,
+            SYSTEM,
+            "competition.bundle_changed",
+            f"competition:{competition.id}",
+            old=competition.bundle_checksum,
+            new=bundle.checksum,
+        )
+        competition.bundle_path = str(bundle.root)
+        competition.bundle_checksum = bundle.checksum
+    tracks = {t.name: t for t in competition.tracks}
+    for track_name, title in TRACK_TITLES.items():
+        track = tracks.get(track_name)
+        if track is None:
+            track = Track(competition=competition, name=track_name, title=title)
+            session.add(track)
+            session.flush()
+        phases = {p.name: p for p in track.phases}
+        for phase_name, defaults in PHASE_DEFAULTS.items():
+            if phase_name in phases:
+                continue
+            phase = Phase(
+                track=track,
+                name=phase_name,
+                title=defaults.title,
+                visibility=defaults.visibility,
+                quota=defaults.quota,
+                counting_rule=defaults.counting,
+                budgets=robo_budgets(bundle, phase_name) if track_name == "robo" else {},
+                limits={"max_upload_bytes": UPLOAD_LIMITS[track_name]},
+            )
+            session.add(phase)
+            session.flush()
+            session.add(ResultSet(phase_id=phase.id, name="initial", official=True))
+            audit.record(
+                session,
+                SYSTEM,
+                "phase.created",
+                f"phase:{phase.id}",
+                track=track_name,
+                name=phase_name,
+            )
+    session.flush()
+    return competition

@@ -1,0 +1,78 @@
+"""Looking up and configuring phases (organizers change windows, visibility, quota, rules)."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session, joinedload
+
+from server.db.models import Competition, Phase, Track
+from server.services import audit
+from server.services.audit import Actor
+from server.services.errors import ConflictError, NotFoundError
+from server.services.jsonsafe import json_safe
+
+
+def get_phase(session: Session, phase_id: int) -> Phase:
+    phase = session.scalar(
+        select(Phase)
+        .options(joinedload(Phase.track).joinedload(Track.competition))
+        .where(Phase.id == phase_id)
+    )
+    if phase is None:
+        raise NotFoundError(f"no phase {phase_id}", code="phase_not_found")
+    return phase
+
+
+def find_phase(session: Session, competition: str, track: str, phase: str) -> Phase:
+    found = session.scalar(
+        select(Phase)
+        .join(Track, Phase.track_id == Track.id)
+        .join(Competition, Track.competition_id == Competition.id)
+        .options(joinedload(Phase.track).joinedload(Track.competition))
+        .where(Competition.slug == competition, Track.name == track, Phase.name == phase)
+    )
+    if found is None:
+        raise NotFoundError(f"no phase {competition}/{track}/{phase}", code="phase_not_found")
+    return found
+
+
+def is_open(phase: Phase, now: datetime) -> bool:
+    return (phase.opens_at is None or phase.opens_at <= now) and (
+        phase.closes_at is None or now < phase.closes_at
+    )
+
+
+def check_open(phase: Phase, now: datetime) -> None:
+    if phase.opens_at is not None and now < phase.opens_at:
+        raise ConflictError(
+            f"the phase opens at {phase.opens_at.isoformat()}",
+            code="phase_not_open",
+            opens_at=phase.opens_at,
+        )
+    if phase.closes_at is not None and now >= phase.closes_at:
+        raise ConflictError(
+            f"the phase closed at {phase.closes_at.isoformat()}",
+            code="phase_closed",
+            closes_at=phase.closes_at,
+        )
+
+
+def update_phase(session: Session, phase: Phase, changes: dict[str, Any], actor: Actor) -> Phase:
+    """Apply organizer ``changes`` (already validated field names) and audit the old values."""
+    before = {k: getattr(phase, k) for k in changes}
+    for key, value in changes.items():
+        setattr(phase, key, value)
+    if phase.opens_at and phase.closes_at and phase.closes_at <= phase.opens_at:
+        raise ConflictError("closes_at must be after opens_at", code="phase_window_invalid")
+    audit.record(
+        session,
+        actor,
+        "phase.updated",
+        f"phase:{phase.id}",
+        before=json_safe(before),
+        after=json_safe(changes),
+    )
+    return phase

@@ -1,0 +1,324 @@
+"""Reruns into new result sets, diffs between result sets, promotion and publication.
+
+Scores never overwrite scores: a rerun creates a result set with fresh evaluations (keyed by
+submission, phase, evaluator version and result set) and leaves every other set untouched. A
+rerun of chosen submissions carries the parent set's finished evaluations of the other
+submissions over as copies, so promoting it changes only what was rerun. Reruns never charge
+quota. Exactly one result set per phase is official; publishing makes an on-publish phase's
+official scores visible to participants.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from datetime import datetime
+
+from sqlalchemy import func, select, update
+from sqlalchemy.orm import Session
+
+from server.db.base import utcnow
+from server.db.hooks import after_commit
+from server.db.models import (
+    Evaluation,
+    EvaluationState,
+    ItemResult,
+    Phase,
+    ResultSet,
+    Submission,
+    SystemResult,
+    Team,
+)
+from server.evaluation.versions import evaluator_version
+from server.queue.deadlines import dispatch_deadline
+from server.queue.dispatch import Dispatcher
+from server.services import audit, leaderboards
+from server.services.audit import Actor
+from server.services.errors import ConflictError, NotFoundError
+from server.services.visibility import official_result_set
+from server.settings import Settings
+
+RERUN_PRIORITY = 10
+
+
+def get_result_set(session: Session, result_set_id: int) -> ResultSet:
+    rs = session.get(ResultSet, result_set_id)
+    if rs is None:
+        raise NotFoundError(f"no result set {result_set_id}", code="result_set_not_found")
+    return rs
+
+
+def _copy(session: Session, source: Evaluation, result_set: ResultSet) -> Evaluation:
+    copy = Evaluation(
+        submission_id=source.submission_id,
+        phase_id=source.phase_id,
+        result_set_id=result_set.id,
+        evaluator_version=source.evaluator_version,
+        track=source.track,
+        state=source.state,
+        priority=source.priority,
+        rerun=True,
+        attempts=source.attempts,
+        queued_at=source.queued_at,
+        started_at=source.started_at,
+        finished_at=source.finished_at,
+        progress_done=source.progress_done,
+        progress_total=source.progress_total,
+        verdict=source.verdict,
+        message=source.message,
+        location=source.location,
+        score=source.score,
+        summary=source.summary,
+        warnings=source.warnings,
+        log_tail=source.log_tail,
+        provenance={**source.provenance, "copied_from_evaluation": source.id},
+    )
+    session.add(copy)
+    session.flush()
+    for s in session.scalars(select(SystemResult).where(SystemResult.evaluation_id == source.id)):
+        session.add(
+            SystemResult(
+                evaluation_id=copy.id, system=s.system, kind=s.kind, score=s.score, terms=s.terms
+            )
+        )
+    for i in session.scalars(select(ItemResult).where(ItemResult.evaluation_id == source.id)):
+        session.add(
+            ItemResult(
+                evaluation_id=copy.id,
+                item=i.item,
+                system=i.system,
+                score=i.score,
+                terms=i.terms,
+                series=i.series,
+            )
+        )
+    return copy
+
+
+def create_rerun(
+    session: Session,
+    settings: Settings,
+    dispatcher: Dispatcher,
+    phase: Phase,
+    *,
+    submission_ids: list[int] | None,
+    name: str | None,
+    note: str,
+    actor: Actor,
+) -> tuple[ResultSet, list[int]]:
+    """A new result set with queued evaluations of the chosen (default: all) submissions."""
+    now = utcnow()
+    parent = official_result_set(session, phase.id)
+    all_submissions = session.scalars(
+        select(Submission)
+        .where(Submission.phase_id == phase.id, Submission.cancelled_at.is_(None))
+        .order_by(Submission.id)
+    ).all()
+    if submission_ids is None:
+        chosen = list(all_submissions)
+    else:
+        by_id = {s.id: s for s in all_submissions}
+        missing = sorted(set(submission_ids) - set(by_id))
+        if missing:
+            raise NotFoundError(
+                f"not (non-cancelled) submissions of this phase: {missing}",
+                code="submission_not_in_phase",
+                submissions=missing,
+            )
+        chosen = [by_id[i] for i in sorted(set(submission_ids))]
+    count = (
+        session.scalar(select(func.count(ResultSet.id)).where(ResultSet.phase_id == phase.id)) or 0
+    )
+    result_set = ResultSet(
+        phase_id=phase.id,
+        name=name or f"rerun-{count}",
+        official=False,
+        published=False,
+        created_at=now,
+        created_by_id=actor.user_id,
+        parent_id=parent.id,
+        note=note,
+    )
+    session.add(result_set)
+    session.flush()
+    version = evaluator_version(phase.track.name)
+    queued: list[int] = []
+    for submission in chosen:
+        evaluation = Evaluation(
+            submission_id=submission.id,
+            phase_id=phase.id,
+            result_set_id=result_set.id,
+            evaluator_version=version,
+            track=phase.track.name,
+            state=EvaluationState.QUEUED,
+            priority=RERUN_PRIORITY,
+            rerun=True,
+            queued_at=now,
+            deadline_at=dispatch_deadline(settings, now),
+        )
+        session.add(evaluation)
+        session.flush()
+        queued.append(evaluation.id)
+    copied = 0
+    if submission_ids is not None:
+        rerun_ids = {s.id for s in chosen}
+        for source in session.scalars(
+            select(Evaluation).where(
+                Evaluation.result_set_id == parent.id,
+                Evaluation.submission_id.not_in(rerun_ids),
+                Evaluation.state == EvaluationState.DONE,
+            )
+        ).all():
+            _copy(session, source, result_set)
+            copied += 1
+    audit.record(
+        session,
+        actor,
+        "result_set.rerun",
+        f"result_set:{result_set.id}",
+        phase_id=phase.id,
+        parent=parent.id,
+        evaluations=len(queued),
+        copied=copied,
+        submissions=None if submission_ids is None else [s.id for s in chosen],
+    )
+    after_commit(session, lambda: dispatcher.dispatch(queued))
+    return result_set, queued
+
+
+def counts(session: Session, result_set_id: int) -> dict[str, int]:
+    rows = session.execute(
+        select(Evaluation.state, func.count(Evaluation.id))
+        .where(Evaluation.result_set_id == result_set_id)
+        .group_by(Evaluation.state)
+    ).all()
+    return {EvaluationState(state).value: int(n) for state, n in rows}
+
+
+def promote(session: Session, result_set: ResultSet, actor: Actor) -> ResultSet:
+    if result_set.official:
+        return result_set
+    active = leaderboards.active_count(session, result_set.id)
+    if active:
+        raise ConflictError(
+            f"{active} evaluations of this result set are not finished",
+            code="result_set_incomplete",
+            active=active,
+        )
+    previous = official_result_set(session, result_set.phase_id)
+    session.execute(
+        update(ResultSet)
+        .where(ResultSet.phase_id == result_set.phase_id, ResultSet.official.is_(True))
+        .values(official=False)
+    )
+    session.flush()
+    result_set.official = True
+    audit.record(
+        session,
+        actor,
+        "result_set.promoted",
+        f"result_set:{result_set.id}",
+        phase_id=result_set.phase_id,
+        previous=previous.id,
+    )
+    session.flush()
+    return result_set
+
+
+def publish(session: Session, phase: Phase, actor: Actor, *, published: bool = True) -> ResultSet:
+    result_set = official_result_set(session, phase.id)
+    result_set.published = published
+    result_set.published_at = utcnow() if published else None
+    audit.record(
+        session,
+        actor,
+        "phase.published" if published else "phase.unpublished",
+        f"phase:{phase.id}",
+        result_set=result_set.id,
+    )
+    return result_set
+
+
+@dataclass(frozen=True)
+class RankChange:
+    team: str
+    rank_before: int | None
+    rank_after: int | None
+    score_before: float | None
+    score_after: float | None
+
+
+@dataclass(frozen=True)
+class SubmissionChange:
+    submission_id: int
+    team: str
+    verdict_before: str | None
+    verdict_after: str | None
+    score_before: float | None
+    score_after: float | None
+
+
+def _same(a: float | None, b: float | None) -> bool:
+    if a is None or b is None:
+        return a is b
+    return a == b or (math.isnan(a) and math.isnan(b))
+
+
+def _outcomes(
+    session: Session, result_set_id: int
+) -> dict[int, tuple[str, str | None, float | None, datetime | None]]:
+    rows = session.execute(
+        select(
+            Evaluation.submission_id,
+            Team.name,
+            Evaluation.verdict,
+            Evaluation.score,
+            Evaluation.finished_at,
+        )
+        .join(Submission, Evaluation.submission_id == Submission.id)
+        .join(Team, Submission.team_id == Team.id)
+        .where(
+            Evaluation.result_set_id == result_set_id, Evaluation.state != EvaluationState.CANCELLED
+        )
+    ).all()
+    return {sid: (team, verdict, score, finished) for sid, team, verdict, score, finished in rows}
+
+
+def diff(
+    session: Session, phase: Phase, before: ResultSet, after: ResultSet
+) -> tuple[list[RankChange], list[SubmissionChange], int]:
+    """Rank/score changes per team, verdict/score changes per submission, and pending count."""
+    if before.phase_id != after.phase_id:
+        raise ConflictError(
+            "the result sets belong to different phases", code="result_sets_unrelated"
+        )
+    board_before = {r.ranked.team: r.ranked for r in leaderboards.board(session, phase, before)}
+    board_after = {r.ranked.team: r.ranked for r in leaderboards.board(session, phase, after)}
+    ranks = []
+    for team in sorted(set(board_before) | set(board_after)):
+        b, a = board_before.get(team), board_after.get(team)
+        rb, ra = (b.rank if b else None), (a.rank if a else None)
+        sb, sa = (b.score if b else None), (a.score if a else None)
+        if rb != ra or not _same(sb, sa):
+            ranks.append(RankChange(team, rb, ra, sb, sa))
+    out_before, out_after = _outcomes(session, before.id), _outcomes(session, after.id)
+    submissions = []
+    for sid in sorted(set(out_before) | set(out_after)):
+        b2, a2 = out_before.get(sid), out_after.get(sid)
+        vb, va = (b2[1] if b2 else None), (a2[1] if a2 else None)
+        sb2, sa2 = (b2[2] if b2 else None), (a2[2] if a2 else None)
+        if b2 is None or a2 is None or vb != va or not _same(sb2, sa2):
+            team = (b2 or a2)[0]  # type: ignore[index]
+            submissions.append(SubmissionChange(sid, team, vb, va, sb2, sa2))
+    pending = leaderboards.active_count(session, before.id) + leaderboards.active_count(
+        session, after.id
+    )
+    return ranks, submissions, pending
+
+
+def result_sets(session: Session, phase_id: int) -> list[ResultSet]:
+    return list(
+        session.scalars(
+            select(ResultSet).where(ResultSet.phase_id == phase_id).order_by(ResultSet.id)
+        )
+    )

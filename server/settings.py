@@ -1,0 +1,102 @@
+"""The service's settings: environment variables with the prefix ``LBD_`` (pydantic-settings).
+
+Read once by an entry point (``lbd serve``, ``lbd admin``, a worker) and passed down; nothing reads
+the environment at import time. Every field below is ``LBD_<NAME>`` in the environment, e.g.
+``LBD_DATABASE_URL``, ``LBD_QUEUE``, ``LBD_WORKERS``, ``LBD_ALLOW_LOCAL_RUNNER``.
+"""
+
+from __future__ import annotations
+
+from enum import StrEnum
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class QueueMode(StrEnum):
+    EMBEDDED = "embedded"
+    CELERY = "celery"
+
+
+class Settings(BaseSettings):
+    """Everything configurable about a deployment; defaults give the single-machine setup."""
+
+    model_config = SettingsConfigDict(env_prefix="LBD_", extra="ignore")
+
+    # storage
+    data_dir: Path = Field(
+        default=Path("var/lbd"), description="blobs, download caches, the SQLite file"
+    )
+    database_url: str | None = Field(
+        default=None, description="SQLAlchemy URL; default: a SQLite file in data_dir"
+    )
+
+    # HTTP
+    host: str = "127.0.0.1"
+    port: int = 8000
+    max_upload_bytes: int = Field(
+        default=64 * 1024 * 1024, description="hard cap on any upload body"
+    )
+
+    # competition
+    bundle_path: Path | None = Field(
+        default=None, description="competition bundle; default: lbd2021"
+    )
+    load_competition: bool = Field(
+        default=True, description="load the bundle's competition at start"
+    )
+    create_organizer: bool = Field(default=True, description="create an organizer at first start")
+
+    # queue and workers
+    queue: QueueMode = QueueMode.EMBEDDED
+    redis_url: str = "redis://127.0.0.1:6379/0"
+    workers: int = Field(
+        default=1, ge=0, description="embedded worker processes started by lbd serve"
+    )
+    robo_jobs: int = Field(default=1, ge=1, description="parallel ROBO episodes per worker")
+    allow_local_runner: bool = Field(
+        default=False,
+        description="run ROBO controllers as plain subprocesses when no Docker engine answers "
+        "(NO isolation: trusted code only)",
+    )
+    runner: Literal["auto", "docker", "local"] = Field(
+        default="auto",
+        description="auto: docker when an engine answers, else local only if allowed",
+    )
+    lease_seconds: float = Field(default=30.0, gt=0, description="a claim lapses without heartbeat")
+    heartbeat_seconds: float = Field(default=5.0, gt=0)
+    max_attempts: int = Field(
+        default=3, ge=1, description="claims of one evaluation before worker_lost"
+    )
+    dispatch_timeout_seconds: float = Field(
+        default=120.0, gt=0, description="a queued row not claimed by then is dispatched again"
+    )
+    queue_timeout_seconds: float = Field(
+        default=7 * 24 * 3600.0, gt=0, description="a row queued this long fails: no_worker"
+    )
+    chem_run_timeout_seconds: float = Field(default=900.0, gt=0)
+    robo_run_slack_seconds: float = Field(
+        default=1800.0,
+        gt=0,
+        description="added to a ROBO phase's total budget for the run deadline",
+    )
+    janitor_seconds: float = Field(default=5.0, gt=0, description="interval of the janitor sweep")
+    poll_seconds: float = Field(default=2.0, gt=0, description="idle workers look for queued rows")
+    keep_curves: bool = Field(
+        default=True, description="store CHEM Y(t) and ROBO paths for the pages"
+    )
+    log_tail_bytes: int = Field(default=8192, ge=0)
+
+    def resolved_database_url(self) -> str:
+        if self.database_url:
+            return self.database_url
+        return f"sqlite:///{(self.data_dir / 'lbd.sqlite3').resolve()}"
+
+    def resolved_bundle_path(self) -> Path:
+        if self.bundle_path is not None:
+            return self.bundle_path
+        from simulators.bundle import default_bundle_path
+
+        return default_bundle_path()

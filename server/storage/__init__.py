@@ -1,0 +1,1 @@
+"""Where uploaded bytes live: a content-addressed blob store on disk."""
