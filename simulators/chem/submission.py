@@ -133,10 +133,21 @@ def _decode(data: bytes, filename: str) -> str:
         ) from None
 
 
-def _records(text: str, filename: str) -> Iterator[tuple[int, list[str]]]:
-    """Non-blank CSV records with the (last) physical line number each ends on."""
+def _records(text: str, filename: str) -> Iterator[tuple[int, int, list[str]]]:
+    """Non-blank CSV records with the physical lines they start and end on (1-based)."""
+    nul = text.find("\0")
+    if nul >= 0:
+        line = text.count("\n", 0, nul) + 1
+        raise SubmissionError(
+            "chem.malformed_csv",
+            f"line {line} contains a NUL character: this is not a text CSV file (a UTF-16 file "
+            "must be saved as UTF-8)",
+            Location(file=filename, row=line),
+        )
     reader = csv.reader(io.StringIO(text, newline=""))
+    end = 0
     while True:
+        start = end + 1
         try:
             record = next(reader)
         except StopIteration:
@@ -144,11 +155,12 @@ def _records(text: str, filename: str) -> Iterator[tuple[int, list[str]]]:
         except csv.Error as exc:
             raise SubmissionError(
                 "chem.malformed_csv",
-                f"cannot read line {reader.line_num + 1} as CSV: {exc}",
-                Location(file=filename, row=reader.line_num + 1),
+                f"cannot read line {start} as CSV: {exc}",
+                Location(file=filename, row=start),
             ) from None
+        end = reader.line_num
         if any(cell.strip() for cell in record):
-            yield reader.line_num, record
+            yield start, end, record
 
 
 def _column_indices(
@@ -261,10 +273,13 @@ def parse_submission(
             limit=max_bytes,
         )
     text = _decode(data, filename)
-    if not text.strip():
-        raise SubmissionError("chem.empty_file", "the file is empty", Location(file=filename))
     records = _records(text, filename)
-    header_line, header = next(records)
+    header_record = next(records, None)
+    if header_record is None:
+        raise SubmissionError(
+            "chem.empty_file", "the file is empty (no line with content)", Location(file=filename)
+        )
+    header_line, _, header = header_record
     dim = track.control_dim
     positions, required = _column_indices(header, header_line, filename, dim)
     u_names = required[1:]
@@ -274,12 +289,15 @@ def parse_submission(
     unknown: list[tuple[str, int]] = []
     duplicates = _Tally()
     n_rows = 0
-    for line, record in records:
+    for line, last_line, record in records:
         n_rows += 1
         if len(record) != len(header):
+            spans = ""
+            if last_line > line:
+                spans = f" (a quoted field runs from line {line} to line {last_line}: unbalanced quote?)"
             raise SubmissionError(
                 "chem.field_count",
-                f"line {line} has {len(record)} fields, the header has {len(header)}",
+                f"line {line} has {len(record)} fields, the header has {len(header)}{spans}",
                 Location(file=filename, row=line),
                 fields=len(record),
                 expected=len(header),
