@@ -48,9 +48,12 @@ class PhaseSlot:
 
 @dataclass(frozen=True)
 class Download:
+    """A file of participant data; ``url`` is the API's public download."""
+
     track: str
     name: str
     label: str
+    url: str
     size: int | None = None
 
 

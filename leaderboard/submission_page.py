@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from datetime import datetime
 
-TERMINAL_STATES = frozenset({"done", "cancelled"})
+ACTIVE_STATES = frozenset({"queued", "running"})
 
 
 @dataclass(frozen=True)
@@ -96,7 +96,7 @@ class SubmissionPage:
 
     @property
     def active(self) -> bool:
-        return self.state not in TERMINAL_STATES
+        return self.state in ACTIVE_STATES
 
     @property
     def progress_label(self) -> str:

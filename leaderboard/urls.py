@@ -68,10 +68,6 @@ def upload(track: str, phase: str) -> str:
     return f"/me/tracks/{quote(track, safe='')}/phases/{quote(phase, safe='')}/submissions"
 
 
-def download(track: str, name: str) -> str:
-    return f"/downloads/{quote(track, safe='')}/{quote(name, safe='')}"
-
-
 def organizer() -> str:
     return "/organizer"
 

@@ -43,9 +43,16 @@ def _fmt(value: float) -> str:
     return f"{value:.4f}" if math.isfinite(value) else "—"
 
 
+INSTANCE_INCHES = (6.4, 3.2)
+
+
+def distribution_inches(n_systems: int) -> tuple[float, float]:
+    return (8.0, max(2.4, 0.42 * n_systems + 1.4))
+
+
 def instance_figure(trace: ChemTrace, fine_grid: FloatArray) -> Figure:
     """Y(t) on the fine grid with the target y* and the scored window."""
-    fig = new_figure(6.4, 3.2)
+    fig = new_figure(*INSTANCE_INCHES)
     ax = fig.add_subplot()
     ax.axvspan(*SCORED_WINDOW, color=WINDOW, alpha=0.15, lw=0, label="scored window")
     if trace.y is not None:
@@ -62,7 +69,7 @@ def instance_figure(trace: ChemTrace, fine_grid: FloatArray) -> Figure:
         f"J_dev {_fmt(trace.j_dev)} + J_ctrl {_fmt(trace.j_ctrl)}",
         fontsize=9,
     )
-    ax.legend(loc="best", fontsize=8, frameon=False)
+    ax.legend(loc="lower right", fontsize=8, frameon=True, framealpha=0.9)
     ax.grid(True, lw=0.4, alpha=0.5)
     ax.tick_params(labelsize=8)
     return fig
@@ -71,7 +78,7 @@ def instance_figure(trace: ChemTrace, fine_grid: FloatArray) -> Figure:
 def distribution_figure(traces: Sequence[ChemTrace]) -> Figure:
     """Box plots with every instance as a dot: J_dev and J_ctrl side by side, one row per system."""
     systems = sorted({t.system for t in traces})
-    fig = new_figure(8.0, max(2.4, 0.42 * len(systems) + 1.4))
+    fig = new_figure(*distribution_inches(len(systems)))
     axes = fig.subplots(1, 2, sharey=True)
     positions = np.arange(len(systems))
     for ax, term, colour in ((axes[0], "j_dev", ERROR), (axes[1], "j_ctrl", REALIZED)):

@@ -26,6 +26,11 @@ WINDOW = "#E69F00"
 DPI = 100
 
 
+def pixels(inches: tuple[float, float]) -> tuple[int, int]:
+    """The PNG size in pixels of a figure of ``inches`` (what ``<img width height>`` should say)."""
+    return (int(inches[0] * DPI), int(inches[1] * DPI))  # Agg truncates, as here
+
+
 def new_figure(width_in: float, height_in: float) -> Figure:
     """A new figure with its own Agg canvas and the pages' base style."""
     fig = Figure(figsize=(width_in, height_in), dpi=DPI, layout="constrained")

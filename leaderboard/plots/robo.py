@@ -70,9 +70,12 @@ def loss_text(loss: float | None) -> str:
     return f"loss {loss:.3f}"
 
 
+TRAJECTORY_INCHES = (9.0, 3.6)
+
+
 def trajectory_figure(trace: RoboTrace) -> Figure:
     """Workspace path (target dashed, realized solid) beside error and effort over time."""
-    fig = new_figure(9.0, 3.6)
+    fig = new_figure(*TRAJECTORY_INCHES)
     grid = fig.add_gridspec(2, 2, width_ratios=(1.0, 1.35))
     path = fig.add_subplot(grid[:, 0])
     err = fig.add_subplot(grid[0, 1])
@@ -141,6 +144,13 @@ def grid_shape(n: int, max_columns: int = 16) -> tuple[int, int]:
     return (math.ceil(n / columns), columns)
 
 
+def grid_inches(n: int) -> tuple[float, float]:
+    """Figure size of the thumbnail grid for ``n`` trajectories (so pages can size the <img>)."""
+    rows, columns = grid_shape(n)
+    cell = 0.78
+    return (max(6.0, columns * cell), max(1.2, rows * cell * 1.05 + 0.3))
+
+
 def _normalised(
     target: FloatArray, positions: FloatArray
 ) -> tuple[FloatArray, FloatArray, float, FloatArray]:
@@ -160,8 +170,7 @@ def thumbnail_grid_figure(traces: Sequence[RoboTrace]) -> Figure:
     well under a second.
     """
     rows, columns = grid_shape(len(traces))
-    cell_w = 0.78
-    fig = new_figure(max(6.0, columns * cell_w), max(1.2, rows * cell_w * 1.05 + 0.3))
+    fig = new_figure(*grid_inches(len(traces)))
     ax = fig.add_subplot()
     ax.set_xlim(0, columns)
     ax.set_ylim(rows * 1.1, 0)

@@ -1,7 +1,521 @@
-"""The HTML pages' routes; included by the app factory."""
+"""The HTML pages' routes; included by the app factory.
+
+Every route fetches rows through the service layer (or :mod:`server.web.queries`), applies the
+visibility rules, builds view data and renders it with :mod:`leaderboard.pages`. Routes are plain
+``def``: FastAPI runs them in its thread pool, so database reads and plot rendering never block
+the event loop. Pages that change state are POST forms with a CSRF token; a signed-in browser is
+a cookie session (:mod:`server.web.session`).
+"""
 
 from __future__ import annotations
 
-from fastapi import APIRouter
+from typing import Annotated, Any
+from urllib.parse import urlencode
+
+from fastapi import APIRouter, File, Form, Query, Request, UploadFile
+from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, RedirectResponse, Response
+from sqlalchemy.orm import Session
+
+from leaderboard import pages, urls
+from leaderboard.frame import Frame, Viewer
+from leaderboard.plots.cache import PlotCache
+from leaderboard.plots.render import FORMATS, MEDIA_TYPES
+from leaderboard.static_files import asset
+from server.context import ServiceContext
+from server.db.base import utcnow
+from server.db.models import EvaluationState, Phase
+from server.services import phases as phase_service
+from server.services import reruns
+from server.services import submissions as submission_service
+from server.services.errors import PayloadTooLargeError, ServiceError
+from server.web import (
+    board_view,
+    organizer_view,
+    participant_view,
+    plot_data,
+    queries,
+    submission_view,
+)
+from server.web import session as web_session
+from server.web.session import WebSession
 
 router = APIRouter(include_in_schema=False)
+
+SECURITY_HEADERS = {
+    "Content-Security-Policy": (
+        "default-src 'self'; img-src 'self' data:; style-src 'self'; script-src 'self'; "
+        "connect-src 'self'; form-action 'self'; frame-ancestors 'none'; base-uri 'none'"
+    ),
+    "X-Content-Type-Options": "nosniff",
+    "Referrer-Policy": "same-origin",
+    "X-Frame-Options": "DENY",
+}
+_plot_caches: dict[str, PlotCache] = {}
+
+
+# ------------------------------------------------------------------------------------ helpers
+
+
+def _ctx(request: Request) -> ServiceContext:
+    ctx: ServiceContext = request.app.state.ctx
+    return ctx
+
+
+def _frame(session: Session, web: WebSession, notice: str = "") -> Frame:
+    comp = queries.competition(session)
+    infos = board_view.phase_infos(session)
+    p = web.principal
+    return Frame(
+        competition=comp.title if comp is not None else "",
+        viewer=Viewer(p.name, p.team, p.role.value) if p is not None else None,
+        boards=board_view.tabs(infos),
+        csrf=web.csrf,
+        notice=notice,
+    )
+
+
+def _html(body: str, status: int = 200, *, private: bool = True) -> HTMLResponse:
+    headers = dict(SECURITY_HEADERS)
+    headers["Cache-Control"] = "no-store" if private else "no-cache"
+    return HTMLResponse(body, status_code=status, headers=headers)
+
+
+def _json(data: dict[str, Any]) -> JSONResponse:
+    return JSONResponse(data, headers={"Cache-Control": "no-store", **SECURITY_HEADERS})
+
+
+def _message(
+    session: Session, web: WebSession, status: int, title: str, detail: str, **link: str
+) -> HTMLResponse:
+    body = pages.render_message(
+        _frame(session, web), title=title, detail=detail, status=status, **link
+    )
+    return _html(body, status)
+
+
+def _not_found(session: Session, web: WebSession, what: str) -> HTMLResponse:
+    return _message(session, web, 404, "Not found", f"There is no {what} here.")
+
+
+def _sign_in_redirect(request: Request) -> RedirectResponse:
+    target = request.url.path + (f"?{request.url.query}" if request.url.query else "")
+    return RedirectResponse(f"{urls.sign_in()}?{urlencode({'next': target})}", status_code=303)
+
+
+def _safe_next(next_url: str) -> str:
+    """Only local paths: never redirect a signed-in browser to another site."""
+    if next_url.startswith("/") and not next_url.startswith("//") and "\\" not in next_url:
+        return next_url
+    return urls.me()
+
+
+def _phase(session: Session, track: str, phase: str) -> Phase | None:
+    comp = queries.competition(session)
+    if comp is None:
+        return None
+    try:
+        return phase_service.find_phase(session, comp.slug, track, phase)
+    except ServiceError:
+        return None
+
+
+def _csrf_refused(request: Request, web: WebSession, submitted: str) -> bool:
+    return web.principal is None or not web_session.csrf_ok(
+        request.cookies.get(web_session.COOKIE), submitted
+    )
+
+
+# ------------------------------------------------------------------------------------ static
+
+
+@router.get("/static/{name}")
+def static_file(name: str) -> Response:
+    found = asset(name)
+    if found is None:
+        return Response("not found", status_code=404, media_type="text/plain")
+    return Response(
+        found.body,
+        media_type=found.media_type,
+        headers={"Cache-Control": "public, max-age=31536000, immutable", "ETag": found.digest},
+    )
+
+
+# ------------------------------------------------------------------------------------ boards
+
+
+def _board_page(request: Request, phase: Phase | None, q: str, session: Session) -> HTMLResponse:
+    ctx = _ctx(request)
+    web = web_session.current(ctx, request)
+    if phase is None:
+        return _not_found(session, web, "such leaderboard")
+    frame = _frame(session, web, board_view.organizer_notice(phase, web.organizer))
+    board = board_view.build(ctx, session, phase, organizer=web.organizer, tabs_=frame.boards)
+    board = board.search(q) if q.strip() else board.search("")
+    return _html(pages.render_board(board, frame), private=web.principal is not None)
+
+
+@router.get("/", response_class=HTMLResponse)
+def home(request: Request, q: Annotated[str, Query(max_length=200)] = "") -> HTMLResponse:
+    """The first leaderboard whose scores everyone can see (CHEM validation for 2021)."""
+    ctx = _ctx(request)
+    with ctx.db.read() as session:
+        infos = board_view.phase_infos(session)
+        if not infos:
+            web = web_session.current(ctx, request)
+            return _html(pages.render_home(_frame(session, web)))
+        chosen = next((i for i in infos if not i.hidden_from_participants), infos[0])
+        return _board_page(request, chosen.phase, q, session)
+
+
+@router.get("/tracks/{track}/phases/{phase}", response_class=HTMLResponse)
+def board(
+    request: Request, track: str, phase: str, q: Annotated[str, Query(max_length=200)] = ""
+) -> HTMLResponse:
+    with _ctx(request).db.read() as session:
+        return _board_page(request, _phase(session, track, phase), q, session)
+
+
+@router.get("/tracks/{track}/phases/{phase}/status.json")
+def board_status(request: Request, track: str, phase: str) -> JSONResponse:
+    """Polled by the page while evaluations run: how many are active and a results version."""
+    with _ctx(request).db.read() as session:
+        found = _phase(session, track, phase)
+        if found is None:
+            return JSONResponse({"detail": "no such phase"}, status_code=404)
+        rs = queries.official(session, found.id)
+        active, version = (0, "none") if rs is None else queries.result_set_version(session, rs.id)
+        return _json({"active": active, "version": version})
+
+
+# ------------------------------------------------------------------------------------ submissions
+
+
+@router.get("/submissions/{submission_id}", response_class=HTMLResponse)
+def submission_page(
+    request: Request,
+    submission_id: int,
+    trajectory: Annotated[str, Query(max_length=200)] = "",
+    instance: Annotated[str, Query(max_length=200)] = "",
+) -> HTMLResponse:
+    ctx = _ctx(request)
+    web = web_session.current(ctx, request)
+    with ctx.db.read() as session:
+        submission = queries.submission_with_context(session, submission_id)
+        seen = submission_view.access(session, submission, web) if submission else None
+        if submission is None or seen is None:
+            return _not_found(session, web, f"submission {submission_id}")
+        page = submission_view.build(
+            ctx, session, submission, web, seen, chosen=trajectory or instance
+        )
+        return _html(pages.render_submission(page, _frame(session, web)))
+
+
+@router.get("/submissions/{submission_id}/progress.json")
+def submission_progress(request: Request, submission_id: int) -> JSONResponse:
+    ctx = _ctx(request)
+    web = web_session.current(ctx, request)
+    with ctx.db.read() as session:
+        submission = queries.submission_with_context(session, submission_id)
+        if submission is None or submission_view.access(session, submission, web) is None:
+            return JSONResponse({"detail": "not found"}, status_code=404)
+        return _json(submission_view.progress(session, submission, web))
+
+
+def _plot_cache(ctx: ServiceContext) -> PlotCache:
+    root = ctx.settings.data_dir / "plots"
+    key = str(root.resolve())
+    if key not in _plot_caches:
+        _plot_caches[key] = PlotCache(root)
+    return _plot_caches[key]
+
+
+@router.get("/submissions/{submission_id}/plots/{plot}")
+def plot(
+    request: Request,
+    submission_id: int,
+    plot: str,
+    item: Annotated[str | None, Query(max_length=200)] = None,
+) -> Response:
+    """One plot image of the submission's shown evaluation, rendered once and cached on disk."""
+    kind, _, fmt = plot.rpartition(".")
+    ctx = _ctx(request)
+    web = web_session.current(ctx, request)
+    with ctx.db.read() as session:
+        submission = queries.submission_with_context(session, submission_id)
+        seen = submission_view.access(session, submission, web) if submission else None
+        evaluation = (
+            queries.evaluation_for(session, submission, organizer=web.organizer)
+            if submission
+            else None
+        )
+        if (
+            submission is None
+            or seen is None
+            or not seen.scores
+            or evaluation is None
+            or evaluation.state is not EvaluationState.DONE
+            or fmt not in FORMATS
+        ):
+            return Response("no such plot", status_code=404, media_type="text/plain")
+        track = submission.phase.track.name
+        if kind not in plot_data.KINDS.get(track, ()) or (kind in plot_data.ITEM_KINDS) != (
+            item is not None
+        ):
+            return Response("no such plot", status_code=404, media_type="text/plain")
+        comp = submission.phase.track.competition
+        bundle = ctx.bundle(comp.bundle_path, comp.bundle_checksum)
+        evaluation_id = evaluation.id
+
+        def render() -> bytes:
+            if kind in plot_data.ITEM_KINDS:
+                row = queries.item_result(session, evaluation_id, item or "")
+                rows = [row] if row is not None else []
+            else:
+                rows = queries.item_results(session, evaluation_id, with_series=(kind == "grid"))
+            return plot_data.render(bundle, track, kind, rows, fmt, item)
+
+        try:
+            path = _plot_cache(ctx).get_or_render(str(evaluation_id), kind, fmt, render, item=item)
+        except plot_data.PlotUnavailableError as exc:
+            return Response(str(exc), status_code=404, media_type="text/plain")
+    return FileResponse(
+        path,
+        media_type=MEDIA_TYPES[fmt],
+        headers={"Cache-Control": "private, max-age=3600", "X-Content-Type-Options": "nosniff"},
+    )
+
+
+# ------------------------------------------------------------------------------------ sign in
+
+
+@router.get("/sign-in", response_class=HTMLResponse)
+def sign_in_page(request: Request, next: str = "") -> HTMLResponse:
+    ctx = _ctx(request)
+    web = web_session.current(ctx, request)
+    with ctx.db.read() as session:
+        return _html(pages.render_sign_in(_frame(session, web), next_url=_safe_next(next)))
+
+
+@router.post("/sign-in", response_class=HTMLResponse)
+def sign_in(
+    request: Request,
+    token: Annotated[str, Form(max_length=400)],
+    next: Annotated[str, Form(max_length=2000)] = "",
+) -> Response:
+    ctx = _ctx(request)
+    session_token = web_session.sign_in(ctx, token)
+    if session_token is None:
+        with ctx.db.read() as session:
+            body = pages.render_sign_in(
+                _frame(session, WebSession(None, "")),
+                error="That token is not valid (unknown or revoked). Check it and try again.",
+                next_url=_safe_next(next),
+            )
+        return _html(body, 401)
+    response = RedirectResponse(_safe_next(next), status_code=303)
+    response.set_cookie(
+        web_session.COOKIE,
+        session_token,
+        max_age=web_session.MAX_AGE_S,
+        httponly=True,
+        samesite="lax",
+        secure=request.url.scheme == "https",
+        path="/",
+    )
+    return response
+
+
+@router.post("/sign-out")
+def sign_out(request: Request, csrf: Annotated[str, Form(max_length=200)] = "") -> Response:
+    ctx = _ctx(request)
+    token = request.cookies.get(web_session.COOKIE)
+    if token and web_session.csrf_ok(token, csrf):
+        web_session.sign_out(ctx, token)
+    response = RedirectResponse(urls.home(), status_code=303)
+    response.delete_cookie(web_session.COOKIE, path="/")
+    return response
+
+
+# ------------------------------------------------------------------------------------ participant
+
+
+def _me_response(
+    request: Request, web: WebSession, *, status: int = 200, **kwargs: Any
+) -> HTMLResponse:
+    ctx = _ctx(request)
+    assert web.principal is not None
+    with ctx.db.read() as session:
+        page = participant_view.build(ctx, session, web.principal, utcnow(), **kwargs)
+        body = pages.render_me(page, _frame(session, web), version=participant_view.version(page))
+    return _html(body, status)
+
+
+@router.get("/me", response_class=HTMLResponse)
+def me(request: Request, accepted: int | None = None) -> Response:
+    web = web_session.current(_ctx(request), request)
+    if web.principal is None:
+        return _sign_in_redirect(request)
+    return _me_response(request, web, accepted=accepted)
+
+
+@router.get("/me/status.json")
+def me_status(request: Request) -> JSONResponse:
+    ctx = _ctx(request)
+    web = web_session.current(ctx, request)
+    if web.principal is None:
+        return JSONResponse({"detail": "sign in"}, status_code=401)
+    with ctx.db.read() as session:
+        subs = participant_view.my_submissions(session, web.principal.team_id)
+    active = sum(1 for s in subs if s.state in ("queued", "running"))
+    version = ";".join(f"{s.id}:{s.state}:{s.verdict}" for s in subs)
+    return _json({"active": active, "version": version})
+
+
+@router.post("/me/tracks/{track}/phases/{phase}/submissions", response_class=HTMLResponse)
+def upload(
+    request: Request,
+    track: str,
+    phase: str,
+    file: Annotated[UploadFile, File()],
+    csrf: Annotated[str, Form(max_length=200)] = "",
+) -> Response:
+    """The upload form: the same service calls (and so the same errors) as the API's upload."""
+    ctx = _ctx(request)
+    web = web_session.current(ctx, request)
+    if web.principal is None:
+        return _sign_in_redirect(request)
+    if _csrf_refused(request, web, csrf):
+        with ctx.db.read() as session:
+            return _message(session, web, 403, "Form expired", "Reload the page and try again.")
+    user = web.principal
+    try:
+        with ctx.db.read() as read:
+            found = _phase(read, track, phase)
+            if found is None:
+                return _not_found(read, web, "such phase")
+            cap = min(
+                int(found.limits.get("max_upload_bytes", ctx.settings.max_upload_bytes)),
+                ctx.settings.max_upload_bytes,
+            )
+            data = file.file.read(cap + 1)
+            if len(data) > cap:
+                raise PayloadTooLargeError(f"the upload exceeds {cap} bytes", max_bytes=cap)
+            name = (file.filename or "upload").replace("\\", "/").rsplit("/", 1)[-1][:255]
+            prepared = submission_service.prepare(
+                read,
+                ctx,
+                found,
+                user_id=user.user_id,
+                team_id=user.team_id,
+                filename=name or "upload",
+                data=data,
+                now=utcnow(),
+            )
+        sha256 = ctx.blobs.put(prepared.data)
+        with ctx.db.write() as write:
+            submission = submission_service.accept(write, ctx, prepared, sha256, user.actor)
+            write.flush()
+            submission_id = submission.id
+    except ServiceError as error:
+        problem = participant_view.problem_of(error, track, phase)
+        return _me_response(request, web, status=error.status, problem=problem)
+    return RedirectResponse(urls.submission(submission_id), status_code=303)
+
+
+# ------------------------------------------------------------------------------------ organizer
+
+
+def _organizer_gate(request: Request, web: WebSession) -> Response | None:
+    if web.principal is None:
+        return _sign_in_redirect(request)
+    if not web.organizer:
+        with _ctx(request).db.read() as session:
+            return _message(session, web, 403, "Organizers only", "This page is for organizers.")
+    return None
+
+
+@router.get("/organizer", response_class=HTMLResponse)
+def organizer(request: Request) -> Response:
+    ctx = _ctx(request)
+    web = web_session.current(ctx, request)
+    refused = _organizer_gate(request, web)
+    if refused is not None:
+        return refused
+    with ctx.db.read() as session:
+        page = organizer_view.status(ctx, session, utcnow())
+        return _html(pages.render_status(page, _frame(session, web)))
+
+
+@router.get("/organizer/status.json")
+def organizer_status(request: Request) -> JSONResponse:
+    ctx = _ctx(request)
+    web = web_session.current(ctx, request)
+    if not web.organizer:
+        return JSONResponse({"detail": "organizers only"}, status_code=403)
+    with ctx.db.read() as session:
+        return _json({"active": 1, "version": queries.status_version(session)})
+
+
+@router.get("/organizer/tracks/{track}/phases/{phase}/result-sets", response_class=HTMLResponse)
+def result_sets(
+    request: Request,
+    track: str,
+    phase: str,
+    diff_from: Annotated[int | None, Query(alias="from")] = None,
+    diff_to: Annotated[int | None, Query(alias="to")] = None,
+    notice: Annotated[str, Query(max_length=300)] = "",
+) -> Response:
+    ctx = _ctx(request)
+    web = web_session.current(ctx, request)
+    refused = _organizer_gate(request, web)
+    if refused is not None:
+        return refused
+    with ctx.db.read() as session:
+        found = _phase(session, track, phase)
+        if found is None:
+            return _not_found(session, web, "such phase")
+        page = organizer_view.result_sets(session, found, diff_from=diff_from, diff_to=diff_to)
+        return _html(pages.render_result_sets(page, _frame(session, web, notice)))
+
+
+@router.post("/organizer/tracks/{track}/phases/{phase}/result-sets/{action}")
+def result_set_action(
+    request: Request,
+    track: str,
+    phase: str,
+    action: str,
+    csrf: Annotated[str, Form(max_length=200)] = "",
+    result_set: Annotated[int | None, Form()] = None,
+) -> Response:
+    """Promote a result set to official, or publish the phase's official scores (audited)."""
+    ctx = _ctx(request)
+    web = web_session.current(ctx, request)
+    refused = _organizer_gate(request, web)
+    if refused is not None:
+        return refused
+    assert web.principal is not None
+    if _csrf_refused(request, web, csrf):
+        with ctx.db.read() as session:
+            return _message(session, web, 403, "Form expired", "Reload the page and try again.")
+    back = urls.result_sets(track, phase)
+    try:
+        with ctx.db.write() as session:
+            found = _phase(session, track, phase)
+            if found is None:
+                return Response("no such phase", status_code=404)
+            if action == "promote" and result_set is not None:
+                rs = reruns.get_result_set(session, result_set)
+                if rs.phase_id != found.id:
+                    raise ServiceError(
+                        "that result set belongs to another phase", code="wrong_phase"
+                    )
+                reruns.promote(session, rs, web.principal.actor)
+                notice = f"Result set {rs.id} is now official."
+            elif action == "publish":
+                rs = reruns.publish(session, found, web.principal.actor)
+                notice = f"Published: participants now see the scores of result set {rs.id}."
+            else:
+                return Response("unknown action", status_code=404)
+    except ServiceError as error:
+        notice = f"Not done: {error.detail}"
+    return RedirectResponse(f"{back}?{urlencode({'notice': notice})}", status_code=303)

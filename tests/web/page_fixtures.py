@@ -194,6 +194,8 @@ def me_page(problem: Problem | None = None) -> MePage:
             MySubmission(8, "chem", "final", "a.csv", NOW, "done", "scored", None, True, 4),
             MySubmission(9, "robo", "validation", "c.zip", NOW, "running", None, None, False, 3),
         ),
-        downloads=(Download("chem", "training_data.zip", "CHEM training data", 123456),),
+        downloads=(
+            Download("chem", "training_data.zip", "CHEM training data", "/api/v1/x/training_data.zip", 123456),
+        ),
         problem=problem,
     )  # fmt: skip

@@ -1,0 +1,158 @@
+"""ROBO pages from a recorded ROBO result: per-kind board columns, the per-system table, the
+thumbnail grid and the worst trajectories' plots, and the verdict with where it happened.
+
+The result is recorded through the real worker and recording path; only the evaluate step is
+replaced by realized paths computed here (target plus a known offset, zero or constant controls),
+because running controllers is the sandbox's business and not what these tests are about.
+"""
+
+from __future__ import annotations
+
+import io
+import re
+
+import numpy as np
+from conftest import Site, csrf_of, valid_page
+from PIL import Image
+
+from sandbox.verdicts import Verdict
+from server.evaluation import series
+from server.evaluation.job import EvaluationJob
+from server.evaluation.outcome import ItemOutcome, Outcome, SystemOutcome
+from server.queue.capabilities import Capabilities
+from server.queue.worker import Worker
+from simulators.bundle import KIND_NICKNAMES, default_bundle_path, load_bundle
+
+CONTROLLER = b"class controller:\n    def __init__(self, system, d_control):\n        self.p = d_control\n    def get_input(self, state, position, target):\n        return [0.0] * self.p\n"
+N_TRAJECTORIES = 6
+
+
+def robo_outcome(job: EvaluationJob, progress, should_stop) -> Outcome:  # type: ignore[no-untyped-def]
+    bundle = load_bundle(job.bundle_path)
+    chosen = bundle.robo.trajectories_for(job.phase)[:N_TRAJECTORIES]  # type: ignore[arg-type]
+    progress(0, len(chosen))
+    items = []
+    for i, t in enumerate(chosen):
+        p = bundle.robo.system(t.system).control_dim
+        positions = t.target + 0.01 * i
+        controls = np.full((bundle.robo.n_steps, p), 0.1 * i)
+        items.append(
+            ItemOutcome(
+                item=t.key,
+                system=t.system,
+                score=float(1 + 10 * i),
+                terms={"loss": 1 + 10 * i, "dev": 0.01 * i, "ctrl": 0.1 * i},
+                series=series.encode({"positions": positions, "controls": controls}),
+            )
+        )
+        progress(i + 1, len(chosen))
+    systems = sorted({t.system for t in chosen})
+    kinds = {KIND_NICKNAMES[bundle.robo.system(s).kind] for s in systems}
+    return Outcome(
+        verdict=Verdict.SCORED,
+        score=float(np.mean([it.score for it in items])),
+        summary={"kinds": dict.fromkeys(kinds, 2.5)},
+        systems=tuple(
+            SystemOutcome(
+                system=s,
+                kind=KIND_NICKNAMES[bundle.robo.system(s).kind],
+                score=float(np.mean([it.score for it in items if it.system == s])),
+                terms={"loss": 1.0, "dev": 0.5, "ctrl": 0.25, "n_trajectories": 2},
+            )
+            for s in systems
+        ),
+        items=tuple(items),
+        log_tail="controller says <hello>\n",
+    )
+
+
+def timeout_outcome(job: EvaluationJob, progress, should_stop) -> Outcome:  # type: ignore[no-untyped-def]
+    progress(3, 240)
+    return Outcome(
+        verdict=Verdict.TIMEOUT,
+        message="no answer within the 0.088 s budget",
+        location={"trajectory": "great-bipedal-bumblebee_000", "step": 17},
+        log_tail="Traceback (most recent call last):\n  <frame>\n",
+    )
+
+
+def robo_worker(site: Site, evaluate) -> Worker:  # type: ignore[no-untyped-def]
+    worker = Worker(
+        site.ctx.db,
+        site.settings,
+        Capabilities("local", "tests: the evaluate step is replaced"),
+        worker_id="robo-test-worker",
+        evaluate=evaluate,
+    )
+    worker.register()
+    return worker
+
+
+def upload_controller(client) -> int:  # type: ignore[no-untyped-def]
+    csrf = csrf_of(client.get("/me").text)
+    response = client.post(
+        "/me/tracks/robo/phases/validation/submissions",
+        data={"csrf": csrf},
+        files={"file": ("controller.py", CONTROLLER, "text/x-python")},
+    )
+    assert response.status_code == 303, response.text[:3000]
+    return int(response.headers["location"].rsplit("/", 1)[1])
+
+
+def test_robo_result_pages(site: Site) -> None:
+    alice = site.client("alice")
+    sid = upload_controller(alice)
+    worker = robo_worker(site, robo_outcome)
+    assert worker.process() is not None
+
+    bundle = load_bundle(default_bundle_path())
+    chosen = bundle.robo.trajectories_for("validation")[:N_TRAJECTORIES]
+    page = valid_page(alice.get(f"/submissions/{sid}"))
+    assert 'id="verdict">scored<' in page
+    assert 'id="score">26.000<' in page  # mean of 1, 11, ..., 51 at 3 decimals
+    assert "controller says &lt;hello&gt;" in page
+    plots = re.findall(
+        r'<img class="plot" src="([^"]+)" alt="[^"]+" width="(\d+)" height="(\d+)"', page
+    )
+    assert len(plots) == 1 + 3  # the grid and the three worst trajectories
+    worst = [t.key for t in chosen][::-1][:3]
+    assert [u for u, _, _ in plots[1:]] == [
+        f"/submissions/{sid}/plots/trajectory.png?item={k}" for k in worst
+    ]
+    for url, width, height in plots:
+        response = alice.get(url)
+        assert response.status_code == 200
+        image = Image.open(io.BytesIO(response.content))
+        assert image.size == (int(width), int(height))
+    # the picker lists every trajectory, worst first, and shows the one chosen
+    options = re.findall(r'<option value="([^"]+)"', page)
+    assert options == worst + [t.key for t in chosen][::-1][3:]
+    picked = valid_page(alice.get(f"/submissions/{sid}", params={"trajectory": chosen[0].key}))
+    assert len(re.findall(r'<img class="plot"', picked)) == 2
+
+    board = valid_page(site.client().get("/tracks/robo/phases/validation"))
+    for label in ("Bumblebee", "Beetle", "Butterfly"):
+        assert f">{label}</th>" in board
+    row = re.search(r"<tr><td>1</td>.*?</tr>", board)
+    assert row is not None
+    cells = re.findall(r'<td class="num">([^<]*)</td>', row.group(0))
+    kinds = {KIND_NICKNAMES[bundle.robo.system(t.system).kind] for t in chosen}
+    expected = ["26.000"] + [
+        "2.500" if nick in kinds else "—" for nick in ("bumblebee", "beetle", "butterfly")
+    ]
+    assert cells[:4] == expected
+
+
+def test_robo_failure_shows_verdict_where_and_log(site: Site) -> None:
+    alice = site.client("alice")
+    sid = upload_controller(alice)
+    assert robo_worker(site, timeout_outcome).process() is not None
+    page = valid_page(alice.get(f"/submissions/{sid}"))
+    assert 'id="verdict">timeout<' in page
+    assert 'id="verdict-where">trajectory great-bipedal-bumblebee_000, step 17<' in page
+    assert "no answer within the 0.088 s budget" in page
+    assert "&lt;frame&gt;" in page
+    assert 'class="plot"' not in page  # nothing was recorded per trajectory
+    olga = site.client("olga")
+    status = valid_page(olga.get("/organizer"))
+    assert '<th scope="row">timeout</th><td class="num">1</td>' in status

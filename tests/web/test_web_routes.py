@@ -1,0 +1,342 @@
+"""The pages on a real service (SQLite, migrations, the 2021 competition, the real CHEM evaluator):
+upload through the form, watch the result appear, plots, visibility in HTML, sign-in sessions,
+CSRF, the organizer pages and their actions. Every HTML response passes the checker."""
+
+from __future__ import annotations
+
+import io
+import re
+
+import pytest
+from conftest import AJOO, Site, csrf_of, valid_page
+from PIL import Image
+
+from sandbox.verdicts import Verdict
+from server.db.models import Evaluation, Phase, QuotaCounter
+from server.services import reruns
+from server.services.audit import SYSTEM
+from server.web import queries
+from simulators.bundle import default_bundle_path, load_bundle
+
+BAD_CSV = b"ID,System,U1\n1!,system_01,0.5\n"
+# per-system means of Ajoo's file on the validation systems, ACCEPTANCE.md
+AJOO_VALIDATION = {
+    "system_01": "0.1303",
+    "system_03": "0.1180",
+    "system_05": "0.0622",
+    "system_07": "0.0808",
+    "system_09": "0.0695",
+    "system_11": "0.0440",
+}
+
+
+def upload(client, track: str, phase: str, data: bytes, name: str = "submission.csv"):  # type: ignore[no-untyped-def]
+    csrf = csrf_of(client.get("/me").text)
+    return client.post(
+        f"/me/tracks/{track}/phases/{phase}/submissions",
+        data={"csrf": csrf},
+        files={"file": (name, data, "text/csv")},
+    )
+
+
+def submitted(response) -> int:  # type: ignore[no-untyped-def]
+    assert response.status_code == 303, response.text[:2000]
+    match = re.fullmatch(r"/submissions/(\d+)", response.headers["location"])
+    assert match
+    return int(match.group(1))
+
+
+def numbers(html: str) -> list[str]:
+    return re.findall(r"\b\d+\.\d{3,}\b", html)
+
+
+def test_upload_evaluate_and_see_it_everywhere(site: Site) -> None:
+    alice = site.client("alice")
+    sid = submitted(upload(alice, "chem", "validation", AJOO.read_bytes()))
+    queued = valid_page(alice.get(f"/submissions/{sid}"))
+    assert 'class="state">queued' in queued
+    assert 'data-live-active="1"' in queued
+    progress = alice.get(f"/submissions/{sid}/progress.json").json()
+    assert progress["state"] == "queued"
+    assert progress["reload"] is False
+
+    assert site.run_queue() == 1
+    progress = alice.get(f"/submissions/{sid}/progress.json").json()
+    assert progress["state"] == "done"
+    assert progress["done"] == progress["total"] == 300
+    assert progress["reload"] is True
+
+    page = valid_page(alice.get(f"/submissions/{sid}"))
+    assert 'id="score">0.0841<' in page  # ACCEPTANCE.md: Ajoo validation 0.084143
+    assert 'id="verdict">scored<' in page
+    for system, printed in AJOO_VALIDATION.items():
+        assert re.search(
+            rf'<th scope="row">{system}</th><td></td><td class="num">{printed}</td>', page
+        )
+    assert 'id="provenance"' in page  # the team sees its provenance
+    plots = re.findall(
+        r'<img class="plot" src="([^"]+)" alt="[^"]+" width="(\d+)" height="(\d+)"', page
+    )
+    assert len(plots) == 1 + 6  # the distribution and the worst instance of each system
+    for url, width, height in plots:
+        response = alice.get(url.replace("&amp;", "&"))
+        assert response.status_code == 200
+        assert response.headers["content-type"] == "image/png"
+        image = Image.open(io.BytesIO(response.content))
+        assert image.size == (int(width), int(height))
+    svg = alice.get(f"/submissions/{sid}/plots/distribution.svg")
+    assert svg.status_code == 200
+    assert svg.content.lstrip().startswith(b"<?xml")
+
+    board = valid_page(site.client().get("/tracks/chem/phases/validation"))
+    row = re.search(r"<tr><td>1</td>.*?</tr>", board)
+    assert row is not None
+    assert "Team &lt;Alice&gt; &amp; co" in row.group(0)
+    assert f'href="/submissions/{sid}"' in row.group(0)
+    cells = re.findall(r'<td class="num">([^<]*)</td>', row.group(0))
+    assert cells[:7] == ["0.0841", *AJOO_VALIDATION.values()]
+    assert valid_page(site.client().get("/")) == board  # the front page is this board
+
+    # another team sees the public part: scores and plots, but no file, log or provenance
+    bob = site.client("bob")
+    public = valid_page(bob.get(f"/submissions/{sid}"))
+    assert 'id="score">0.0841<' in public
+    assert 'id="provenance"' not in public
+    assert "submission.csv" not in public
+    assert bob.get(plots[0][0]).status_code == 200
+
+
+def test_pick_an_instance_to_plot(site: Site) -> None:
+    alice = site.client("alice")
+    sid = submitted(upload(alice, "chem", "validation", AJOO.read_bytes()))
+    site.run_queue()
+    bundle = load_bundle(default_bundle_path())
+    wanted = bundle.chem.instances_for("validation")[17].id
+    page = valid_page(alice.get(f"/submissions/{sid}", params={"instance": wanted}))
+    plots = re.findall(r'<img class="plot" src="([^"]+)"', page)
+    assert len(plots) == 2
+    assert plots[1] == f"/submissions/{sid}/plots/instance.png?item={wanted.replace('!', '%21')}"
+    assert f'<option value="{wanted}" selected>' in page
+    assert (
+        alice.get(f"/submissions/{sid}/plots/instance.png", params={"item": "nope"}).status_code
+        == 404
+    )
+    assert alice.get(f"/submissions/{sid}/plots/grid.png").status_code == 404  # a ROBO plot
+    assert alice.get(f"/submissions/{sid}/plots/distribution.gif").status_code == 404
+
+
+def test_hidden_final_phase_never_shows_scores_until_published(site: Site) -> None:
+    alice, bob, anon, olga = (
+        site.client("alice"),
+        site.client("bob"),
+        site.client(),
+        site.client("olga"),
+    )
+    sid = submitted(upload(alice, "chem", "final", AJOO.read_bytes()))
+    site.run_queue()
+    for viewer in (alice, bob, anon):
+        board = valid_page(viewer.get("/tracks/chem/phases/final"))
+        assert "Scores are hidden" in board
+        assert numbers(board) == []
+        assert 'id="board"' not in board
+        assert f'href="/submissions/{sid}"' not in board
+    own = valid_page(alice.get(f"/submissions/{sid}"))
+    assert 'id="score" class="tag">hidden' in own
+    assert numbers(own) == []
+    assert 'class="plot"' not in own
+    assert alice.get(f"/submissions/{sid}/plots/distribution.png").status_code == 404
+    assert bob.get(f"/submissions/{sid}").status_code == 404
+    assert anon.get(f"/submissions/{sid}").status_code == 404
+    me = valid_page(alice.get("/me"))
+    row = re.search(rf'<a href="/submissions/{sid}">{sid}</a>.*?</tr>', me)
+    assert row is not None
+    assert "hidden" in row.group(0)
+    assert numbers(row.group(0)) == []
+    # the JSON the page polls leaks nothing either
+    assert "score" not in alice.get(f"/submissions/{sid}/progress.json").text
+
+    organizer_view = valid_page(olga.get("/tracks/chem/phases/final"))
+    assert ">0.0890<" in organizer_view  # ACCEPTANCE.md: Ajoo final 0.08900573360205216
+    assert "because you are an organizer" in organizer_view
+
+    sets = valid_page(olga.get("/organizer/tracks/chem/phases/final/result-sets"))
+    published = olga.post(
+        "/organizer/tracks/chem/phases/final/result-sets/publish", data={"csrf": csrf_of(sets)}
+    )
+    assert published.status_code == 303
+    after = valid_page(olga.get(published.headers["location"]))
+    assert "Published" in after
+    board = valid_page(anon.get("/tracks/chem/phases/final"))
+    assert ">0.0890<" in board
+    assert 'id="score">0.0890<' in valid_page(alice.get(f"/submissions/{sid}"))
+
+
+def test_bad_upload_shows_the_api_problem_and_costs_nothing(site: Site) -> None:
+    alice = site.client("alice")
+    response = upload(alice, "chem", "validation", BAD_CSV, "bad<file>.csv")
+    api = site.api().post(
+        "/api/v1/phases/1/submissions",
+        headers={"Authorization": f"Bearer {site.tokens['alice']}"},
+        files={"file": ("bad<file>.csv", BAD_CSV, "text/csv")},
+    )
+    problem = api.json()
+    assert response.status_code == api.status_code == 422
+    html = valid_page(response)
+    shown = re.search(
+        r'<div class="problem" role="alert" id="upload-problem">(.*?)</div>', html, re.S
+    )
+    assert shown is not None
+    assert f"<code>{problem['code']}</code>" in shown.group(1)
+    escaped = problem["detail"].replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+    assert escaped.replace('"', "&#34;").replace("'", "&#39;") in shown.group(1)
+    assert "cost no quota" in shown.group(1)
+    with site.ctx.db.read() as session:
+        assert session.query(Evaluation).count() == 0
+        assert all(c.used == 0 for c in session.query(QuotaCounter).all())
+    assert "0 of 0" not in html
+    assert "100 of 100 uploads left" in html
+
+
+def test_sessions_and_csrf(site: Site) -> None:
+    anon = site.client()
+    assert anon.get("/me").status_code == 303
+    assert anon.get("/me").headers["location"] == "/sign-in?next=%2Fme"
+    wrong = anon.post("/sign-in", data={"token": "lbd_nope"})
+    assert wrong.status_code == 401
+    assert "not valid" in valid_page(wrong)
+    evil = anon.post("/sign-in", data={"token": site.tokens["bob"], "next": "//evil.example/x"})
+    assert evil.headers["location"] == "/me"
+
+    alice = site.client("alice")
+    cookie = alice.cookies["lbd_session"]
+    assert cookie != site.tokens["alice"]  # a session token, not the API token
+    me = valid_page(alice.get("/me"))
+    assert "Team &lt;Alice&gt; &amp; co" in me
+    no_csrf = alice.post(
+        "/me/tracks/chem/phases/validation/submissions",
+        files={"file": ("s.csv", AJOO.read_bytes(), "text/csv")},
+    )
+    assert no_csrf.status_code == 403
+    forged = alice.post(
+        "/me/tracks/chem/phases/validation/submissions",
+        data={"csrf": "0" * 64},
+        files={"file": ("s.csv", AJOO.read_bytes(), "text/csv")},
+    )
+    assert forged.status_code == 403
+    with site.ctx.db.read() as session:
+        assert session.query(Evaluation).count() == 0
+
+    out = alice.post("/sign-out", data={"csrf": csrf_of(me)})
+    assert out.status_code == 303
+    # the session token is revoked server-side, not only forgotten by this browser
+    replay = site.client()
+    replay.cookies.set("lbd_session", cookie)
+    assert replay.get("/me").status_code == 303
+    # the API token still works
+    assert (
+        site.api()
+        .get("/api/v1/me", headers={"Authorization": f"Bearer {site.tokens['alice']}"})
+        .status_code
+        == 200
+    )
+
+
+def test_organizer_pages(site: Site) -> None:
+    assert site.client().get("/organizer").status_code == 303
+    assert site.client("alice").get("/organizer").status_code == 403
+    alice, olga = site.client("alice"), site.client("olga")
+    first = submitted(upload(alice, "chem", "validation", AJOO.read_bytes()))
+    submitted(upload(alice, "chem", "validation", AJOO.read_bytes()))
+    status = valid_page(olga.get("/organizer"))
+    assert 'id="queue-depth">2<' in status
+    assert f'href="/submissions/{first}"' in status
+    assert site.run_queue() == 2
+    status = valid_page(olga.get("/organizer"))
+    assert 'id="queue-depth">0<' in status
+    assert "test-worker" in status
+    assert olga.get("/organizer/status.json").json()["version"]
+
+    # a rerun into a new result set: identical scores, an empty diff, then promote it
+    with site.ctx.db.write() as session:
+        phase = session.get(Phase, 1)
+        assert phase is not None
+        assert phase.track.name == "chem"
+        assert phase.name == "validation"
+        rerun, _ = reruns.create_rerun(
+            session,
+            site.settings,
+            site.ctx.dispatcher,
+            phase,
+            submission_ids=None,
+            name="rerun <1>",
+            note="determinism check",
+            actor=SYSTEM,
+        )
+        rerun_id = rerun.id
+    site.run_queue()
+    page = valid_page(olga.get("/organizer/tracks/chem/phases/validation/result-sets"))
+    assert f'<td class="num">{rerun_id}</td>' in page
+    assert 'id="diff-empty"' in page
+    promoted = olga.post(
+        "/organizer/tracks/chem/phases/validation/result-sets/promote",
+        data={"csrf": csrf_of(page), "result_set": str(rerun_id)},
+    )
+    assert promoted.status_code == 303
+    after = valid_page(olga.get(promoted.headers["location"]))
+    assert f"Result set {rerun_id} is now official." in after
+    with site.ctx.db.read() as session:
+        official = queries.official(session, 1)
+        assert official is not None
+        assert official.id == rerun_id
+    board = valid_page(site.client().get("/tracks/chem/phases/validation"))
+    assert ">0.0841<" in board
+    # participants cannot act as organizers even with a valid form token
+    me = alice.get("/me").text
+    assert (
+        alice.post(
+            "/organizer/tracks/chem/phases/validation/result-sets/publish",
+            data={"csrf": csrf_of(me)},
+        ).status_code
+        == 403
+    )
+
+
+def test_failed_evaluation_shows_verdict_where_and_counts_for_organizers(site: Site) -> None:
+    alice, olga = site.client("alice"), site.client("olga")
+    # NaN controls everywhere: parsed, then the phase score is not finite
+    bundle = load_bundle(default_bundle_path())
+    template = (bundle.chem.starter_kit_dir / "submission_template.csv").read_bytes()
+    sid = submitted(upload(alice, "chem", "validation", template, "template.csv"))
+    site.run_queue()
+    page = valid_page(alice.get(f"/submissions/{sid}"))
+    verdict = re.search(r'id="verdict">([a-z_]+)<', page)
+    assert verdict is not None
+    assert verdict.group(1) in {v.value for v in Verdict}
+    if verdict.group(1) != "scored":
+        status = valid_page(olga.get("/organizer"))
+        assert f'<th scope="row">{verdict.group(1)}</th><td class="num">1</td>' in status
+        assert f'href="/submissions/{sid}"' in status
+
+
+def test_static_assets_and_unknown_pages(site: Site) -> None:
+    anon = site.client()
+    page = anon.get("/tracks/robo/phases/validation")
+    css = re.search(r'href="(/static/lbd\.css\?v=[0-9a-f]{16})"', page.text)
+    js = re.search(r'src="(/static/lbd\.js\?v=[0-9a-f]{16})"', page.text)
+    assert css
+    assert js
+    assert anon.get(css.group(1)).headers["content-type"].startswith("text/css")
+    assert anon.get(js.group(1)).headers["content-type"].startswith("text/javascript")
+    assert anon.get("/static/../server/app.py").status_code == 404
+    assert anon.get("/static/app.py").status_code == 404
+    assert "Content-Security-Policy" in page.headers
+    missing = anon.get("/tracks/nope/phases/validation")
+    assert missing.status_code == 404
+    valid_page(missing)
+    assert anon.get("/submissions/999").status_code == 404
+    assert "No scored submissions yet" in valid_page(page)
+
+
+@pytest.mark.parametrize("path", ["/", "/tracks/chem/phases/final", "/sign-in"])
+def test_anonymous_pages_are_valid(site: Site, path: str) -> None:
+    valid_page(site.client().get(path))
