@@ -58,7 +58,7 @@ def claim(
     row = session.execute(query).first()
     if row is None:
         return None
-    eid, track, budgets = row.tuple()
+    eid, track, budgets = row
     token = uuid.uuid4().hex
     result = session.execute(
         update(Evaluation)

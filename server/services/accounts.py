@@ -84,7 +84,7 @@ def authenticate(session: Session, token: str) -> User | None:
     ).first()
     if row is None:
         return None
-    api_token, user = row.tuple()
+    api_token, user = row
     if api_token.revoked_at is not None or not user.active:
         return None
     return user

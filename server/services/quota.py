@@ -49,7 +49,7 @@ def state(session: Session, phase: Phase, team_id: int) -> QuotaState:
             QuotaCounter.phase_id == phase.id, QuotaCounter.team_id == team_id
         )
     ).first()
-    used, granted = row.tuple() if row is not None else (0, 0)
+    used, granted = (row[0], row[1]) if row is not None else (0, 0)
     return QuotaState(quota=phase.quota, used=used, granted=granted)
 
 
@@ -73,7 +73,7 @@ def reserve(session: Session, phase: Phase, team_id: int) -> QuotaState:
             granted=current.granted,
             used=current.used,
         )
-    used, granted = row.tuple()
+    used, granted = row[0], row[1]
     return QuotaState(quota=phase.quota, used=used, granted=granted)
 
 

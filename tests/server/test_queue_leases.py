@@ -1,0 +1,326 @@
+"""Queue mechanics: claims and leases, heartbeats, the janitor, exactly-once recording, refunds.
+
+The evaluator here is a small fake (these tests are about the queue, not the numerics); the
+submissions come through the real accept path.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from datetime import timedelta
+from typing import Any
+
+import pytest
+from conftest import CHEM_ONLY, ChemFiles, upload
+from fastapi.testclient import TestClient
+from sqlalchemy import func, select
+from tests_server_helpers import auth
+
+from sandbox.verdicts import Verdict
+from server.db.base import utcnow
+from server.db.engine import Database
+from server.db.models import AuditEvent, Evaluation, EvaluationState, Submission, SystemResult
+from server.evaluation.job import EvaluationJob
+from server.evaluation.outcome import Outcome, SystemOutcome
+from server.queue import janitor, leases, recording
+from server.queue.dispatch import RecordingDispatcher
+from server.queue.recording import Recorded
+from server.queue.worker import Worker
+from server.settings import Settings
+
+
+def scored(value: float) -> Outcome:
+    return Outcome(
+        verdict=Verdict.SCORED,
+        score=value,
+        systems=(SystemOutcome(system="system_01", score=value),),
+    )
+
+
+@pytest.fixture
+def queued(
+    client: TestClient,
+    competition: dict[tuple[str, str], int],
+    make_user: Callable[..., str],
+    chem_files: ChemFiles,
+) -> Callable[[int], list[int]]:
+    """Upload n CHEM files through the API; returns the evaluation ids (queued)."""
+    token = make_user("qq", "Queue")
+
+    def make(n: int = 1) -> list[int]:
+        ids = []
+        for _ in range(n):
+            response = upload(client, token, competition[("chem", "validation")], chem_files.ajoo)
+            assert response.status_code == 201
+            ids.append(response.json()["id"])
+        return ids
+
+    return make
+
+
+def evaluation(db: Database, submission_id: int) -> Evaluation:
+    with db.read() as session:
+        return session.scalars(
+            select(Evaluation).where(Evaluation.submission_id == submission_id)
+        ).one()
+
+
+def claim(db: Database, settings: Settings, worker: str, now: Any = None) -> leases.Claim | None:
+    with db.write() as session:
+        return leases.claim(
+            session, settings, worker_id=worker, tracks=("chem",), now=now or utcnow()
+        )
+
+
+def test_claim_takes_a_lease_and_nobody_else_gets_the_row(
+    db: Database, settings: Settings, queued: Callable[[int], list[int]]
+) -> None:
+    [sid] = queued(1)
+    got = claim(db, settings, "w1")
+    assert got is not None
+    assert got.attempt == 1
+    row = evaluation(db, sid)
+    assert (row.state, row.lease_owner, row.lease_token) == (
+        EvaluationState.RUNNING,
+        "w1",
+        got.token,
+    )
+    assert row.lease_expires_at is not None
+    assert row.lease_expires_at > utcnow()
+    assert row.deadline_at is not None
+    assert claim(db, settings, "w2") is None
+    with db.write() as session:
+        assert leases.renew(session, settings, got, now=utcnow(), progress=(3, 300))
+    assert (evaluation(db, sid).progress_done, evaluation(db, sid).progress_total) == (3, 300)
+
+
+def test_concurrent_claims_never_share_a_row(
+    db: Database, settings: Settings, queued: Callable[[int], list[int]]
+) -> None:
+    queued(12)
+    taken: list[int] = []
+    lock = threading.Lock()
+
+    def grab(name: str) -> None:
+        while (got := claim(db, settings, name)) is not None:
+            with lock:
+                taken.append(got.evaluation_id)
+
+    threads = [threading.Thread(target=grab, args=(f"w{i}",)) for i in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(taken) == 12
+    assert len(set(taken)) == 12
+
+
+def test_janitor_requeues_expired_leases_then_gives_up_with_worker_lost(
+    client: TestClient,
+    db: Database,
+    settings: Settings,
+    queued: Callable[[int], list[int]],
+    organizer: str,
+) -> None:
+    [sid] = queued(1)
+    dispatched = RecordingDispatcher()
+    eid = evaluation(db, sid).id
+    now = utcnow()
+    for attempt in range(1, settings.max_attempts + 1):
+        got = claim(db, settings, f"dead-{attempt}", now=now)
+        assert got is not None
+        assert got.attempt == attempt
+        now += timedelta(seconds=settings.lease_seconds + 1)  # the worker died: no heartbeat
+        with db.write() as session:
+            report = janitor.sweep(session, settings, now=now, dispatch=dispatched.dispatch)
+        if attempt < settings.max_attempts:
+            assert report.requeued == [got.evaluation_id]
+            assert evaluation(db, sid).state is EvaluationState.QUEUED
+        else:
+            assert report.failed == [got.evaluation_id]
+    assert dispatched.dispatched == [eid] * (settings.max_attempts - 1)
+    final = evaluation(db, sid)
+    assert (final.state, final.verdict) == (EvaluationState.DONE, "platform_error")
+    assert final.message is not None
+    assert final.message.startswith("worker_lost")
+    with db.read() as session:
+        assert session.get(Submission, sid).charged is False  # type: ignore[union-attr]
+    phase_id = final.phase_id
+    assert client.get(f"/api/v1/phases/{phase_id}", headers=auth(organizer)).status_code == 200
+    assert claim(db, settings, "late", now=now) is None
+
+
+def test_a_late_result_from_a_lost_lease_is_discarded(
+    db: Database, settings: Settings, queued: Callable[[int], list[int]]
+) -> None:
+    [sid] = queued(1)
+    now = utcnow()
+    first = claim(db, settings, "slow", now=now)
+    assert first is not None
+    later = now + timedelta(seconds=settings.lease_seconds + 5)
+    with db.write() as session:
+        janitor.sweep(session, settings, now=later)
+    second = claim(db, settings, "fast", now=later)
+    assert second is not None
+    assert second.attempt == 2
+    with db.write() as session:
+        assert (
+            recording.record(session, settings, second, scored(0.25), now=later)
+            is Recorded.RECORDED
+        )
+    with db.write() as session:  # the first worker finally finishes
+        assert (
+            recording.record(session, settings, first, scored(0.99), now=later)
+            is Recorded.DISCARDED
+        )
+    with db.write() as session:  # and a duplicate delivery of the winner changes nothing either
+        assert (
+            recording.record(session, settings, second, scored(0.5), now=later)
+            is Recorded.DISCARDED
+        )
+    row = evaluation(db, sid)
+    assert (row.score, row.lease_owner) == (0.25, "fast")
+    with db.read() as session:
+        n = session.scalar(
+            select(func.count(SystemResult.id)).where(SystemResult.evaluation_id == row.id)
+        )
+        discarded = session.scalar(
+            select(func.count(AuditEvent.id)).where(
+                AuditEvent.action == "evaluation.late_result_discarded"
+            )
+        )
+    assert (n, discarded) == (1, 2)
+
+
+def test_platform_errors_are_retried_and_other_verdicts_are_final(
+    db: Database, settings: Settings, queued: Callable[[int], list[int]]
+) -> None:
+    a, b = queued(2)
+    calls: dict[int, int] = {}
+
+    def flaky(job: EvaluationJob, progress: Any, should_stop: Any) -> Outcome:
+        calls[job.submission_id] = calls.get(job.submission_id, 0) + 1
+        if job.submission_id == a and calls[a] == 1:
+            return Outcome.platform_error("docker hiccup")
+        if job.submission_id == b:
+            return Outcome(verdict=Verdict.RUNTIME_ERROR, message="boom")
+        return scored(0.5)
+
+    worker = Worker(db, settings, CHEM_ONLY, worker_id="w", evaluate=flaky)
+    results = []
+    while (r := worker.process()) is not None:
+        results.append(r)
+    assert sorted(map(str, results)) == ["recorded", "recorded", "requeued"]
+    assert calls == {a: 2, b: 1}
+    ra, rb = evaluation(db, a), evaluation(db, b)
+    assert (ra.verdict, ra.score, ra.attempts) == ("scored", 0.5, 2)
+    assert (rb.verdict, rb.score, rb.attempts) == ("runtime_error", None, 1)
+    with db.read() as session:
+        charged = [session.get(Submission, i).charged for i in (a, b)]  # type: ignore[union-attr]
+    assert charged == [True, True]  # participant faults and successes cost quota
+
+
+def test_evaluator_crash_is_a_platform_error_with_the_reason(
+    db: Database, settings: Settings, queued: Callable[[int], list[int]]
+) -> None:
+    [sid] = queued(1)
+
+    def crash(job: EvaluationJob, progress: Any, should_stop: Any) -> Outcome:
+        raise RuntimeError("segfault-ish")
+
+    worker = Worker(db, settings, CHEM_ONLY, worker_id="w", evaluate=crash)
+    while worker.process() is not None:
+        pass
+    row = evaluation(db, sid)
+    assert (row.verdict, row.attempts) == ("platform_error", settings.max_attempts)
+    assert "segfault-ish" in (row.message or "")
+    assert "RuntimeError" in row.provenance["traceback"]
+
+
+def test_heartbeat_writes_progress_and_cancel_stops_the_evaluation(
+    client: TestClient,
+    db: Database,
+    settings: Settings,
+    queued: Callable[[int], list[int]],
+    organizer: str,
+) -> None:
+    [sid] = queued(1)
+    started = threading.Event()
+    stopped = threading.Event()
+
+    def long_running(job: EvaluationJob, progress: Any, should_stop: Any) -> Outcome:
+        progress(5, 10)
+        started.set()
+        deadline = time.monotonic() + 30
+        while not should_stop() and time.monotonic() < deadline:
+            time.sleep(0.02)
+        stopped.set()
+        return scored(0.1)
+
+    worker = Worker(db, settings, CHEM_ONLY, worker_id="hb", evaluate=long_running)
+    worker.register()
+    worker.start_heartbeat()
+    result: list[Any] = []
+    thread = threading.Thread(target=lambda: result.append(worker.process()))
+    thread.start()
+    try:
+        assert started.wait(10)
+        for _ in range(200):  # the heartbeat thread stores progress
+            if evaluation(db, sid).progress_done == 5:
+                break
+            time.sleep(0.05)
+        row = evaluation(db, sid)
+        assert (row.progress_done, row.progress_total) == (5, 10)
+        cancelled = client.post(
+            f"/api/v1/submissions/{sid}/cancel", json={}, headers=auth(organizer)
+        )
+        assert cancelled.status_code == 200
+        assert stopped.wait(10)  # the lost lease told the evaluation to stop
+        thread.join(10)
+    finally:
+        worker.stop_heartbeat()
+    assert result == [Recorded.DISCARDED]
+    assert evaluation(db, sid).state is EvaluationState.CANCELLED
+    queue = client.get("/api/v1/admin/queue", headers=auth(organizer)).json()
+    assert [w["id"] for w in queue["workers"]] == ["hb"]
+
+
+def test_shutdown_gives_an_interrupted_evaluation_back(
+    db: Database, settings: Settings, queued: Callable[[int], list[int]]
+) -> None:
+    [sid] = queued(1)
+    worker: Worker
+
+    def interrupted(job: EvaluationJob, progress: Any, should_stop: Any) -> Outcome:
+        worker.stopping.set()  # SIGTERM arrives mid-evaluation
+        return Outcome.platform_error("stopped")
+
+    worker = Worker(db, settings, CHEM_ONLY, worker_id="w", evaluate=interrupted)
+    assert worker.process() is Recorded.REQUEUED
+    row = evaluation(db, sid)
+    assert (row.state, row.attempts, row.lease_owner) == (EvaluationState.QUEUED, 0, None)
+
+
+def test_janitor_redispatches_lost_messages_and_fails_rows_nobody_takes(
+    db: Database, settings: Settings, queued: Callable[[int], list[int]]
+) -> None:
+    a, b = queued(2)
+    dispatched = RecordingDispatcher()
+    soon = utcnow() + timedelta(seconds=settings.dispatch_timeout_seconds + 1)
+    with db.write() as session:
+        report = janitor.sweep(session, settings, now=soon, dispatch=dispatched.dispatch)
+    ids = [evaluation(db, a).id, evaluation(db, b).id]
+    assert report.redispatched == ids
+    assert dispatched.dispatched == ids  # after the commit
+    assert evaluation(db, a).dispatches == 1
+    with db.write() as session:  # deadlines were moved: nothing to do right after
+        assert not janitor.sweep(session, settings, now=soon).changed
+    much_later = utcnow() + timedelta(seconds=settings.queue_timeout_seconds + 10)
+    with db.write() as session:
+        report = janitor.sweep(session, settings, now=much_later)
+    assert sorted(report.failed) == sorted(ids)
+    row = evaluation(db, a)
+    assert row.verdict == "platform_error"
+    assert (row.message or "").startswith("no_worker")
