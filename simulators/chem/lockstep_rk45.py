@@ -150,52 +150,39 @@ def _dense_output(
     scipy computes it: ``h * (Q @ p)[k, q] + y_old[k]``.
 
     The elementwise parts run over all points at once. The ``Q @ p`` products are grouped by point
-    count so each BLAS call has the shape and layout of scipy's ``np.dot(Q, p)``: a C-contiguous
-    ``(n, 4)`` ``Q`` times a C-contiguous ``(4, count)`` ``p``. To keep the per-group work to one
-    ``matmul``, the powers are scattered once into a flat buffer where every row's ``(4, count)``
-    block is contiguous, and the products land in a flat buffer of ``(n, count)`` blocks.
+    count so each BLAS call has the shape of scipy's ``np.dot(Q, p)``, ``(n, 4) @ (4, count)``,
+    with row-major operands (only the leading dimensions differ: every step's ``p`` and result
+    are column blocks of one ``(4, points)`` and one ``(n, points)`` array, so one ``matmul`` per
+    group needs no copies). The bit-identity tests against ``solve_ivp`` hold this to scipy.
     """
     total = int(count.sum())
     n = KT.shape[1]
     points = t_eval.shape[1]
     starts = np.cumsum(count) - count
     row = np.repeat(np.arange(count.size), count)
-    offset = np.arange(total) - starts[row]  # point index within its step
-    col = first[row] + offset
+    col = first[row] + (np.arange(total) - starts[row])
     h_pt = h[row]
     x = (t_eval[interval[row], col] - t_old[row]) / h_pt
-    c_pt = count[row]
-    # np.cumprod(np.tile(x, (4, 1)), axis=0), blocked per step: power j of point q of a step
-    # with c points sits at 4 * start + j * c + q
-    base = _DENSE_ORDER * starts[row] + offset
-    powers = np.empty(_DENSE_ORDER * total)
-    power = x
-    powers[base] = power
+    # np.cumprod(np.tile(x, (4, 1)), axis=0) for every step at once: row j holds x ** (j + 1)
+    powers = np.empty((_DENSE_ORDER, total))
+    powers[0] = x
     for j in range(1, _DENSE_ORDER):
-        power = power * x
-        powers[base + j * c_pt] = power
+        np.multiply(powers[j - 1], x, out=powers[j])
     Q = np.matmul(KT, _P)  # per step scipy's K.T.dot(P), C-contiguous (n, 4)
-    products = np.empty(n * total)
+    products = np.empty((n, total))  # column = point; a step's block is its (n, count) Q @ p
     counts, first_row, sizes = np.unique(count, return_index=True, return_counts=True)
     for c, r0, g in zip(counts.tolist(), first_row.tolist(), sizes.tolist(), strict=True):
         a = int(starts[r0])
         b = a + g * c
         np.matmul(
             Q[r0 : r0 + g],
-            powers[_DENSE_ORDER * a : _DENSE_ORDER * b].reshape(g, _DENSE_ORDER, c),
-            out=products[n * a : n * b].reshape(g, n, c),
+            powers[:, a:b].reshape(_DENSE_ORDER, g, c).transpose(1, 0, 2),
+            out=products[:, a:b].reshape(n, g, c).transpose(1, 0, 2),
         )
-    # component k of point q of a step with c points sits at n * start + k * c + q
-    at = n * starts[row] + offset
-    observed = (
-        h_pt[:, None] * products[at[:, None] + observe * c_pt[:, None]]
-        + y_old[row[:, None], observe]
-    )
+    observed = h_pt[:, None] * products[observe].T + y_old[row[:, None], observe]
     end = np.nonzero(col == points - 1)[0]
     end_rows = row[end]
-    end_states = (
-        h_pt[end, None] * products[at[end, None] + np.arange(n) * c_pt[end, None]] + y_old[end_rows]
-    )
+    end_states = h_pt[end, None] * products[:, end].T + y_old[end_rows]
     return _DensePoints(row, col, observed, end_rows, end_states)
 
 
