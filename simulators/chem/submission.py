@@ -34,7 +34,7 @@ import re
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Final
+from typing import Final, NoReturn
 
 import numpy as np
 
@@ -43,12 +43,15 @@ from simulators.chem.model import FloatArray
 from simulators.errors import Location, SubmissionError, SubmissionWarning
 
 DEFAULT_MAX_BYTES: Final = 8 * 1024 * 1024
+#: lines read at most (blank ones included); a submission has one row per instance (600 in 2021)
+DEFAULT_MAX_LINES: Final = 100_000
 #: at most this many places (or IDs) are listed in one error or warning
 MAX_REPORTED: Final = 5
 ID_COLUMN: Final = "ID"
 
 RULES: Final[dict[str, str]] = {
     "chem.no_csv_file": "the submission directory contains no .csv file",
+    "chem.too_many_lines": "the file has far more lines than a submission needs",
     "chem.too_large": "the file is larger than the upload limit",
     "chem.not_utf8": "the file is not UTF-8 text",
     "chem.empty_file": "the file is empty",
@@ -80,7 +83,6 @@ NA_STRINGS: Final = frozenset(
         "<NA>", "N/A", "NA", "NULL", "NaN", "None", "n/a", "nan", "null", "NAN",
     }
 )  # fmt: skip
-_NUMBER: Final = re.compile(r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d+)?")
 _INFINITY: Final = re.compile(r"[+-]?(?:inf|infinity)", re.IGNORECASE)
 _OTHER_DELIMITERS: Final = ((";", "semicolons"), ("\t", "tabs"), ("|", "vertical bars"))
 
@@ -108,6 +110,11 @@ class _Tally:
             self.locations.append(location)
 
 
+def _same(a: float, b: float) -> bool:
+    """Equal values, NaN (missing) equal to NaN; 0.0 and -0.0 are the same number."""
+    return a == b or (math.isnan(a) and math.isnan(b))
+
+
 def _first_few(items: Sequence[str]) -> str:
     shown = ", ".join(items[:MAX_REPORTED])
     return shown + (", ..." if len(items) > MAX_REPORTED else "")
@@ -133,7 +140,7 @@ def _decode(data: bytes, filename: str) -> str:
         ) from None
 
 
-def _records(text: str, filename: str) -> Iterator[tuple[int, int, list[str]]]:
+def _records(text: str, filename: str, max_lines: int) -> Iterator[tuple[int, int, list[str]]]:
     """Non-blank CSV records with the physical lines they start and end on (1-based)."""
     nul = text.find("\0")
     if nul >= 0:
@@ -159,6 +166,14 @@ def _records(text: str, filename: str) -> Iterator[tuple[int, int, list[str]]]:
                 Location(file=filename, row=start),
             ) from None
         end = reader.line_num
+        if end > max_lines:
+            raise SubmissionError(
+                "chem.too_many_lines",
+                f"the file has more than {max_lines} lines; a submission needs one row per "
+                "instance",
+                Location(file=filename, row=max_lines + 1),
+                limit=max_lines,
+            )
         if any(cell.strip() for cell in record):
             yield start, end, record
 
@@ -169,7 +184,10 @@ def _column_indices(
     """Positions of the ID and U columns (all occurrences); raises when one is missing."""
     names = [h.strip() for h in header]
     required = [ID_COLUMN, *(f"U{j}" for j in range(1, control_dim + 1))]
-    positions = {name: [i for i, h in enumerate(names) if h == name] for name in required}
+    positions: dict[str, list[int]] = {name: [] for name in required}
+    for i, name in enumerate(names):
+        if name in positions:
+            positions[name].append(i)
     missing = [name for name in required if not positions[name]]
     if missing:
         if len(header) == 1 or ID_COLUMN not in names:
@@ -216,25 +234,28 @@ class _Cells:
             return math.nan, "chem.empty_value"
         if cell in NA_STRINGS:
             return math.nan, "chem.nan_value"
+        try:
+            value = float(cell)
+        except ValueError:
+            value = None
+        if value is not None and math.isfinite(value) and "_" not in cell and cell.isascii():
+            if self.clip[0] <= value <= self.clip[1]:
+                return value, None
+            return value, "chem.clipped"
+        if value is not None and math.isnan(value):  # another spelling, e.g. "+nan", "nAn"
+            return math.nan, "chem.nan_value"
+        return math.nan, self._bad(cell, line, column, value)
+
+    def _bad(self, cell: str, line: int, column: str, value: float | None) -> NoReturn:
         place = Location(file=self.filename, row=line, column=column)
         shown = cell if len(cell) <= 40 else cell[:37] + "..."
-        if _INFINITY.fullmatch(cell):
-            raise SubmissionError(
-                "chem.not_finite", f"{column} is {shown!r}: values must be finite", place
-            )
-        if not _NUMBER.fullmatch(cell):
-            hint = " (use '.' as the decimal point)" if re.fullmatch(r"[+-]?\d*,\d+", cell) else ""
-            raise SubmissionError(
-                "chem.not_a_number", f"{column} is {shown!r}, not a number{hint}", place
-            )
-        value = float(cell)
-        if not math.isfinite(value):
-            raise SubmissionError(
-                "chem.not_finite", f"{column} is {shown!r}, too large to be a finite number", place
-            )
-        if not self.clip[0] <= value <= self.clip[1]:
-            return value, "chem.clipped"
-        return value, None
+        if value is not None and math.isinf(value):
+            why = "values must be finite" if _INFINITY.fullmatch(cell) else "too large to be finite"
+            raise SubmissionError("chem.not_finite", f"{column} is {shown!r}: {why}", place)
+        hint = " (use '.' as the decimal point)" if re.fullmatch(r"[+-]?\d*,\d+", cell) else ""
+        raise SubmissionError(
+            "chem.not_a_number", f"{column} is {shown!r}, not a number{hint}", place
+        )
 
     def keep(self, notes: list[tuple[str, str]], line: int) -> None:
         for rule, column in notes:
@@ -262,6 +283,7 @@ def parse_submission(
     *,
     filename: str = "submission.csv",
     max_bytes: int = DEFAULT_MAX_BYTES,
+    max_lines: int = DEFAULT_MAX_LINES,
 ) -> ChemSubmission:
     """Parse the bytes of a CHEM CSV for ``track``; raises :class:`SubmissionError` on bad input."""
     if len(data) > max_bytes:
@@ -273,7 +295,7 @@ def parse_submission(
             limit=max_bytes,
         )
     text = _decode(data, filename)
-    records = _records(text, filename)
+    records = _records(text, filename, max_lines)
     header_record = next(records, None)
     if header_record is None:
         raise SubmissionError(
@@ -285,7 +307,7 @@ def parse_submission(
     u_names = required[1:]
     cells = _Cells(filename, track.control_clip)
     known = track.instance_by_id
-    rows_of: dict[str, tuple[int, FloatArray]] = {}
+    rows_of: dict[str, tuple[int, list[float]]] = {}
     unknown: list[tuple[str, int]] = []
     duplicates = _Tally()
     n_rows = 0
@@ -315,16 +337,17 @@ def parse_submission(
                 "chem.empty_id", f"line {line} has no {ID_COLUMN}",
                 Location(file=filename, row=line, column=ID_COLUMN),
             )  # fmt: skip
-        u = np.empty(dim)
+        u: list[float] = []
         notes: list[tuple[str, str]] = []
-        for j, name in enumerate(u_names):
+        for name in u_names:
             first, *others = positions[name]
-            u[j], note = cells.parse(record[first], line, name)
+            value, note = cells.parse(record[first], line, name)
+            u.append(value)
             if note:
                 notes.append((note, name))
             for other in others:
                 again, _ = cells.parse(record[other], line, name)
-                if not (again == u[j] or (math.isnan(again) and math.isnan(u[j]))):
+                if not _same(again, value):
                     raise SubmissionError(
                         "chem.conflicting_columns",
                         f"column {name} appears more than once and its copies differ on line "
@@ -336,8 +359,9 @@ def parse_submission(
             continue
         if inst_id in rows_of:
             first_line, first_u = rows_of[inst_id]
-            if not np.array_equal(first_u, u, equal_nan=True):
-                j = int(np.nonzero(~((first_u == u) | (np.isnan(first_u) & np.isnan(u))))[0][0])
+            differs = [j for j in range(dim) if not _same(first_u[j], u[j])]
+            if differs:
+                j = differs[0]
                 raise SubmissionError(
                     "chem.conflicting_duplicate",
                     f"ID {inst_id} is on line {first_line} and line {line} with different "
@@ -378,7 +402,9 @@ def parse_submission(
             count=len(missing),
             ids=missing[:MAX_REPORTED],
         )
-    controls = np.array([rows_of[inst.id][1] for inst in track.instances], dtype=np.float64)
+    controls: FloatArray = np.array(
+        [rows_of[inst.id][1] for inst in track.instances], dtype=np.float64
+    ).reshape(len(track.instances), dim)
     controls.setflags(write=False)
     warnings = cells.warnings()
     if duplicates.count:

@@ -79,6 +79,12 @@ case("too_large", None, {"build": "oversize", **error("chem.too_large")},
      "Ajoo's file repeated past the default upload cap (built by the test)")
 case("small_cap.csv", AJOO[:3000].encode(), {"max_bytes": 2048, **error("chem.too_large", details={"limit": 2048})},
      "a small file checked against a small cap")
+case("blank_flood", None, {"build": "blank_flood", **error("chem.too_many_lines", row=100_001)},
+     "a header and then 8 MB of empty lines (built by the test): stopped at the line cap")
+h, r = compact()
+case("small_line_cap.csv", write_csv(h, r).encode(),
+     {"max_lines": 100, **error("chem.too_many_lines", row=101, details={"limit": 100})},
+     "a real-sized file checked against a small line cap")
 lines = head(TEMPLATE, 6).splitlines(keepends=True)
 lines[3] = lines[3].replace("system_01", "syst\u00e9m_01")
 case("latin1_byte.csv", "".join(lines).encode("latin-1"), error("chem.not_utf8", row=4),

@@ -23,6 +23,9 @@ def _data(case: dict[str, Any]) -> bytes:
     if case.get("build") == "oversize":
         chunk = AJOO.read_bytes()
         return chunk * (DEFAULT_MAX_BYTES // len(chunk) + 1)
+    if case.get("build") == "blank_flood":
+        header = b"ID," + b",".join(b"U%d" % j for j in range(1, 9)) + b"\n"
+        return header + b"\n" * (DEFAULT_MAX_BYTES - len(header))
     if "source" in case:
         source: Path = BUNDLE / case["source"].removeprefix("bundle:")
         return source.read_bytes()
@@ -61,8 +64,9 @@ def test_corpus_covers_every_rule_and_warning() -> None:
 def test_case(case: dict[str, Any], chem_track: ChemTrack, ajoo_controls: np.ndarray) -> None:
     data = _data(case)
     kwargs: dict[str, Any] = {"filename": case["name"]}
-    if "max_bytes" in case:
-        kwargs["max_bytes"] = case["max_bytes"]
+    for limit in ("max_bytes", "max_lines"):
+        if limit in case:
+            kwargs[limit] = case[limit]
     if case["expect"] == "error":
         with pytest.raises(SubmissionError) as caught:
             parse_submission(data, chem_track, **kwargs)
