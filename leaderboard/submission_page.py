@@ -99,6 +99,10 @@ class SubmissionPage:
         return self.state in ACTIVE_STATES
 
     @property
+    def show_kind(self) -> bool:
+        return any(s.kind for s in self.systems)
+
+    @property
     def progress_label(self) -> str:
         if self.state == "queued":
             return "queued" + (

@@ -83,19 +83,26 @@
     }
   }
 
+  function rememberQuery(input) {
+    // Keep the query in the address, so a reload or a shared link shows the same rows.
+    const url = new URL(window.location.href);
+    if (input.value.trim()) url.searchParams.set("q", input.value.trim());
+    else url.searchParams.delete("q");
+    history.replaceState(null, "", url);
+  }
+
   function enhanceFilter(input) {
     if (input.dataset.enhanced) return;
     input.dataset.enhanced = "1";
-    input.addEventListener("input", () => applyFilter(input));
+    input.addEventListener("input", () => {
+      applyFilter(input);
+      rememberQuery(input);
+    });
     if (input.form) {
       input.form.addEventListener("submit", (event) => {
-        // Filter in place; keep the query in the address so a reload shows the same rows.
-        event.preventDefault();
+        event.preventDefault(); // filter in place, no reload
         applyFilter(input);
-        const url = new URL(window.location.href);
-        if (input.value.trim()) url.searchParams.set("q", input.value.trim());
-        else url.searchParams.delete("q");
-        history.replaceState(null, "", url);
+        rememberQuery(input);
       });
     }
   }
@@ -154,11 +161,16 @@
     if (text && status.label) text.textContent = status.label;
   }
 
+  // While evaluations are queued or running the page polls every data-live-period ms; when
+  // nothing is running it keeps polling slowly (IDLE_MS), so a page left open notices new work.
+  const IDLE_MS = 15000;
+
   function startLive(main) {
     const url = main.dataset.liveUrl;
     let version = main.dataset.liveVersion || "";
-    if (!url || Number(main.dataset.liveActive || "0") <= 0) return;
+    if (!url) return;
     const period = Number(main.dataset.livePeriod || "2000");
+    let active = Number(main.dataset.liveActive || "0") > 0;
     async function tick() {
       let status;
       try {
@@ -166,7 +178,7 @@
         if (!response.ok) throw new Error(String(response.status));
         status = await response.json();
       } catch (err) {
-        window.setTimeout(tick, period * 3); // transient: back off, keep trying
+        window.setTimeout(tick, IDLE_MS); // transient: back off, keep trying
         return;
       }
       updateProgress(status);
@@ -182,10 +194,11 @@
           /* keep the old content; try again next tick */
         }
       }
-      if (status.active > 0) window.setTimeout(tick, period);
-      else main.dataset.liveActive = "0";
+      active = status.active > 0;
+      main.dataset.liveActive = active ? "1" : "0";
+      window.setTimeout(tick, active ? period : IDLE_MS);
     }
-    window.setTimeout(tick, period);
+    window.setTimeout(tick, active ? period : IDLE_MS);
   }
 
   document.addEventListener("DOMContentLoaded", () => {

@@ -128,15 +128,19 @@ def _flat(prefix: str, value: Any) -> list[tuple[str, str]]:
 def _provenance(
     submission: Submission, evaluation: Evaluation | None
 ) -> tuple[tuple[str, str], ...]:
-    out = [("submission sha256", submission.sha256), ("size", f"{submission.size} bytes")]
+    recorded = dict(evaluation.provenance or {}) if evaluation is not None else {}
+    out = [("size", f"{submission.size} bytes")]
+    if "submission_sha256" not in recorded:
+        out.insert(0, ("submission_sha256", submission.sha256))
     if evaluation is not None:
         out += [
             ("evaluation", str(evaluation.id)),
-            ("result set", str(evaluation.result_set_id)),
-            ("evaluator version", evaluation.evaluator_version),
+            ("result_set", str(evaluation.result_set_id)),
             ("attempts", str(evaluation.attempts)),
         ]
-        out += _flat("", evaluation.provenance or {})
+        if "evaluator_version" not in recorded:
+            out.append(("evaluator_version", evaluation.evaluator_version))
+        out += _flat("", recorded)
     return tuple(out)
 
 

@@ -70,9 +70,7 @@ def test_upload_evaluate_and_see_it_everywhere(site: Site) -> None:
     assert 'id="score">0.0841<' in page  # ACCEPTANCE.md: Ajoo validation 0.084143
     assert 'id="verdict">scored<' in page
     for system, printed in AJOO_VALIDATION.items():
-        assert re.search(
-            rf'<th scope="row">{system}</th><td></td><td class="num">{printed}</td>', page
-        )
+        assert re.search(rf'<th scope="row">{system}</th><td class="num">{printed}</td>', page)
     assert 'id="provenance"' in page  # the team sees its provenance
     plots = re.findall(
         r'<img class="plot" src="([^"]+)" alt="[^"]+" width="(\d+)" height="(\d+)"', page

@@ -1,0 +1,362 @@
+"""The pages in a real browser: Debian's Chromium driven by Playwright against `lbd serve` in a
+subprocess (SQLite, one embedded worker, the real CHEM evaluator).
+
+Covers: load the leaderboard, sort, search (no reload), open a submission and watch its progress
+advance to done, see the plots render (non-empty images, the right count), upload a bad file and
+see the API's error, a hidden final phase shows no scores to a participant, pages without
+JavaScript. Screenshots of every page go to ``test-artifacts/screenshots/``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import httpx
+import pytest
+from _repo_on_path import REPO
+from conftest import AJOO
+
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
+
+CHROMIUM_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+SHOTS = REPO / "test-artifacts" / "screenshots"
+BAD_CSV = b"ID,System,U1\n1!,system_01,0.5\n"
+
+
+def chromium_path() -> str:
+    return os.environ.get("LBD_TEST_CHROMIUM") or "/usr/bin/chromium"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass
+class Server:
+    url: str
+    env: dict[str, str]
+    organizer_token: str
+    process: subprocess.Popen[str]
+
+    def create_user(self, name: str, team: str) -> str:
+        out = subprocess.run(
+            [sys.executable, "-m", "server.cli.main", "admin", "create-user", name, "--team", team, "--role", "participant"],
+            env=self.env, capture_output=True, text=True, check=True, timeout=60, cwd=REPO,
+        )  # fmt: skip
+        return out.stdout.strip().splitlines()[-1]
+
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
+    data = tmp_path_factory.mktemp("lbd-serve")
+    port = free_port()
+    env = {
+        **os.environ,
+        "LBD_DATA_DIR": str(data),
+        "LBD_WORKERS": "1",
+        "LBD_PORT": str(port),
+        "LBD_HOST": "127.0.0.1",
+        "LBD_POLL_SECONDS": "0.2",
+        "PYTHONUNBUFFERED": "1",
+    }
+    log = (data / "serve.log").open("w")
+    process = subprocess.Popen(
+        [sys.executable, "-m", "server.cli.main", "serve"],
+        env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=log, text=True, start_new_session=True,
+    )  # fmt: skip
+    url = f"http://127.0.0.1:{port}"
+    token = ""
+    try:
+        assert process.stdout is not None
+        deadline = time.monotonic() + 90
+        line = process.stdout.readline()
+        match = re.search(r"(lbd_[A-Za-z0-9_-]+)", line)
+        assert match, f"no organizer token printed: {line!r}"
+        token = match.group(1)
+        while time.monotonic() < deadline:
+            try:
+                if httpx.get(f"{url}/healthz", timeout=2).status_code == 200:
+                    break
+            except httpx.HTTPError:
+                time.sleep(0.3)
+        else:
+            pytest.fail("lbd serve did not answer /healthz: " + (data / "serve.log").read_text())
+        yield Server(url, env, token, process)
+    finally:
+        process.terminate()
+        try:
+            process.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait(timeout=10)
+        log.close()
+
+
+def signed_in_http(server: Server, token: str) -> httpx.Client:
+    client = httpx.Client(base_url=server.url, follow_redirects=False, timeout=30)
+    assert client.post("/sign-in", data={"token": token}).status_code == 303
+    return client
+
+
+def form_upload(client: httpx.Client, phase: str, data: bytes, name: str) -> int:
+    csrf = re.search(r'name="csrf" value="([0-9a-f]{64})"', client.get("/me").text)
+    assert csrf
+    response = client.post(
+        f"/me/tracks/chem/phases/{phase}/submissions",
+        data={"csrf": csrf.group(1)},
+        files={"file": (name, data, "text/csv")},
+    )
+    assert response.status_code == 303, response.text[:2000]
+    return int(response.headers["location"].rsplit("/", 1)[1])
+
+
+def wait_done(client: httpx.Client, sid: int, timeout: float = 120) -> dict[str, object]:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        status = client.get(f"/submissions/{sid}/progress.json").json()
+        if status["state"] == "done":
+            return status  # type: ignore[no-any-return]
+        time.sleep(0.3)
+    pytest.fail(f"submission {sid} did not finish")
+
+
+def zero_controls() -> bytes:
+    """Ajoo's file with every control set to 0.0 (ACCEPTANCE.md: validation 0.945252)."""
+    rows = list(csv.reader(io.StringIO(AJOO.read_text())))
+    header = rows[0]
+    columns = [i for i, name in enumerate(header) if re.fullmatch(r"U\d", name)]
+    for row in rows[1:]:
+        for i in columns:
+            if i < len(row) and row[i] != "":
+                row[i] = "0.0"
+    out = io.StringIO()
+    csv.writer(out, lineterminator="\n").writerows(rows)
+    return out.getvalue().encode()
+
+
+@pytest.fixture(scope="module")
+def browser():  # type: ignore[no-untyped-def]
+    from playwright.sync_api import sync_playwright
+
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    with sync_playwright() as p:
+        instance = p.chromium.launch(
+            executable_path=chromium_path(), args=CHROMIUM_ARGS, headless=True
+        )
+        yield instance
+        instance.close()
+
+
+def shot(page, name: str) -> None:  # type: ignore[no-untyped-def]
+    page.screenshot(path=str(SHOTS / f"{name}.png"), full_page=True)
+
+
+def upload_in_page(page, name: str, data: bytes) -> None:  # type: ignore[no-untyped-def]
+    field = page.locator("#file-chem-validation")
+    field.set_input_files(files=[{"name": name, "mimeType": "text/csv", "buffer": data}])
+    field.locator("xpath=ancestor::form").get_by_role("button", name="Upload").click()
+
+
+def sign_in(page, server: Server, token: str) -> None:  # type: ignore[no-untyped-def]
+    page.goto(f"{server.url}/sign-in")
+    shot(page, "sign-in")
+    page.get_by_label("API token").fill(token)
+    page.get_by_role("button", name="Sign in").click()
+    page.wait_for_url(f"{server.url}/me")
+
+
+def test_pages_in_a_real_browser(server: Server, browser) -> None:  # type: ignore[no-untyped-def]
+    alice_token = server.create_user("alice", "Alice's <team>")
+    bob = signed_in_http(server, server.create_user("bob", "bobcats"))
+    carol = signed_in_http(server, server.create_user("carol", "carolina"))
+
+    # two teams submit first, so alice's submission waits in the queue behind them
+    bob_sid = form_upload(bob, "validation", zero_controls(), "zero.csv")
+    carol_sid = form_upload(carol, "validation", AJOO.read_bytes(), "ajoo.csv")
+
+    context = browser.new_context(viewport={"width": 1280, "height": 900})
+    page = context.new_page()
+    errors: list[str] = []
+    page.on("pageerror", lambda exc: errors.append(str(exc)))
+    sign_in(page, server, alice_token)
+
+    # --- upload through the form, then watch the progress on the submission page
+    upload_in_page(page, "ajoo.csv", AJOO.read_bytes())
+    page.wait_for_url(re.compile(r".*/submissions/\d+$"))
+    alice_sid = int(page.url.rsplit("/", 1)[1])
+    shot(page, "submission-waiting")
+    seen: list[str] = []
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        if page.locator("#verdict").count():
+            break
+        label = page.locator("#progress-text")
+        if label.count():
+            text = label.inner_text()
+            if not seen or seen[-1] != text:
+                seen.append(text)
+            value = page.eval_on_selector("#progress-bar", "b => [b.value, b.max]")
+            assert 0 <= value[0] <= value[1]
+        time.sleep(0.1)
+    else:
+        pytest.fail(f"the page never showed a verdict; progress seen: {seen}")
+    assert seen, "no progress was ever shown"
+    assert seen[0].startswith("queued") or "/300 instances" in seen[0]
+    assert page.locator("#verdict").inner_text() == "scored"
+    assert page.locator("#score").inner_text() == "0.0841"  # ACCEPTANCE.md, validation 0.084143
+
+    # --- plots: one distribution and the worst instance of each of the 6 systems, all drawn
+    page.wait_for_function(
+        "() => [...document.querySelectorAll('img.plot')].every(i => i.complete && i.naturalWidth > 0)",
+        timeout=60_000,
+    )
+    sizes = page.eval_on_selector_all(
+        "img.plot", "imgs => imgs.map(i => [i.naturalWidth, i.naturalHeight])"
+    )
+    assert len(sizes) == 7
+    assert all(w > 100 and h > 100 for w, h in sizes)
+    shot(page, "submission-done")
+
+    wait_done(bob, bob_sid)
+    wait_done(carol, carol_sid)
+
+    # --- the leaderboard: rank order, sort by clicking headers, search without a reload
+    page.goto(f"{server.url}/tracks/chem/phases/validation")
+    shot(page, "leaderboard")
+    teams = lambda: page.eval_on_selector_all(  # noqa: E731
+        "#board tbody tr:not([hidden]) th", "cells => cells.map(c => c.textContent.trim())"
+    )
+    # carol and alice submitted the same file: they share rank 1, the earlier submission first
+    assert teams() == ["carolina", "Alice's <team>", "bobcats"]
+    ranks = page.eval_on_selector_all(
+        "#board tbody tr td:first-child", "c => c.map(x => x.textContent)"
+    )
+    assert ranks == ["1", "1", "3"]
+    page.evaluate("window.__noReload = 42")
+    page.get_by_role("button", name="Score").click()  # ascending: the rank order
+    assert teams() == ["carolina", "Alice's <team>", "bobcats"]
+    page.get_by_role("button", name="Score").click()  # descending; ties keep their order
+    assert teams() == ["bobcats", "carolina", "Alice's <team>"]
+    assert page.get_attribute("#board thead th:nth-child(3)", "aria-sort") == "descending"
+    page.get_by_role("button", name="Team").click()
+    assert teams() == ["Alice's <team>", "bobcats", "carolina"]
+    page.get_by_label("Search teams").fill("CAT")
+    assert teams() == ["bobcats"]
+    assert page.locator("#board-count").inner_text() == "1 of 3 teams"
+    page.get_by_label("Search teams").press("Enter")  # filters in place, keeps ?q= in the URL
+    assert page.evaluate("window.__noReload") == 42
+    assert page.url.endswith("?q=CAT")
+    shot(page, "leaderboard-search")
+    page.get_by_label("Search teams").fill("")
+    assert len(teams()) == 3
+    assert page.url.endswith("/tracks/chem/phases/validation")
+
+    # --- the board refreshes itself while an evaluation runs
+    second = signed_in_http(server, server.create_user("dave", "dave's"))
+    dave_sid = form_upload(second, "validation", AJOO.read_bytes(), "ajoo.csv")
+    page.goto(f"{server.url}/tracks/chem/phases/validation")
+    page.evaluate("window.__noReload = 43")
+    page.wait_for_function(
+        "() => document.querySelectorAll('#board tbody tr').length === 4", timeout=60_000
+    )
+    assert page.evaluate("window.__noReload") == 43
+    wait_done(second, dave_sid)
+
+    # --- a bad upload shows the API's problem and costs nothing
+    page.goto(f"{server.url}/me")
+    before = page.locator("#file-chem-validation-quota").inner_text()
+    upload_in_page(page, "bad.csv", BAD_CSV)
+    page.wait_for_selector("#upload-problem")
+    problem = page.locator("#upload-problem").inner_text()
+    api = httpx.post(
+        f"{server.url}/api/v1/phases/1/submissions",
+        headers={"Authorization": f"Bearer {alice_token}"},
+        files={"file": ("bad.csv", BAD_CSV, "text/csv")},
+    ).json()
+    assert api["code"] in problem
+    assert api["detail"] in problem
+    assert "cost no quota" in problem
+    assert page.locator("#file-chem-validation-quota").inner_text() == before
+    shot(page, "me-bad-upload")
+
+    # --- a hidden final phase shows no scores to a participant
+    final_sid = form_upload(
+        signed_in_http(server, alice_token), "final", AJOO.read_bytes(), "ajoo.csv"
+    )
+    wait_done(signed_in_http(server, alice_token), final_sid)
+    page.goto(f"{server.url}/tracks/chem/phases/final")
+    assert "Scores are hidden" in page.inner_text("main")
+    assert not re.search(r"\d\.\d{3}", page.inner_text("main"))
+    assert page.locator("#board").count() == 0
+    shot(page, "leaderboard-final-hidden")
+    page.goto(f"{server.url}/submissions/{final_sid}")
+    assert page.locator("#score").inner_text() == "hidden"
+    assert not re.search(r"\d\.\d{3}", page.inner_text("main"))
+    assert page.locator("img.plot").count() == 0
+    shot(page, "submission-final-hidden")
+    page.goto(f"{server.url}/me")
+    shot(page, "me")
+
+    # --- the organizer sees queue, workers and the hidden scores, and can publish
+    organizer = browser.new_context(viewport={"width": 1280, "height": 900}).new_page()
+    sign_in(organizer, server, server.organizer_token)
+    organizer.goto(f"{server.url}/organizer")
+    assert organizer.locator("#queue-depth").inner_text() == "0"
+    assert "yes" in organizer.locator("#workers").inner_text()
+    shot(organizer, "organizer")
+    organizer.goto(f"{server.url}/organizer/tracks/chem/phases/final/result-sets")
+    shot(organizer, "result-sets")
+    organizer.get_by_role("button", name="Publish the official scores").click()
+    organizer.wait_for_selector("text=Published")
+    page.goto(f"{server.url}/tracks/chem/phases/final")
+    assert page.locator("#board tbody tr").count() == 1
+    assert "0.0890" in page.inner_text("#board")  # ACCEPTANCE.md: Ajoo final 0.08900573360205216
+
+    # --- readable on a phone
+    phone = browser.new_context(viewport={"width": 390, "height": 844}, is_mobile=True).new_page()
+    phone.goto(f"{server.url}/tracks/chem/phases/validation")
+    width = phone.evaluate("document.documentElement.scrollWidth")
+    assert width <= 390 + 1, "the page scrolls sideways on a phone (only the table may)"
+    shot(phone, "leaderboard-phone")
+    phone.goto(f"{server.url}/submissions/{alice_sid}")
+    assert phone.evaluate("document.documentElement.scrollWidth") <= 391
+    shot(phone, "submission-phone")
+
+    assert errors == [], errors
+
+
+def test_pages_work_without_javascript(server: Server, browser) -> None:  # type: ignore[no-untyped-def]
+    context = browser.new_context(java_script_enabled=False)
+    page = context.new_page()
+    page.goto(f"{server.url}/tracks/chem/phases/validation")
+    rows = page.locator("#board tbody tr").count()
+    assert rows >= 1
+    assert page.locator("#board thead button").count() == 0  # sorting is the script's addition
+    page.get_by_label("Search teams").fill("zzz-nobody")
+    page.get_by_role("button", name="Search").click()
+    page.wait_for_url(re.compile(r".*\?q=zzz-nobody$"))
+    assert "No team matches" in page.inner_text("main")
+    page.goto(f"{server.url}/sign-in")
+    assert page.get_by_label("API token").count() == 1
+    shot(page, "leaderboard-no-js")
