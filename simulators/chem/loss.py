@@ -8,8 +8,10 @@
   NaN counting as 0: ``sqrt((|u_raw|^2 + 2 |clip(u)|^2) / 3 / 8) / 20``. For |u_j| <= 10 this is
   the usual ``sqrt(mean(u^2)) / 20``.
 
-Each instance's sums are taken on their own (never batched across instances), so the terms do not
-depend on which other instances are scored with it.
+Each instance's sums are taken on their own (never summed across instances), so the terms do not
+depend on which other instances are scored with it. :func:`j_dev_rows` and :func:`j_ctrl_rows` do
+the same per-row sums for many instances at once (a row-wise reduction runs numpy's summation
+loop on each row, exactly as a 1-D ``np.sum``); tests hold them equal to the scalar definitions.
 """
 
 from __future__ import annotations
@@ -50,3 +52,26 @@ def j_ctrl(u_raw: FloatArray, clip: tuple[float, float], n_impulse_intervals: in
     clipped = np.nan_to_num(np.clip(u, clip[0], clip[1]), nan=0.0)
     total = float(np.sum(raw**2)) + (n_impulse_intervals - 1) * float(np.sum(clipped**2))
     return math.sqrt(total / n_impulse_intervals / u.shape[-1]) / CONTROL_COST_DIVISOR
+
+
+def j_dev_rows(
+    y_fine: FloatArray, targets: FloatArray, fine_grid: FloatArray, i0: int
+) -> FloatArray:
+    """:func:`j_dev` of every row of ``y_fine`` ``(n, n_fine)`` against its target ``(n,)``."""
+    dt = np.diff(fine_grid[i0:])
+    deviation = y_fine[:, i0:-1] - targets[:, None]
+    totals = np.sum(dt * deviation**2, axis=1)
+    out: FloatArray = np.sqrt(totals / (fine_grid[-1] - fine_grid[i0]))
+    return out
+
+
+def j_ctrl_rows(
+    u_raw: FloatArray, clip: tuple[float, float], n_impulse_intervals: int = 3
+) -> FloatArray:
+    """:func:`j_ctrl` of every row of ``u_raw`` ``(n, dim)``."""
+    u = np.asarray(u_raw, dtype=np.float64)
+    raw = np.nan_to_num(u, nan=0.0)
+    clipped = np.nan_to_num(np.clip(u, clip[0], clip[1]), nan=0.0)
+    total = np.sum(raw**2, axis=1) + (n_impulse_intervals - 1) * np.sum(clipped**2, axis=1)
+    out: FloatArray = np.sqrt(total / n_impulse_intervals / u.shape[-1]) / CONTROL_COST_DIVISOR
+    return out

@@ -18,7 +18,7 @@ import numpy as np
 
 from simulators.bundle import ChemInstance, ChemTrack, PhaseName
 from simulators.chem.lockstep_rk45 import integrate_lockstep
-from simulators.chem.loss import deviation_start_index, j_ctrl, j_dev
+from simulators.chem.loss import deviation_start_index, j_ctrl_rows, j_dev_rows
 from simulators.chem.model import (
     FloatArray,
     fine_grid,
@@ -177,16 +177,12 @@ def score_controls(
     index = {inst.id: i for i, inst in enumerate(track.instances)}
     rows = [index[inst.id] for inst in chosen]
     grid, y = simulate_y(track, u, rows, method)
-    i0 = deviation_start_index(grid)
+    targets = np.array([inst.target for inst in chosen], dtype=np.float64)
+    dev_terms = j_dev_rows(y, targets, grid, deviation_start_index(grid)).tolist()
+    ctrl_terms = j_ctrl_rows(u[rows], track.control_clip, track.n_impulse_intervals).tolist()
     scored = tuple(
-        ChemInstanceScore(
-            id=inst.id,
-            system=inst.system,
-            phase=inst.phase,
-            j_dev=j_dev(y[j], inst.target, grid, i0),
-            j_ctrl=j_ctrl(u[row], track.control_clip, track.n_impulse_intervals),
-        )
-        for j, (inst, row) in enumerate(zip(chosen, rows, strict=True))
+        ChemInstanceScore(id=inst.id, system=inst.system, phase=inst.phase, j_dev=d, j_ctrl=c)
+        for inst, d, c in zip(chosen, dev_terms, ctrl_terms, strict=True)
     )
     systems = tuple(
         _system_score(system.name, system.phase, [s for s in scored if s.system == system.name])
