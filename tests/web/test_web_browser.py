@@ -25,6 +25,7 @@ import httpx
 import pytest
 from _repo_on_path import REPO
 from conftest import AJOO
+from playwright.sync_api import Browser, FilePayload, Page
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -156,7 +157,7 @@ def zero_controls() -> bytes:
 
 
 @pytest.fixture(scope="module")
-def browser():  # type: ignore[no-untyped-def]
+def browser() -> Iterator[Browser]:
     from playwright.sync_api import sync_playwright
 
     SHOTS.mkdir(parents=True, exist_ok=True)
@@ -168,17 +169,17 @@ def browser():  # type: ignore[no-untyped-def]
         instance.close()
 
 
-def shot(page, name: str) -> None:  # type: ignore[no-untyped-def]
+def shot(page: Page, name: str) -> None:
     page.screenshot(path=str(SHOTS / f"{name}.png"), full_page=True)
 
 
-def upload_in_page(page, name: str, data: bytes) -> None:  # type: ignore[no-untyped-def]
+def upload_in_page(page: Page, name: str, data: bytes) -> None:
     field = page.locator("#file-chem-validation")
-    field.set_input_files(files=[{"name": name, "mimeType": "text/csv", "buffer": data}])
+    field.set_input_files(files=FilePayload(name=name, mimeType="text/csv", buffer=data))
     field.locator("xpath=ancestor::form").get_by_role("button", name="Upload").click()
 
 
-def sign_in(page, server: Server, token: str) -> None:  # type: ignore[no-untyped-def]
+def sign_in(page: Page, server: Server, token: str) -> None:
     page.goto(f"{server.url}/sign-in")
     shot(page, "sign-in")
     page.get_by_label("API token").fill(token)
@@ -186,7 +187,7 @@ def sign_in(page, server: Server, token: str) -> None:  # type: ignore[no-untype
     page.wait_for_url(f"{server.url}/me")
 
 
-def test_pages_in_a_real_browser(server: Server, browser) -> None:  # type: ignore[no-untyped-def]
+def test_pages_in_a_real_browser(server: Server, browser: Browser) -> None:
     alice_token = server.create_user("alice", "Alice's <team>")
     bob = signed_in_http(server, server.create_user("bob", "bobcats"))
     carol = signed_in_http(server, server.create_user("carol", "carolina"))
@@ -244,9 +245,13 @@ def test_pages_in_a_real_browser(server: Server, browser) -> None:  # type: igno
     # --- the leaderboard: rank order, sort by clicking headers, search without a reload
     page.goto(f"{server.url}/tracks/chem/phases/validation")
     shot(page, "leaderboard")
-    teams = lambda: page.eval_on_selector_all(  # noqa: E731
-        "#board tbody tr:not([hidden]) th", "cells => cells.map(c => c.textContent.trim())"
-    )
+
+    def teams() -> list[str]:
+        names: list[str] = page.eval_on_selector_all(
+            "#board tbody tr:not([hidden]) th", "cells => cells.map(c => c.textContent.trim())"
+        )
+        return names
+
     # carol and alice submitted the same file: they share rank 1, the earlier submission first
     assert teams() == ["carolina", "Alice's <team>", "bobcats"]
     ranks = page.eval_on_selector_all(
@@ -346,7 +351,7 @@ def test_pages_in_a_real_browser(server: Server, browser) -> None:  # type: igno
     assert errors == [], errors
 
 
-def test_pages_work_without_javascript(server: Server, browser) -> None:  # type: ignore[no-untyped-def]
+def test_pages_work_without_javascript(server: Server, browser: Browser) -> None:
     context = browser.new_context(java_script_enabled=False)
     page = context.new_page()
     page.goto(f"{server.url}/tracks/chem/phases/validation")
