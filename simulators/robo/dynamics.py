@@ -34,9 +34,13 @@ def generalised_force(system: RoboSystem, u: FloatArray) -> FloatArray:
     ``u`` is the control as received; NaN entries of ``A @ u`` become 0 and infinities are clipped,
     exactly as in the reference (the control *cost* still sees the raw ``u``).
     """
-    return np.clip(
-        FORCE_SCALE * np.nan_to_num(system.interface_matrix @ u), -FORCE_LIMIT, FORCE_LIMIT
-    )
+    with np.errstate(
+        over="ignore", invalid="ignore"
+    ):  # huge or infinite u is clipped, not an error
+        force: FloatArray = np.clip(
+            FORCE_SCALE * np.nan_to_num(system.interface_matrix @ u), -FORCE_LIMIT, FORCE_LIMIT
+        )
+    return force
 
 
 class ArmModel:

@@ -83,8 +83,9 @@ def trajectory_loss(
             f"positions {positions.shape} and target {target.shape} must both be ({n + 1}, 2)"
         )
     _check_baselines(baselines)
-    dev = math.sqrt(float(np.sum((target[1:] - positions[1:]) ** 2)) / (n + 1))
-    ctrl = math.sqrt(float(np.sum(controls**2)) / n)
+    with np.errstate(over="ignore"):  # a path far off gives inf, capped below
+        dev = math.sqrt(float(np.sum((target[1:] - positions[1:]) ** 2)) / (n + 1))
+        ctrl = math.sqrt(float(np.sum(controls**2)) / n)
     d_lqr = math.sqrt(baselines.lqr_dev2)
     c_lqr = math.sqrt(baselines.lqr_ctrl2)
     d_zero = math.sqrt(baselines.zero_dev2)

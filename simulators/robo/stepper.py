@@ -39,10 +39,19 @@ _JT_FINITE_DIFFERENCE_FULL: Final = 2
 _ITASK_ONE_STEP_NOT_PAST_TCRIT: Final = 5
 _STATE_DOUBLES: Final = 240
 _STATE_INTS: Final = 48
+#: Internal LSODA steps allowed per 0.01 s control step. Real robots need a handful (forces are
+#: clipped); only degenerate dynamics crawl, and solve_ivp would then loop for hours. Hitting the
+#: cap is a failed step (the simulation is reported as diverged), never a silently different answer.
+MAX_INTERNAL_STEPS: Final = 20_000
 
 
 class StepError(RuntimeError):
-    """LSODA gave up on a step (negative ``istate``); the message says why."""
+    """A step could not be completed: LSODA gave up, or the dynamics overflowed; the message says why."""
+
+
+#: What the scalar right-hand sides raise on absurd states (``x**2`` overflow, ``sin(inf)``, a
+#: singular mass matrix) and solve_ivp on a non-finite state: the simulation has diverged.
+_ARITHMETIC_FAILURES = (ArithmeticError, ValueError)
 
 
 Driver = Callable[[Rhs, FloatArray, float, float, float, float, int], FloatArray]
@@ -52,15 +61,18 @@ def step_solve_ivp(
     rhs: Rhs, x: FloatArray, t0: float, t1: float, rtol: float, atol: float, n_eval: int
 ) -> FloatArray:
     """The reference step: ``solve_ivp(LSODA)`` on ``[t0, t1]`` with ``n_eval`` points, last point."""
-    sol = solve_ivp(
-        rhs,
-        (t0, t1),
-        np.array(x, dtype=np.float64),
-        method="LSODA",
-        t_eval=np.linspace(t0, t1, n_eval),
-        rtol=rtol,
-        atol=atol,
-    )
+    try:
+        sol = solve_ivp(
+            rhs,
+            (t0, t1),
+            np.array(x, dtype=np.float64),
+            method="LSODA",
+            t_eval=np.linspace(t0, t1, n_eval),
+            rtol=rtol,
+            atol=atol,
+        )
+    except _ARITHMETIC_FAILURES as exc:
+        raise StepError(f"the dynamics failed on [{t0}, {t1}]: {exc!r}") from exc
     if sol.status != 0 or sol.y.shape[1] != n_eval:
         raise StepError(f"LSODA failed on [{t0}, {t1}]: {sol.message}")
     out: FloatArray = sol.y[:, -1].copy()
@@ -110,30 +122,39 @@ def step_lsoda(
     y = np.array(x, dtype=np.float64)  # private: modified in place by the routine and the RHS
     t = t0
     istate = 1
-    while t < t1:
-        y, t, istate = lsoda(
-            rhs,
-            y,
-            t,
-            t1,
-            rtol,
-            atol_arr,
-            _ITASK_ONE_STEP_NOT_PAST_TCRIT,
-            istate,
-            rwork,
-            iwork,
-            _no_jacobian,
-            _JT_FINITE_DIFFERENCE_FULL,
-            (),
-            1,
-            (),
-            state_doubles,
-            state_ints,
-        )
+    for _ in range(MAX_INTERNAL_STEPS):
+        if t >= t1:
+            return y
+        try:
+            y, t, istate = lsoda(
+                rhs,
+                y,
+                t,
+                t1,
+                rtol,
+                atol_arr,
+                _ITASK_ONE_STEP_NOT_PAST_TCRIT,
+                istate,
+                rwork,
+                iwork,
+                _no_jacobian,
+                _JT_FINITE_DIFFERENCE_FULL,
+                (),
+                1,
+                (),
+                state_doubles,
+                state_ints,
+            )
+        except _ARITHMETIC_FAILURES as exc:
+            raise StepError(f"the dynamics failed on [{t0}, {t1}] near t={t}: {exc!r}") from exc
         if istate < 0:
             raise StepError(f"LSODA failed on [{t0}, {t1}] at t={t}: istate={istate}")
         istate = 2
-    return y
+    if t >= t1:
+        return y
+    raise StepError(
+        f"LSODA made no progress on [{t0}, {t1}]: {MAX_INTERNAL_STEPS} internal steps, at t={t}"
+    )
 
 
 DRIVERS: dict[str, Driver] = {"fast": step_lsoda, "solve_ivp": step_solve_ivp}
