@@ -1,0 +1,329 @@
+"""The Docker runner: one locked-down container per controller (DESIGN.md "Sandbox").
+
+Every container gets: no network (``network_mode=none``), a read-only root, capped tmpfs /tmp and
+/dev/shm, memory limit = memory+swap limit, a pids limit, a CPU quota on a 10 ms CFS period, all
+capabilities dropped, ``no-new-privileges``, uid 65534, ``--init`` (a real PID 1 that forwards
+signals and reaps), only the environment we set, no log driver (we read stdout/stderr through
+an attach stream ourselves, capped), ``core``/``nofile`` ulimits, and labels for the reaper.
+
+Mounts: the submission read-only at ``/submission``; the controller's writable working directory
+``/work`` is a per-controller host tmpfs (see :mod:`sandbox.runners.workdir`) holding a copy of the
+submission and the ipc socket; for bare submissions our wrapper read-only at ``/opt/lbd``. Hidden
+targets and baselines never enter the container: the simulator runs in the worker.
+
+The exit is learnt from the end of the attach stream (about a millisecond after the process dies)
+or, when reading stopped at the output cap, from a throttled state query; ``OOMKilled`` is read
+from the engine before the container is removed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import threading
+import time
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+from typing import Any, Final
+
+from sandbox.runners.base import (
+    ControllerHandle,
+    ExitInfo,
+    LaunchSpec,
+    ResourceLimits,
+    Runner,
+    RunnerError,
+)
+from sandbox.runners.labels import container_labels
+from sandbox.runners.logs import LogBuffer
+from sandbox.runners.reaper import Reaper
+from sandbox.runners.workdir import DEFAULT_TMPFS_ROOT, Workdir, create_workdir
+from sandbox.wrapper import WRAPPER_SCRIPT
+
+log = logging.getLogger(__name__)
+
+CONTROLLER_UID: Final = 65534
+WORKDIR_IN_CONTAINER: Final = "/work"
+SUBMISSION_IN_CONTAINER: Final = "/submission"
+WRAPPER_IN_CONTAINER: Final = "/opt/lbd"
+PYTHON_IN_IMAGE: Final = "/usr/bin/python3"
+CFS_PERIOD_US: Final = 10_000
+CONTAINER_ENV: Final[Mapping[str, str]] = {
+    "PATH": "/usr/local/bin:/usr/bin:/bin",
+    "LANG": "C.UTF-8",
+    "HOME": "/tmp",
+    "PYTHONUNBUFFERED": "1",
+    "PYTHONDONTWRITEBYTECODE": "1",
+    "OMP_NUM_THREADS": "1",
+    "OPENBLAS_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+    "ORT_DISABLE_TELEMETRY": "1",
+}
+#: how often, at most, the engine is asked for a container's state while its output is not read
+_STATE_POLL_S: Final = 0.5
+
+
+def docker_client(timeout: float = 30.0) -> Any:
+    """A Docker SDK client from the environment; raises :class:`RunnerError` if none answers."""
+    try:
+        import docker
+
+        client = docker.from_env(timeout=int(timeout))
+        client.ping()
+    except Exception as exc:
+        raise RunnerError(f"no Docker engine answers ({type(exc).__name__}: {exc})") from exc
+    return client
+
+
+def image_id(client: Any, image: str) -> str | None:
+    """The image's id (``sha256:...``, the digest of its config) or None when absent."""
+    import docker.errors
+
+    try:
+        return str(client.images.get(image).id)
+    except docker.errors.ImageNotFound:
+        return None
+
+
+class DockerRunner(Runner):
+    """Starts controllers in hardened containers; reaps orphans at start, close and periodically."""
+
+    name = "docker"
+    isolated = True
+
+    def __init__(
+        self,
+        *,
+        client: Any | None = None,
+        tmpfs_root: Path = DEFAULT_TMPFS_ROOT,
+        reap: bool = True,
+        reap_interval_s: float = 60.0,
+    ) -> None:
+        self.client = client or docker_client()
+        self.tmpfs_root = tmpfs_root
+        self._warnings: list[str] = []
+        if os.geteuid() != 0:
+            self._warnings.append(
+                "the worker is not root: the controller's working directory is an ordinary "
+                "folder, not a capped nosymfollow tmpfs"
+            )
+        self.reaper = Reaper(self.client, tmpfs_root) if reap else None
+        if self.reaper is not None:
+            self.reaper.reap_orphans()
+            self.reaper.start_timer(reap_interval_s)
+
+    def warnings(self) -> list[str]:
+        return list(self._warnings)
+
+    def describe(self, image: str | None = None) -> dict[str, Any]:
+        out: dict[str, Any] = {"runner": self.name, "isolated": True}
+        if image is not None:
+            out["image"] = image
+            out["image_digest"] = image_id(self.client, image)
+        try:
+            version = self.client.version()
+            out["engine"] = f"{version.get('Version')} (API {version.get('ApiVersion')})"
+        except Exception:  # provenance is best effort; the run itself does not depend on it
+            pass
+        return out
+
+    def start(self, spec: LaunchSpec) -> ControllerHandle:
+        if spec.image is None:
+            raise RunnerError("the docker runner needs an image")
+        root = self.tmpfs_root if os.geteuid() == 0 else None
+        try:
+            workdir = create_workdir(spec, root=root, uid=CONTROLLER_UID, tmpfs=True)
+        except OSError as exc:
+            raise RunnerError(f"cannot prepare the controller's working directory: {exc}") from exc
+        try:
+            container = self.client.containers.create(**self._create_args(spec, workdir))
+        except Exception as exc:
+            workdir.cleanup()
+            raise RunnerError(f"cannot create the controller container: {exc}") from exc
+        try:
+            handle = DockerHandle(self.client, container, workdir, spec.limits)
+            handle.start()
+        except Exception as exc:
+            _remove(container)
+            workdir.cleanup()
+            raise RunnerError(f"cannot start the controller container: {exc}") from exc
+        return handle
+
+    def _create_args(self, spec: LaunchSpec, workdir: Workdir) -> dict[str, Any]:
+        from docker.types import LogConfig, Mount, Ulimit
+
+        limits = spec.limits
+        if spec.layout == "bare":
+            command = [PYTHON_IN_IMAGE, "-u", f"{WRAPPER_IN_CONTAINER}/{WRAPPER_SCRIPT.name}"]
+        else:
+            command = [PYTHON_IN_IMAGE, "-u", spec.entry, *spec.entry_args]
+        mounts = [
+            Mount(WORKDIR_IN_CONTAINER, str(workdir.path), type="bind", read_only=False),
+            Mount(SUBMISSION_IN_CONTAINER, str(spec.submission), type="bind", read_only=True),
+        ]
+        if spec.layout == "bare":
+            mounts.append(
+                Mount(WRAPPER_IN_CONTAINER, str(WRAPPER_SCRIPT.parent), type="bind", read_only=True)
+            )
+        tmpfs_opts = "nosuid,nodev,noexec,mode=1777"
+        return {
+            "image": spec.image,
+            "command": command,
+            "working_dir": WORKDIR_IN_CONTAINER,
+            "user": f"{CONTROLLER_UID}:{CONTROLLER_UID}",
+            "environment": dict(CONTAINER_ENV),
+            "hostname": "controller",
+            "network_mode": "none",
+            "read_only": True,
+            "tmpfs": {"/tmp": f"size={limits.tmp_bytes},{tmpfs_opts}"},
+            "shm_size": limits.shm_bytes,
+            "ipc_mode": "private",
+            "mem_limit": limits.memory_bytes,
+            "memswap_limit": limits.memory_bytes,
+            "mem_swappiness": 0,
+            "oom_score_adj": 1000,
+            "pids_limit": limits.pids,
+            "cpu_period": CFS_PERIOD_US,
+            "cpu_quota": max(1000, int(limits.cpus * CFS_PERIOD_US)),
+            "cap_drop": ["ALL"],
+            "security_opt": ["no-new-privileges"],
+            "init": True,
+            "privileged": False,
+            "log_config": LogConfig(type="none"),
+            "ulimits": [
+                Ulimit(name="core", soft=0, hard=0),
+                Ulimit(name="nofile", soft=limits.open_files, hard=limits.open_files),
+            ],
+            "mounts": mounts,
+            "labels": container_labels(spec),
+            "stdin_open": False,
+            "tty": False,
+            "auto_remove": False,
+            "detach": True,
+        }
+
+    def close(self) -> None:
+        if self.reaper is not None:
+            self.reaper.stop_timer()
+            self.reaper.reap_orphans()
+
+
+class DockerHandle(ControllerHandle):
+    def __init__(self, client: Any, container: Any, workdir: Workdir, limits: ResourceLimits):
+        self.client = client
+        self.container = container
+        self.workdir = workdir
+        self.socket_path = workdir.socket_path
+        self.log = LogBuffer(limits.log_tail_bytes, limits.log_read_bytes)
+        self._exit: ExitInfo | None = None
+        self._last_state_poll = 0.0
+        self._cpu_path = None if container is None else _find_cpu_file(container.id)
+        self._cpu = 0.0
+        self._lock = threading.Lock()
+        self._stopped = False
+        self._pump: threading.Thread | None = None
+
+    def start(self) -> None:
+        stream = self.container.attach(stdout=True, stderr=True, stream=True, logs=False)
+        self._pump = self.log.start_pump(_as_chunks(stream), name=f"log-{self.container.id[:12]}")
+        self.container.start()
+        self._cpu_path = _find_cpu_file(self.container.id)
+
+    def poll_exit(self) -> ExitInfo | None:
+        if self._exit is not None:
+            return self._exit
+        now = time.monotonic()
+        if not self.log.eof.is_set() and now - self._last_state_poll < _STATE_POLL_S:
+            return None
+        self._last_state_poll = now
+        try:
+            self.container.reload()
+        except Exception:
+            return None
+        state = self.container.attrs.get("State", {})
+        if state.get("Status") in ("exited", "dead") or (
+            self.log.eof.is_set() and not state.get("Running", False)
+        ):
+            self._read_cpu()
+            self._exit = ExitInfo(
+                exit_code=int(state.get("ExitCode", -1)), oom_killed=bool(state.get("OOMKilled"))
+            )
+            return self._exit
+        return None
+
+    def _read_cpu(self) -> None:
+        if self._cpu_path is None:
+            return
+        try:
+            raw = Path(self._cpu_path).read_text()
+        except OSError:
+            return
+        if self._cpu_path.endswith("cpuacct.usage"):
+            self._cpu = max(self._cpu, int(raw.strip()) / 1e9)
+        else:
+            for line in raw.splitlines():
+                key, _, value = line.partition(" ")
+                if key == "usage_usec":
+                    self._cpu = max(self._cpu, int(value) / 1e6)
+
+    def cpu_seconds(self) -> float | None:
+        with self._lock:
+            if not self._stopped:
+                self._read_cpu()
+            return self._cpu if self._cpu_path is not None else None
+
+    def stop(self) -> ExitInfo | None:
+        with self._lock:
+            if self._stopped:
+                return self._exit
+            self._stopped = True
+            self._read_cpu()
+        try:
+            if self._exit is None:
+                with contextlib.suppress(Exception):  # it may have exited already
+                    self.container.kill()
+                self.container.wait(timeout=10)
+                self.container.reload()
+                state = self.container.attrs.get("State", {})
+                killed_by_us = self._exit is None
+                self._exit = ExitInfo(
+                    exit_code=int(state.get("ExitCode", -1)),
+                    oom_killed=bool(state.get("OOMKilled")),
+                    signal=9 if killed_by_us and state.get("ExitCode") == 137 else None,
+                )
+        except Exception as exc:
+            log.warning("could not read the final state of %s: %s", self.container.id[:12], exc)
+        finally:
+            _remove(self.container)
+            if self._pump is not None:
+                self._pump.join(timeout=2)
+            self.workdir.cleanup()
+        return self._exit
+
+
+def _remove(container: Any) -> None:
+    try:
+        container.remove(force=True)
+    except Exception as exc:  # the reaper will retry
+        log.warning("could not remove container %s: %s", getattr(container, "id", "?")[:12], exc)
+
+
+def _as_chunks(stream: Any) -> Iterator[bytes]:
+    for chunk in stream:
+        if isinstance(chunk, bytes):
+            yield chunk
+
+
+def _find_cpu_file(container_id: str) -> str | None:
+    """The cgroup file with the container's CPU time (v1 cpuacct, or v2 cpu.stat)."""
+    candidates = (
+        f"/sys/fs/cgroup/cpuacct/docker/{container_id}/cpuacct.usage",
+        f"/sys/fs/cgroup/cpu,cpuacct/docker/{container_id}/cpuacct.usage",
+        f"/sys/fs/cgroup/system.slice/docker-{container_id}.scope/cpu.stat",
+        f"/sys/fs/cgroup/docker/{container_id}/cpu.stat",
+    )
+    for path in candidates:
+        if os.path.exists(path):
+            return path
+    return None

@@ -1,0 +1,241 @@
+"""The local runner: the controller as a subprocess of the worker. For development and tests.
+
+It does NOT isolate the controller, and says so (a warning in every result, and on the log).
+Where bubblewrap (``bwrap``) is installed the controller runs in fresh namespaces without
+network, with a private /tmp and the competition bundle hidden, and without capabilities; even
+then there are no memory, CPU or process limits beyond a few rlimits (``prlimit``). Use
+``--runner docker`` for anything you did not write yourself.
+
+The interpreter is the worker's own (``sys.executable``): the controller sees the worker's
+libraries, not a runner image's.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import IO, Any, Literal
+
+from sandbox.runners.base import (
+    ControllerHandle,
+    ExitInfo,
+    LaunchSpec,
+    ResourceLimits,
+    Runner,
+    RunnerError,
+)
+from sandbox.runners.logs import LogBuffer
+from sandbox.runners.workdir import Workdir, create_workdir
+from sandbox.wrapper import WRAPPER_SCRIPT
+
+log = logging.getLogger(__name__)
+
+NOT_ISOLATED = (
+    "the local runner does NOT isolate the controller: it runs on this machine with the "
+    "worker's user, files and libraries; use --runner docker for untrusted code"
+)
+#: environment of the controller process (nothing is inherited from the worker)
+BASE_ENV = {
+    "PATH": "/usr/local/bin:/usr/bin:/bin",
+    "LANG": "C.UTF-8",
+    "PYTHONUNBUFFERED": "1",
+    "PYTHONDONTWRITEBYTECODE": "1",
+    "PYTHONNOUSERSITE": "1",
+    "OMP_NUM_THREADS": "1",
+    "OPENBLAS_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+}
+Sandboxing = Literal["auto", "bwrap", "none"]
+
+
+class LocalRunner(Runner):
+    """Subprocess backend; ``sandboxing="auto"`` uses bubblewrap when it is installed."""
+
+    name = "local"
+    isolated = False
+
+    def __init__(
+        self,
+        *,
+        python: str | None = None,
+        sandboxing: Sandboxing = "auto",
+        hide: Sequence[Path] = (),
+    ) -> None:
+        self.python = python or sys.executable
+        self.bwrap = shutil.which("bwrap") if sandboxing != "none" else None
+        if sandboxing == "bwrap" and self.bwrap is None:
+            raise RunnerError("bubblewrap (bwrap) is not installed")
+        self.hide = tuple(hide)
+        self.prlimit = shutil.which("prlimit")
+        log.warning("%s", NOT_ISOLATED)
+
+    def warnings(self) -> list[str]:
+        extra = (
+            " (bubblewrap hides the network and the bundle, but nothing limits memory or CPU)"
+            if self.bwrap
+            else " (bubblewrap is not installed: not even the network is hidden)"
+        )
+        return [NOT_ISOLATED + extra]
+
+    def describe(self, image: str | None = None) -> dict[str, Any]:
+        return {
+            "runner": self.name,
+            "isolated": False,
+            "bubblewrap": bool(self.bwrap),
+            "python": self.python,
+            "python_version": sys.version.split()[0],
+        }
+
+    def start(self, spec: LaunchSpec) -> ControllerHandle:
+        workdir = create_workdir(spec, root=None, uid=None, tmpfs=False)
+        try:
+            argv = self._argv(spec, workdir)
+            env = {**BASE_ENV, "HOME": str(workdir.path)}
+            proc = subprocess.Popen(
+                argv,
+                cwd=workdir.path,
+                env=env,
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+                close_fds=True,
+            )
+        except BaseException:
+            workdir.cleanup()
+            raise
+        return LocalHandle(proc, workdir, spec.limits)
+
+    def _argv(self, spec: LaunchSpec, workdir: Workdir) -> list[str]:
+        if spec.layout == "bare":
+            script = [str(WRAPPER_SCRIPT)]
+        else:
+            script = [str(workdir.path / spec.entry), *spec.entry_args]
+        argv = [self.python, "-u", *script]
+        limits = spec.limits
+        if self.prlimit:
+            fsize = spec.unpacked_bytes + limits.workdir_extra_bytes
+            argv = [
+                self.prlimit,
+                "--core=0",
+                f"--fsize={fsize}",
+                f"--data={limits.memory_bytes}",
+                f"--nofile={limits.open_files}",
+                "--",
+                *argv,
+            ]
+        if self.bwrap:
+            argv = [*self._bwrap_prefix(workdir), *argv]
+        return argv
+
+    def _bwrap_prefix(self, workdir: Workdir) -> list[str]:
+        assert self.bwrap is not None
+        prefix = [
+            self.bwrap,
+            "--die-with-parent",
+            "--unshare-all",
+            "--ro-bind", "/", "/",
+            "--dev", "/dev",
+            "--proc", "/proc",
+            "--tmpfs", "/tmp",
+            "--tmpfs", "/var/tmp",
+            "--tmpfs", "/run",
+        ]  # fmt: skip
+        for path in self.hide:
+            if path.exists():
+                prefix += ["--tmpfs", str(path)]
+        prefix += ["--bind", str(workdir.path), str(workdir.path), "--chdir", str(workdir.path)]
+        if os.geteuid() == 0:
+            prefix += ["--cap-drop", "ALL"]
+        return prefix
+
+
+class LocalHandle(ControllerHandle):
+    def __init__(self, proc: subprocess.Popen[bytes], workdir: Workdir, limits: ResourceLimits):
+        self.proc = proc
+        self.workdir = workdir
+        self.socket_path = workdir.socket_path
+        self.log = LogBuffer(limits.log_tail_bytes, limits.log_read_bytes)
+        assert proc.stdout is not None
+        self._pump = self.log.start_pump(_chunks(proc.stdout), name=f"log-{proc.pid}")
+        self._cpu = 0.0
+        self._lock = threading.Lock()
+        self._stopped = False
+
+    def poll_exit(self) -> ExitInfo | None:
+        code = self.proc.poll()
+        if code is None:
+            return None
+        if code < 0:
+            return ExitInfo(exit_code=None, signal=-code)
+        return ExitInfo(exit_code=code)
+
+    def cpu_seconds(self) -> float | None:
+        with self._lock:
+            if not self._stopped:
+                measured = _session_cpu_seconds(self.proc.pid)
+                if measured is not None:
+                    self._cpu = max(self._cpu, measured)
+            return self._cpu
+
+    def stop(self) -> ExitInfo | None:
+        self.cpu_seconds()
+        with self._lock:
+            if self._stopped:
+                return self.poll_exit()
+            self._stopped = True
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(self.proc.pid, signal.SIGKILL)
+        try:
+            self.proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+        self._pump.join(timeout=2)
+        if self.proc.stdout is not None:
+            self.proc.stdout.close()
+        self.workdir.cleanup()
+        return self.poll_exit()
+
+
+def _chunks(stream: IO[bytes]) -> Iterator[bytes]:
+    fd = stream.fileno()
+    while True:
+        chunk = os.read(fd, 1 << 16)
+        if not chunk:
+            return
+        yield chunk
+
+
+_CLK_TCK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+
+
+def _session_cpu_seconds(sid: int) -> float | None:
+    """utime + stime (and reaped children's) of every process in session ``sid``, from /proc."""
+    total = 0
+    found = False
+    try:
+        entries = os.listdir("/proc")
+    except OSError:
+        return None
+    for entry in entries:
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat", "rb") as fh:
+                raw = fh.read()
+        except OSError:
+            continue
+        fields = raw[raw.rfind(b")") + 2 :].split()
+        if len(fields) < 15 or int(fields[3]) != sid:
+            continue
+        found = True
+        total += sum(int(v) for v in fields[11:15])
+    return total / _CLK_TCK if found else None
