@@ -16,6 +16,7 @@ Ends with ``name: value`` lines.
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 from collections.abc import Callable
@@ -81,16 +82,20 @@ def build_board(teams: int) -> tuple[Board, Callable[[], object]]:
     return board, do_rank
 
 
-def timings_ms(fn: Callable[[], object], repeat: int) -> tuple[float, float]:
-    """(median, minimum) of ``repeat`` timed calls after a warm-up. The minimum is the cost with
-    the least interference from other processes on a shared machine; the median shows the noise."""
+def timings_ms(fn: Callable[[], object], repeat: int) -> tuple[float, float, float]:
+    """(median wall, minimum wall, minimum CPU) of ``repeat`` calls after a warm-up, in ms.
+
+    The machine is shared: the minimum is the cost with the least interference from other
+    processes, the median shows the noise, and the process CPU time is the intrinsic cost.
+    """
     fn()  # warm-up: template compilation, caches
-    samples = []
+    wall, cpu = [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        samples.append((time.perf_counter() - t0) * 1000)
-    return statistics.median(samples), min(samples)
+        wall.append((time.perf_counter() - t0) * 1000)
+        cpu.append((time.process_time() - c0) * 1000)
+    return statistics.median(wall), min(wall), min(cpu)
 
 
 def main() -> None:
@@ -114,31 +119,38 @@ def main() -> None:
     assert html.count("<tr>") - 1 == args.teams  # header row + one per team
     assert naive_html.count("<tr") - 1 == args.teams
 
-    render_ms, render_min = timings_ms(lambda: pages.render_board(board, frame), args.repeat)
-    baseline_ms, baseline_min = timings_ms(
+    render_med, render_min, render_cpu = timings_ms(
+        lambda: pages.render_board(board, frame), args.repeat
+    )
+    base_med, base_min, base_cpu = timings_ms(
         lambda: naive.render(board=board, url=urls.submission, full=formatting.full), args.repeat
     )
-    rank_ms, rank_min = timings_ms(do_rank, max(3, args.repeat // 3))
+    _, rank_min, _ = timings_ms(do_rank, max(3, args.repeat // 3))
+    load = os.getloadavg()[0]
 
     print(f"leaderboard page, {args.teams} teams, ROBO per-kind columns, {args.repeat} runs")
-    print("                     median      min")
+    print(f"load average {load:.2f} on {os.cpu_count()} cores")
+    print("                   wall median  wall min   CPU min   HTML")
     print(
-        f"  render_board      {render_ms:6.1f} ms {render_min:6.1f} ms   {len(html) / 1e6:.2f} MB"
+        f"  render_board      {render_med:7.1f} ms {render_min:7.1f} ms {render_cpu:7.1f} ms"
+        f"   {len(html) / 1e6:.2f} MB"
     )
     print(
-        f"  naive baseline    {baseline_ms:6.1f} ms {baseline_min:6.1f} ms   "
-        f"{len(naive_html) / 1e6:.2f} MB"
+        f"  naive baseline    {base_med:7.1f} ms {base_min:7.1f} ms {base_cpu:7.1f} ms"
+        f"   {len(naive_html) / 1e6:.2f} MB"
     )
-    print(f"  ranking (context) {rank_ms:6.1f} ms {rank_min:6.1f} ms")
-    print(f"  target < 100 ms (min): {'met' if render_min < 100 else 'NOT met'}")
+    print(f"  ranking (context)              {rank_min:7.1f} ms")
+    print(f"  target < 100 ms (wall min): {'met' if render_min < 100 else 'NOT met'}")
     print(f"teams: {args.teams}")
     print(f"render_ms: {render_min:.1f}")
-    print(f"render_median_ms: {render_ms:.1f}")
-    print(f"baseline_ms: {baseline_min:.1f}")
-    print(f"baseline_median_ms: {baseline_ms:.1f}")
-    print(f"speedup_vs_baseline: {baseline_min / render_min:.2f}")
+    print(f"render_median_ms: {render_med:.1f}")
+    print(f"render_cpu_ms: {render_cpu:.1f}")
+    print(f"baseline_ms: {base_min:.1f}")
+    print(f"baseline_cpu_ms: {base_cpu:.1f}")
+    print(f"speedup_vs_baseline: {base_cpu / render_cpu:.2f}")
     print(f"rank_ms: {rank_min:.1f}")
     print(f"html_bytes: {len(html)}")
+    print(f"load_average: {load:.2f}")
 
 
 if __name__ == "__main__":

@@ -77,7 +77,7 @@ def minute_utc(moment: datetime | None) -> str:
     """``2021-11-30 14:05`` in UTC, or an empty string; the fast path for table cells."""
     if moment is None:
         return ""
-    if moment.tzinfo is not None and moment.tzinfo is not UTC:
+    if moment.tzinfo is not UTC and moment.tzinfo is not None:
         moment = moment.astimezone(UTC)
     return str(moment)[:16]
 

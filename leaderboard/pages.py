@@ -7,12 +7,11 @@ simple loops — that is what keeps a 10,000-team board well under 100 ms.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from datetime import datetime
 from functools import cache
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any
 
 from jinja2 import Environment, FileSystemLoader, StrictUndefined
 from markupsafe import Markup
@@ -77,17 +76,9 @@ def render(template: str, frame: Frame, **context: Any) -> str:
     return environment().get_template(template).render(frame=frame, **context)
 
 
-class BoardLine(NamedTuple):
-    """One board row as display text. Only ``team`` and ``href`` may hold user-chosen characters."""
-
-    rank: str
-    team: str
-    href: str
-    score: str
-    cells: tuple[str, ...]
-    submissions: int
-    time: str
-    iso: str
+#: One board row as display text: rank, team, link, score, extra cells, submissions, time, ISO
+#: time. Only the team and the link may hold user-chosen characters (the template escapes them).
+BoardLine = tuple[str, str, str, str, tuple[str, ...], int, str, str]
 
 
 def board_lines(board: Board) -> list[BoardLine]:
@@ -95,15 +86,16 @@ def board_lines(board: Board) -> list[BoardLine]:
 
     The page's script sorts numeric columns by their printed text (missing values last) and the
     score column by rank, which the ranking computed at full precision. This loop runs 10,000
-    times per page, hence the local names.
+    times per page (bench/leaderboard_render.py), hence the local names and plain tuples.
     """
     spec = f".{board.precision}f"
-    missing, inf = formatting.MISSING, math.inf
+    missing = formatting.MISSING
 
     def number(value: float | None) -> str:
-        if value is None or value != value or value == inf or value == -inf:
-            return missing if value is None or value != value else formatting.number(value, 0)
-        return format(value, spec)
+        if value is None or value != value:  # None or NaN
+            return missing
+        text = format(value, spec)
+        return text if text[-1] != "f" else ("∞" if value > 0 else "−∞")  # "inf"
 
     minute = formatting.minute_utc
     submission = urls.submission
@@ -111,11 +103,16 @@ def board_lines(board: Board) -> list[BoardLine]:
     append = lines.append
     for r in board.rows:
         when = minute(r.submitted_at)
+        sid = r.submission_id
         append(
-            BoardLine(
+            (
                 "" if r.rank is None else str(r.rank),
                 r.team,
-                "" if r.submission_id is None else submission(r.submission_id),
+                ""
+                if sid is None
+                else f"/submissions/{sid}"
+                if type(sid) is int
+                else submission(sid),
                 number(r.score),
                 tuple(map(number, r.columns)),
                 r.submissions,
