@@ -5,7 +5,9 @@ The lockstep path (the production scorer) is timed several times and its median 
 once in the same process as ``baseline_seconds``. The two must agree exactly: every Y value on
 the fine grid of every instance, every loss term and the scores (``max_abs_diff`` is the largest
 difference over all of them, and must be 0.0). Also measured: parsing the CSV and the whole
-``lbd score chem`` command in a fresh process (Python start-up and imports included).
+``lbd score chem`` command in a fresh process (Python start-up and imports included), the CPU
+time of both scorers (less sensitive than wall time to other work on a shared machine) and the
+load average at the end.
 
 Run: ``.venv/bin/python bench/chem_score.py [--repeat N] [--file CSV]``. Ends with ``name: value``
 lines. Exit status 1 if the paths disagree.
@@ -14,6 +16,7 @@ lines. Exit status 1 if the paths disagree.
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import subprocess
 import sys
@@ -60,21 +63,25 @@ def main() -> int:
 
     score_controls(track, controls, "final")  # warm-up: imports, caches, BLAS threads
     runs = []
+    cpu_runs = []
     fast = None
     for _ in range(args.repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fast = score_controls(track, controls, "all", keep_curves=True)
         runs.append(time.perf_counter() - t0)
+        cpu_runs.append(time.process_time() - c0)
     assert fast is not None
     faithful = statistics.median(runs)
+    faithful_cpu = statistics.median(cpu_runs)
     print(
         f"lockstep, 600 instances: median {faithful:.3f} s of {args.repeat} runs "
         f"(min {min(runs):.3f}, max {max(runs):.3f})"
     )
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     slow = score_controls(track, controls, "all", keep_curves=True, method="solve_ivp")
     baseline = time.perf_counter() - t0
+    baseline_cpu = time.process_time() - c0
     print(f"solve_ivp per instance and interval, 600 instances: {baseline:.3f} s")
 
     diff = _max_abs_diff(fast, slow)
@@ -107,6 +114,9 @@ def main() -> int:
 
     print(f"parse_seconds: {parse_seconds:.4f}")
     print(f"cli_end_to_end_seconds: {end_to_end:.3f}")
+    print(f"faithful_cpu_seconds: {faithful_cpu:.4f}")
+    print(f"baseline_cpu_seconds: {baseline_cpu:.4f}")
+    print(f"load_average_1min: {os.getloadavg()[0]:.2f}")
     print(f"faithful_seconds: {faithful:.4f}")
     print(f"baseline_seconds: {baseline:.4f}")
     print(f"ratio: {baseline / faithful:.1f}")
