@@ -6,11 +6,14 @@ import json
 import shutil
 from pathlib import Path
 
+import pytest
 from chem_data import AJOO, BUNDLE, TEMPLATE
 from click.testing import CliRunner
 
+from server.cli import score_chem
 from server.cli.main import cli
 from server.cli.score import EXIT_INTERNAL, EXIT_INVALID, EXIT_SCORED
+from simulators.chem.model import SimulationError
 
 
 def _run(*args: str) -> tuple[int, str, str]:
@@ -100,3 +103,16 @@ def test_broken_bundle_is_an_internal_failure(tmp_path: Path) -> None:
     assert code == EXIT_INTERNAL
     assert "sha256" in err
     assert json.loads(out)["verdict"] == "platform_error"
+
+
+def test_solver_failure_is_reported_as_diverged(monkeypatch: pytest.MonkeyPatch) -> None:
+    def failing(*args: object, **kwargs: object) -> None:
+        raise SimulationError("required step size is less than spacing between numbers", 7, 2)
+
+    monkeypatch.setattr(score_chem, "score_controls", failing)
+    code, out, err = _run(str(AJOO), "--json")
+    assert code == EXIT_INTERNAL
+    payload = json.loads(out)
+    assert payload["verdict"] == "simulation_diverged"
+    assert "instance 7, interval 2" in payload["error"]
+    assert "simulation failed" in err
