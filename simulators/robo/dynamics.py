@@ -3,7 +3,9 @@
 A model turns a robot's parameters into the right-hand side ``f(t, x)`` of ``x' = f(t, x)`` for a
 constant generalised force ``tau`` (the control is held over each 0.01 s step), with the state
 ``x = (q, dq)``. ``q'' `` comes from a linear solve of ``M(q)`` (as the reference does, not an explicit
-inverse), so the last bits match what LAPACK gives the reference.
+inverse): :func:`solve` is the LAPACK ``gesv`` gufunc that ``np.linalg.solve`` calls for a vector
+right-hand side, without that function's Python wrapper (about 6 us per call, a third of a
+right-hand side) -- the same call with the same operands, so the same bits (tested).
 
 The prismatic joint limits are reproduced with the reference's side effect: when a joint sits at or
 beyond its limit and moves outward, ``0`` is written into the velocity slot **of the array the solver
@@ -18,6 +20,7 @@ import math
 from collections.abc import Callable
 
 import numpy as np
+from numpy.linalg import _umath_linalg
 
 from simulators.bundle import FloatArray, RoboSystem
 
@@ -28,19 +31,45 @@ FORCE_SCALE = 1000.0
 FORCE_LIMIT = 1e4
 
 
+def solve(M: FloatArray, b: FloatArray) -> FloatArray:
+    """``np.linalg.solve(M, b)`` for a float64 matrix and vector, bit for bit, without the wrapper.
+
+    A singular ``M`` gives NaN (and numpy's invalid-value flag) instead of ``LinAlgError``; the
+    episode reports the resulting non-finite state as a divergence.
+    """
+    x: FloatArray = _gesv(M, b, signature="dd->d")
+    return x
+
+
+_gesv = _umath_linalg.solve1
+
+
 def generalised_force(system: RoboSystem, u: FloatArray) -> FloatArray:
     """``tau = clip(1000 * nan_to_num(A @ u), -1e4, 1e4)``: the control interface of SPEC.md 2.2.
 
     ``u`` is the control as received; NaN entries of ``A @ u`` become 0 and infinities are clipped,
-    exactly as in the reference (the control *cost* still sees the raw ``u``).
+    exactly as in the reference (the control *cost* still sees the raw ``u``). ``A @ u`` is numpy's;
+    the elementwise rest is done on Python floats with the same IEEE operations, which is ~20x
+    cheaper than the three numpy calls on a 2- or 3-vector (tested equal to the numpy formula).
     """
-    with np.errstate(
-        over="ignore", invalid="ignore"
-    ):  # huge or infinite u is clipped, not an error
-        force: FloatArray = np.clip(
-            FORCE_SCALE * np.nan_to_num(system.interface_matrix @ u), -FORCE_LIMIT, FORCE_LIMIT
-        )
-    return force
+    if all(map(math.isfinite, u.tolist())):
+        mapped = (system.interface_matrix @ u).tolist()
+    else:  # inf - inf and 0 * inf are NaN (then 0), quietly as in the reference's nan_to_num
+        with np.errstate(invalid="ignore", over="ignore"):
+            mapped = (system.interface_matrix @ u).tolist()
+    forces = []
+    for v in mapped:
+        if v != v:  # NaN
+            v = 0.0
+        elif v in (_INF, -_INF):
+            v = _FLOAT_MAX if v > 0 else -_FLOAT_MAX
+        v = FORCE_SCALE * v  # may overflow to +-inf, clipped next
+        forces.append(v if -FORCE_LIMIT <= v <= FORCE_LIMIT else math.copysign(FORCE_LIMIT, v))
+    return np.array(forces)
+
+
+_INF = math.inf
+_FLOAT_MAX = float(np.finfo(np.float64).max)  # what nan_to_num puts for +inf
 
 
 class ArmModel:
@@ -76,21 +105,23 @@ class Prismatic2Model(ArmModel):
         self.limits = system.joint_limits
 
     def rhs(self, tau: FloatArray) -> Rhs:
-        M, N, friction = self.M, self.N, self.friction
+        M, friction = self.M, self.friction
+        n1, n2 = float(self.N[0]), float(self.N[1])
         (L1, L2), (l1, l2) = self.lengths, self.limits
-        solve, concatenate = np.linalg.solve, np.concatenate
+        t1, t2 = float(tau[0]), float(tau[1])
+        array, gesv = np.array, _gesv
 
         def f(t: float, x: FloatArray) -> FloatArray:
-            ddq = solve(M, tau - friction * x[2:] - N)
+            q1, q2, v1, v2 = x.tolist()
+            a1, a2 = gesv(M, array([t1 - friction * v1 - n1, t2 - friction * v2 - n2])).tolist()
             # The reference's position derivative is a view of x[2:]: zeroing it zeroes the
             # solver's state (SPEC.md 2.3). The acceleration is left unchanged.
-            e1, e2 = L1 + x[0], L2 + x[1]
-            v1, v2 = x[2], x[3]
+            e1, e2 = L1 + q1, L2 + q2
             if (e1 >= l1 and v1 > 0) or (e1 <= -l1 and v1 < 0):
-                x[2] = 0.0
+                x[2] = v1 = 0.0
             if (e2 >= l2 and v2 > 0) or (e2 <= -l2 and v2 < 0):
-                x[3] = 0.0
-            return concatenate((x[2:], ddq))
+                x[3] = v2 = 0.0
+            return array([v1, v2, a1, a2])
 
         return f
 
@@ -113,7 +144,7 @@ class Rotational2Model(ArmModel):
         m1gr1, m2g, r2, L1 = self.grav1
         m2gr2 = self.grav2
         t1, t2 = float(tau[0]), float(tau[1])
-        cos, sin, array, solve = math.cos, math.sin, np.array, np.linalg.solve
+        cos, sin, array, gesv = math.cos, math.sin, np.array, _gesv
 
         def f(t: float, x: FloatArray) -> FloatArray:
             q1, q2, dq1, dq2 = x.tolist()
@@ -125,8 +156,8 @@ class Rotational2Model(ArmModel):
             cq2 = beta * s2 * dq1 * dq1
             n1 = m1gr1 * c1 + m2g * (r2 * c12 + L1 * c1) + friction * dq1
             n2 = m2gr2 * c12 + friction * dq2
-            ddq = solve(M, array([t1 - cq1 - n1, t2 - cq2 - n2]))
-            return array([dq1, dq2, ddq[0], ddq[1]])
+            a1, a2 = gesv(M, array([t1 - cq1 - n1, t2 - cq2 - n2])).tolist()
+            return array([dq1, dq2, a1, a2])
 
         return f
 
@@ -155,7 +186,7 @@ class Rotational3Model(ArmModel):
         g1, g2, g3 = self.gravity_gains
         friction = self.friction
         t1, t2, t3 = float(tau[0]), float(tau[1]), float(tau[2])
-        cos, sin, array, solve = math.cos, math.sin, np.array, np.linalg.solve
+        cos, sin, array, gesv = math.cos, math.sin, np.array, _gesv
 
         def f(t: float, x: FloatArray) -> FloatArray:
             q1, q2, q3, dq1, dq2, dq3 = x.tolist()
@@ -167,8 +198,8 @@ class Rotational3Model(ArmModel):
             b1 = t1 + (a12 * s21 * dq2**2 + a13 * s31 * dq3**2) + g1 * sin(q1) - friction * dq1
             b2 = t2 + (-a12 * s21 * dq1**2 + a23 * s32 * dq3**2) + g2 * sin(q2) - friction * dq2
             b3 = t3 + (-a13 * s31 * dq1**2 - a23 * s32 * dq2**2) + g3 * sin(q3) - friction * dq3
-            ddq = solve(M, array([b1, b2, b3]))
-            return array([dq1, dq2, dq3, ddq[0], ddq[1], ddq[2]])
+            a1, a2, a3 = gesv(M, array([b1, b2, b3])).tolist()
+            return array([dq1, dq2, dq3, a1, a2, a3])
 
         return f
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from simulators.bundle import FloatArray, RoboSystem, RoboTrack
-from simulators.robo.dynamics import generalised_force, model_for
+from simulators.robo.dynamics import generalised_force, model_for, solve
 from simulators.robo.kinematics import observation, observer_for
 
 
@@ -153,3 +153,32 @@ def test_observation_velocities_are_time_derivatives(track: RoboTrack) -> None:
         behind[:q] -= h * x[q:]
         numeric = (observe(ahead)[:n_points] - observe(behind)[:n_points]) / (2 * h)
         assert np.allclose(observe(x)[n_points:], numeric, atol=1e-8), system.name
+
+
+def test_interface_map_equals_the_numpy_formula_bit_for_bit(track: RoboTrack) -> None:
+    """The scalar implementation against the literal ``clip(1000 * nan_to_num(A @ u), ...)``."""
+    rng = np.random.default_rng(11)
+    special = [np.nan, np.inf, -np.inf, 0.0, -0.0, 1e308, -1e308, 10.0, -10.0, 1e-320]
+    for system in track.systems:
+        A, p = system.interface_matrix, system.control_dim
+        for i in range(200):
+            u = rng.normal(scale=[0.001, 0.1, 10.0, 1e6][i % 4], size=p)
+            if i % 5 == 0:
+                u[rng.integers(p)] = special[(i // 5) % len(special)]
+            with np.errstate(all="ignore"):
+                expected = np.clip(1000 * np.nan_to_num(A @ u), -1e4, 1e4)
+            got = generalised_force(system, u)
+            assert got.dtype == np.float64
+            assert np.array_equal(got, expected), (system.name, u)
+
+
+@pytest.mark.parametrize("n", [2, 3])
+def test_solve_is_numpys_solve_bit_for_bit(n: int) -> None:
+    rng = np.random.default_rng(n)
+    for _ in range(2000):
+        root = rng.normal(size=(n, n))
+        M = root @ root.T + rng.uniform(0.01, 3.0) * np.eye(n)  # mass matrices are SPD
+        b = rng.normal(scale=rng.choice([1e-3, 1.0, 1e4]), size=n)
+        assert np.array_equal(solve(M, b), np.linalg.solve(M, b))
+    diagonal = np.diag(rng.uniform(0.1, 2.0, size=n))
+    assert np.array_equal(solve(diagonal, b), np.linalg.solve(diagonal, b))
