@@ -40,7 +40,6 @@ from typing import Final
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.integrate import RK45
 
 from simulators.chem.model import FloatArray, IntArray, SimulationError
 
@@ -48,18 +47,43 @@ from simulators.chem.model import FloatArray, IntArray, SimulationError
 NDArrayBool = NDArray[np.bool_]
 Rhs = Callable[[FloatArray, FloatArray, FloatArray], FloatArray]
 
-# The Dormand-Prince tableau exactly as scipy stores it (the same doubles, not re-derived).
-_A: Final[FloatArray] = np.asarray(RK45.A, dtype=np.float64)
-_B: Final[FloatArray] = np.asarray(RK45.B, dtype=np.float64)
-_E: Final[FloatArray] = np.asarray(RK45.E, dtype=np.float64)
-_P: Final[FloatArray] = np.asarray(RK45.P, dtype=np.float64)
-_N_STAGES: Final = int(RK45.n_stages)
+# The Dormand-Prince 5(4) tableau and dense-output matrix written exactly as scipy's RK45 class
+# writes them (scipy/integrate/_ivp/rk.py, BSD-3-Clause), so Python evaluates the same doubles;
+# tests assert equality with scipy's arrays. Kept here rather than imported so that scoring does
+# not pay for importing scipy.integrate (about half a second), which only the reference path needs.
+_A: Final[FloatArray] = np.array(
+    [
+        [0, 0, 0, 0, 0],
+        [1 / 5, 0, 0, 0, 0],
+        [3 / 40, 9 / 40, 0, 0, 0],
+        [44 / 45, -56 / 15, 32 / 9, 0, 0],
+        [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729, 0],
+        [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656],
+    ]
+)
+_B: Final[FloatArray] = np.array([35 / 384, 0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84])
+_E: Final[FloatArray] = np.array(
+    [-71 / 57600, 0, 71 / 16695, -71 / 1920, 17253 / 339200, -22 / 525, 1 / 40]
+)
+_P: Final[FloatArray] = np.array(
+    [
+        [1, -8048581381 / 2820520608, 8663915743 / 2820520608, -12715105075 / 11282082432],
+        [0, 0, 0, 0],
+        [0, 131558114200 / 32700410799, -68118460800 / 10900136933, 87487479700 / 32700410799],
+        [0, -1754552775 / 470086768, 14199869525 / 1410260304, -10690763975 / 1880347072],
+        [0, 127303824393 / 49829197408, -318862633887 / 49829197408, 701980252875 / 199316789632],
+        [0, -282668133 / 205662961, 2019193451 / 616988883, -1453857185 / 822651844],
+        [0, 40617522 / 29380423, -110615467 / 29380423, 69997945 / 29380423],
+    ]
+)
+_N_STAGES: Final = 6
+_ERROR_ESTIMATOR_ORDER: Final = 4
 #: scipy's step-size controller constants (rk.py) and exponents (RungeKutta.__init__, common.py)
 SAFETY: Final = 0.9
 MIN_FACTOR: Final = 0.2
 MAX_FACTOR: Final = 10.0
-ERROR_EXPONENT: Final = -1 / (int(RK45.error_estimator_order) + 1)
-INITIAL_STEP_EXPONENT: Final = 1 / (int(RK45.error_estimator_order) + 1)
+ERROR_EXPONENT: Final = -1 / (_ERROR_ESTIMATOR_ORDER + 1)
+INITIAL_STEP_EXPONENT: Final = 1 / (_ERROR_ESTIMATOR_ORDER + 1)
 _DENSE_ORDER: Final = _P.shape[1]
 
 

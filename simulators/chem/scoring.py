@@ -27,7 +27,6 @@ from simulators.chem.model import (
     interval_t_eval,
     rhs,
 )
-from simulators.chem.reference import simulate_instance
 
 Method = Literal["lockstep", "solve_ivp"]
 METHODS: tuple[Method, ...] = ("lockstep", "solve_ivp")
@@ -144,6 +143,8 @@ def simulate_y(
         )
         y = np.ascontiguousarray(result.observed[:, 0, :])
     else:
+        from simulators.chem.reference import simulate_instance  # imports scipy.integrate
+
         y = np.empty((len(rows), t_eval.shape[0] * (t_eval.shape[1] - 1) + 1))
         for j, row in enumerate(rows):
             fine = simulate_instance(

@@ -41,11 +41,17 @@ def _assert_identical(track: ChemTrack, controls: np.ndarray, rows: list[int]) -
         assert np.array_equal(fast.coarse[j], ref[:, ::100].T), f"instance {row}: coarse differs"
 
 
-def test_scipy_controller_constants_are_mirrored() -> None:
+def test_scipy_tableau_and_controller_constants_are_mirrored() -> None:
+    rk45 = scipy_rk.RK45
+    assert np.array_equal(lockstep_rk45._A, rk45.A)
+    assert np.array_equal(lockstep_rk45._B, rk45.B)
+    assert np.array_equal(lockstep_rk45._E, rk45.E)
+    assert np.array_equal(lockstep_rk45._P, rk45.P)
+    assert rk45.n_stages == lockstep_rk45._N_STAGES
     assert lockstep_rk45.SAFETY == scipy_rk.SAFETY
     assert lockstep_rk45.MIN_FACTOR == scipy_rk.MIN_FACTOR
     assert lockstep_rk45.MAX_FACTOR == scipy_rk.MAX_FACTOR
-    assert -1 / (scipy_rk.RK45.error_estimator_order + 1) == lockstep_rk45.ERROR_EXPONENT
+    assert -1 / (rk45.error_estimator_order + 1) == lockstep_rk45.ERROR_EXPONENT
 
 
 def test_lockstep_equals_solve_ivp_for_ajoo(

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from typing import Any
 
 import numpy as np
@@ -92,3 +94,12 @@ def test_methods_agree_on_a_phase(chem_track: ChemTrack, ajoo_controls: np.ndarr
     assert fast.score == slow.score
     assert fast.instances == slow.instances
     assert fast.systems == slow.systems
+
+
+def test_scoring_does_not_import_scipy_integrate() -> None:
+    """The lockstep path is self-contained: `lbd score chem` skips scipy.integrate's import cost."""
+    code = (
+        "import sys, simulators.chem.scoring, simulators.chem.submission, server.cli.score_chem; "
+        "sys.exit('scipy.integrate' in sys.modules)"
+    )
+    assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
