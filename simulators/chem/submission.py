@@ -18,7 +18,9 @@ What is changed, with a warning that says how often and where (2021 behaviour, S
 
 What is rejected, each as a :class:`~simulators.errors.SubmissionError` whose ``rule`` is one of
 :data:`RULES` (stable codes, used by the API) and whose location names the line (1-based, header =
-line 1 of a file without leading blank lines) and column: see :data:`RULES`.
+line 1 of a file without leading blank lines) and column: see :data:`RULES`. Hostile input is
+bounded by two caps checked first, the size (``max_bytes``) and the number of lines read
+(``max_lines``), so rejecting any upload takes well under a second.
 
 Stricter than 2021 on purpose: a repeated ID whose U values differ (2021 silently merged the rows,
 taking each column's first non-empty value) is rejected, because which values were meant is a guess.
@@ -51,8 +53,8 @@ ID_COLUMN: Final = "ID"
 
 RULES: Final[dict[str, str]] = {
     "chem.no_csv_file": "the submission directory contains no .csv file",
-    "chem.too_many_lines": "the file has far more lines than a submission needs",
     "chem.too_large": "the file is larger than the upload limit",
+    "chem.too_many_lines": "the file has far more lines than a submission needs",
     "chem.not_utf8": "the file is not UTF-8 text",
     "chem.empty_file": "the file is empty",
     "chem.no_rows": "the file has a header but no data rows",
