@@ -6,7 +6,8 @@ trajectory ``_020`` under the zero input: 48 episodes x 200 steps. Each episode 
 :class:`simulators.robo.Episode` (what the harness calls: force map, LSODA step, observation), once
 with ``driver="fast"`` and once with ``driver="solve_ivp"``, interleaved so both see the same machine
 load. The two must give the same joint state at every step bit for bit (exit status 1 otherwise).
-The best of ``--repeat`` rounds is reported for each driver.
+The best of ``--repeat`` rounds is reported for each driver, as wall time and as process CPU time;
+the machine is shared, so the closing figures use CPU time (the load average is printed).
 
 Run: ``.venv/bin/python bench/robo_sim.py [--repeat N]``. Ends with ``name: value`` lines.
 """
@@ -14,6 +15,7 @@ Run: ``.venv/bin/python bench/robo_sim.py [--repeat N]``. Ends with ``name: valu
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 
@@ -42,15 +44,16 @@ def _workload(track: RoboTrack) -> list[tuple[RoboTrajectory, FloatArray]]:
 
 def _run(
     track: RoboTrack, trajectory: RoboTrajectory, controls: FloatArray, driver: str
-) -> tuple[float, FloatArray]:
+) -> tuple[float, float, FloatArray]:
+    """(wall seconds, CPU seconds, joint states) of one episode."""
     episode = Episode(track, trajectory, driver=driver)
     states = np.empty((track.n_steps + 1, trajectory.initial_state.shape[0]))
     states[0] = episode.joint_state()
-    t0 = time.perf_counter()
+    wall, cpu = time.perf_counter(), time.process_time()
     for k, u in enumerate(controls):
         episode.advance(u)
         states[k + 1] = episode.joint_state()
-    return time.perf_counter() - t0, states
+    return time.perf_counter() - wall, time.process_time() - cpu, states
 
 
 def main() -> int:
@@ -60,26 +63,36 @@ def main() -> int:
     track = load_bundle(default_bundle_path()).robo
     runs = _workload(track)
     n_steps = len(runs) * track.n_steps
-    best = {"fast": float("inf"), "solve_ivp": float("inf")}
+    drivers = ("fast", "solve_ivp")
+    best_wall = dict.fromkeys(drivers, float("inf"))
+    best_cpu = dict.fromkeys(drivers, float("inf"))
     identical = True
     for _ in range(args.repeat):
-        spent = {"fast": 0.0, "solve_ivp": 0.0}
+        wall = dict.fromkeys(drivers, 0.0)
+        cpu = dict.fromkeys(drivers, 0.0)
         for trajectory, controls in runs:
-            seconds_fast, fast = _run(track, trajectory, controls, "fast")
-            seconds_ref, reference = _run(track, trajectory, controls, "solve_ivp")
-            spent["fast"] += seconds_fast
-            spent["solve_ivp"] += seconds_ref
-            if not np.array_equal(fast, reference):
+            states = {}
+            for driver in drivers:  # interleaved: both see the same load
+                seconds, cpu_seconds, states[driver] = _run(track, trajectory, controls, driver)
+                wall[driver] += seconds
+                cpu[driver] += cpu_seconds
+            if not np.array_equal(states["fast"], states["solve_ivp"]):
                 identical = False
-                print(f"MISMATCH {trajectory.file}: max |diff| {np.abs(fast - reference).max()}")
-        for name, seconds in spent.items():
-            best[name] = min(best[name], seconds)
-    fast_rate = n_steps / best["fast"]
-    baseline_rate = n_steps / best["solve_ivp"]
+                diff = np.abs(states["fast"] - states["solve_ivp"]).max()
+                print(f"MISMATCH {trajectory.file}: max |diff| {diff}")
+        for driver in drivers:
+            best_wall[driver] = min(best_wall[driver], wall[driver])
+            best_cpu[driver] = min(best_cpu[driver], cpu[driver])
+    fast_rate = n_steps / best_cpu["fast"]
+    baseline_rate = n_steps / best_cpu["solve_ivp"]
+    print(f"load average: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
     print(f"episodes: {len(runs)} ({len(track.systems)} robots), steps per round: {n_steps}")
-    print(
-        f"fast: {best['fast']:.3f} s, solve_ivp: {best['solve_ivp']:.3f} s (best of {args.repeat})"
-    )
+    for driver in drivers:
+        print(
+            f"{driver}: wall {best_wall[driver]:.3f} s ({n_steps / best_wall[driver]:.0f} steps/s), "
+            f"CPU {best_cpu[driver]:.3f} s (best of {args.repeat})"
+        )
+    print(f"wall_ratio: {best_wall['solve_ivp'] / best_wall['fast']:.2f}")
     print(f"bit_identical: {identical}")
     print(f"microseconds_per_step: {1e6 / fast_rate:.1f}")
     print(f"steps_per_second: {fast_rate:.0f}")
