@@ -1,20 +1,23 @@
-"""Request dependencies: the service context, database sessions, and who is asking.
+"""Request dependencies: the service context and who is asking.
 
-One place commits per request: :func:`write_session` commits when the route returns (before the
-response is sent, ``scope="function"``) and rolls back if it raised. Read-only routes use
-:func:`read_session`. Work registered with :func:`server.db.hooks.after_commit` (dispatching an
-evaluation) runs only after the commit succeeded.
+Database work happens INSIDE the route function, in ``with ctx.db.read() as session:`` or
+``with ctx.db.write() as session:`` blocks; :meth:`server.db.engine.Database.write` is the one
+place that commits, once per request. Sessions are deliberately not yield-dependencies: FastAPI
+runs a sync dependency's exit code as a separate thread-pool task, so a transaction (SQLite's write
+lock, a PostgreSQL row lock) or a pooled connection would stay held after the route returned until
+a pool thread is free to commit it -- and under load every pool thread can be waiting for exactly
+that lock or connection (a starvation deadlock, found by the 50-concurrent-uploads test). Work
+registered with :func:`server.db.hooks.after_commit` (dispatching an evaluation) runs only after
+the commit succeeded.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Annotated
 
 from fastapi import Depends, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
-from sqlalchemy.orm import Session
 
 from server.api.problems import ApiProblemError
 from server.context import ServiceContext
@@ -30,19 +33,6 @@ def get_ctx(request: Request) -> ServiceContext:
 
 Ctx = Annotated[ServiceContext, Depends(get_ctx)]
 
-
-def _read_session(ctx: Ctx) -> Iterator[Session]:
-    with ctx.db.read() as session:
-        yield session
-
-
-def _write_session(ctx: Ctx) -> Iterator[Session]:
-    with ctx.db.write_sessions() as session, session.begin():
-        yield session
-
-
-ReadSession = Annotated[Session, Depends(_read_session, scope="function")]
-WriteSession = Annotated[Session, Depends(_write_session, scope="function")]
 
 bearer = HTTPBearer(auto_error=False, description="an API token: `Authorization: Bearer lbd_...`")
 

@@ -6,7 +6,7 @@ from fastapi import APIRouter, status
 from sqlalchemy import select
 from sqlalchemy.orm import selectinload
 
-from server.api.deps import CurrentUser, Organizer, ReadSession, WriteSession
+from server.api.deps import Ctx, CurrentUser, Organizer
 from server.api.problems import ApiProblemError, responses
 from server.api.schemas.accounts import (
     NewToken,
@@ -27,19 +27,22 @@ router = APIRouter(prefix="/api/v1", tags=["accounts"], responses=responses(401,
 
 
 @router.get("/me", response_model=Profile)
-def me(session: ReadSession, principal: CurrentUser) -> Profile:
+def me(ctx: Ctx, principal: CurrentUser) -> Profile:
     """The caller's own profile and tokens (never the tokens themselves)."""
-    user = session.get(User, principal.user_id)
-    assert user is not None
-    tokens = session.scalars(
-        select(ApiToken).where(ApiToken.user_id == user.id).order_by(ApiToken.id)
-    ).all()
-    return Profile(user=user_out(user), tokens=[token_out(t) for t in tokens])
+    with ctx.db.read() as session:
+        user = session.get(User, principal.user_id)
+        if user is None:
+            raise ApiProblemError(401, "invalid_token", "the token's user is gone")
+        tokens = session.scalars(
+            select(ApiToken).where(ApiToken.user_id == user.id).order_by(ApiToken.id)
+        ).all()
+        return Profile(user=user_out(user), tokens=[token_out(t) for t in tokens])
 
 
 @router.get("/teams", response_model=list[TeamOut])
-def list_teams(session: ReadSession, _: Organizer) -> list[TeamOut]:
-    return [TeamOut.model_validate(t) for t in session.scalars(select(Team).order_by(Team.id))]
+def list_teams(ctx: Ctx, _: Organizer) -> list[TeamOut]:
+    with ctx.db.read() as session:
+        return [TeamOut.model_validate(t) for t in session.scalars(select(Team).order_by(Team.id))]
 
 
 @router.post(
@@ -48,14 +51,16 @@ def list_teams(session: ReadSession, _: Organizer) -> list[TeamOut]:
     status_code=status.HTTP_201_CREATED,
     responses=responses(409, 422),
 )
-def create_team(body: TeamIn, session: WriteSession, organizer: Organizer) -> TeamOut:
-    return TeamOut.model_validate(accounts.create_team(session, body.name, organizer.actor))
+def create_team(body: TeamIn, ctx: Ctx, organizer: Organizer) -> TeamOut:
+    with ctx.db.write() as session:
+        return TeamOut.model_validate(accounts.create_team(session, body.name, organizer.actor))
 
 
 @router.get("/users", response_model=list[UserOut])
-def list_users(session: ReadSession, _: Organizer) -> list[UserOut]:
-    users = session.scalars(select(User).options(selectinload(User.team)).order_by(User.id))
-    return [user_out(u) for u in users]
+def list_users(ctx: Ctx, _: Organizer) -> list[UserOut]:
+    with ctx.db.read() as session:
+        users = session.scalars(select(User).options(selectinload(User.team)).order_by(User.id))
+        return [user_out(u) for u in users]
 
 
 @router.post(
@@ -64,20 +69,24 @@ def list_users(session: ReadSession, _: Organizer) -> list[UserOut]:
     status_code=status.HTTP_201_CREATED,
     responses=responses(409, 422),
 )
-def create_user(body: UserIn, session: WriteSession, organizer: Organizer) -> NewUser:
+def create_user(body: UserIn, ctx: Ctx, organizer: Organizer) -> NewUser:
     """Create a user (and its team if new); the response carries its first token, once."""
-    user, token = accounts.create_user(session, body.name, body.role, body.team, organizer.actor)
-    return NewUser(user=user_out(user), token=token)
+    with ctx.db.write() as session:
+        user, token = accounts.create_user(
+            session, body.name, body.role, body.team, organizer.actor
+        )
+        return NewUser(user=user_out(user), token=token)
 
 
 @router.get("/users/{user_id}/tokens", response_model=list[TokenOut], responses=responses(404))
-def list_tokens(user_id: int, session: ReadSession, _: Organizer) -> list[TokenOut]:
-    if session.get(User, user_id) is None:
-        raise ApiProblemError(404, "user_not_found", f"no user {user_id}")
-    tokens = session.scalars(
-        select(ApiToken).where(ApiToken.user_id == user_id).order_by(ApiToken.id)
-    ).all()
-    return [token_out(t) for t in tokens]
+def list_tokens(user_id: int, ctx: Ctx, _: Organizer) -> list[TokenOut]:
+    with ctx.db.read() as session:
+        if session.get(User, user_id) is None:
+            raise ApiProblemError(404, "user_not_found", f"no user {user_id}")
+        tokens = session.scalars(
+            select(ApiToken).where(ApiToken.user_id == user_id).order_by(ApiToken.id)
+        ).all()
+        return [token_out(t) for t in tokens]
 
 
 @router.post(
@@ -86,16 +95,16 @@ def list_tokens(user_id: int, session: ReadSession, _: Organizer) -> list[TokenO
     status_code=status.HTTP_201_CREATED,
     responses=responses(404, 422),
 )
-def issue_token(
-    user_id: int, body: TokenIn, session: WriteSession, organizer: Organizer
-) -> NewToken:
-    user = session.get(User, user_id)
-    if user is None:
-        raise ApiProblemError(404, "user_not_found", f"no user {user_id}")
-    row, token = accounts.issue_token(session, user, body.label, organizer.actor)
-    return NewToken(token=token, info=token_out(row))
+def issue_token(user_id: int, body: TokenIn, ctx: Ctx, organizer: Organizer) -> NewToken:
+    with ctx.db.write() as session:
+        user = session.get(User, user_id)
+        if user is None:
+            raise ApiProblemError(404, "user_not_found", f"no user {user_id}")
+        row, token = accounts.issue_token(session, user, body.label, organizer.actor)
+        return NewToken(token=token, info=token_out(row))
 
 
 @router.post("/tokens/{token_id}/revoke", response_model=TokenOut, responses=responses(404))
-def revoke_token(token_id: int, session: WriteSession, organizer: Organizer) -> TokenOut:
-    return token_out(accounts.revoke_token(session, token_id, organizer.actor))
+def revoke_token(token_id: int, ctx: Ctx, organizer: Organizer) -> TokenOut:
+    with ctx.db.write() as session:
+        return token_out(accounts.revoke_token(session, token_id, organizer.actor))

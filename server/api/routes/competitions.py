@@ -7,9 +7,9 @@ from typing import Any
 from fastapi import APIRouter
 from fastapi.responses import FileResponse
 from sqlalchemy import select
-from sqlalchemy.orm import selectinload
+from sqlalchemy.orm import Session, selectinload
 
-from server.api.deps import Ctx, Organizer, ReadSession, Viewer, WriteSession
+from server.api.deps import Ctx, Organizer, Viewer
 from server.api.problems import ApiProblemError, responses
 from server.api.schemas.competitions import (
     CompetitionOut,
@@ -28,7 +28,7 @@ from server.services import phases as phase_service
 router = APIRouter(prefix="/api/v1", tags=["competitions"], responses=responses(404))
 
 
-def _competition(session: ReadSession, slug: str) -> Competition:
+def _competition(session: Session, slug: str) -> Competition:
     competition = session.scalar(
         select(Competition)
         .options(selectinload(Competition.tracks).selectinload(Track.phases))
@@ -47,68 +47,72 @@ def _track(competition: Competition, name: str) -> Track:
 
 
 @router.get("/competitions", response_model=list[CompetitionSummary])
-def list_competitions(session: ReadSession) -> list[CompetitionSummary]:
-    rows = session.scalars(
-        select(Competition).options(selectinload(Competition.tracks)).order_by(Competition.id)
-    )
-    return [
-        CompetitionSummary(slug=c.slug, title=c.title, tracks=[t.name for t in c.tracks])
-        for c in rows
-    ]
+def list_competitions(ctx: Ctx) -> list[CompetitionSummary]:
+    with ctx.db.read() as session:
+        rows = session.scalars(
+            select(Competition).options(selectinload(Competition.tracks)).order_by(Competition.id)
+        )
+        return [
+            CompetitionSummary(slug=c.slug, title=c.title, tracks=[t.name for t in c.tracks])
+            for c in rows
+        ]
 
 
 @router.get("/competitions/{slug}", response_model=CompetitionOut)
-def get_competition(slug: str, session: ReadSession, viewer: Viewer) -> CompetitionOut:
-    competition = _competition(session, slug)
+def get_competition(slug: str, ctx: Ctx, viewer: Viewer) -> CompetitionOut:
     now = utcnow()
-    return CompetitionOut(
-        slug=competition.slug,
-        title=competition.title,
-        bundle_checksum=competition.bundle_checksum,
-        tracks=[
-            TrackOut(
-                name=t.name,
-                title=t.title,
-                phases=[phase_out(session, p, viewer, now) for p in t.phases],
-            )
-            for t in competition.tracks
-        ],
-    )
+    with ctx.db.read() as session:
+        competition = _competition(session, slug)
+        return CompetitionOut(
+            slug=competition.slug,
+            title=competition.title,
+            bundle_checksum=competition.bundle_checksum,
+            tracks=[
+                TrackOut(
+                    name=t.name,
+                    title=t.title,
+                    phases=[phase_out(session, p, viewer, now) for p in t.phases],
+                )
+                for t in competition.tracks
+            ],
+        )
 
 
 @router.get("/competitions/{slug}/tracks/{track}/phases/{phase}", response_model=PhaseOut)
-def find_phase(slug: str, track: str, phase: str, session: ReadSession, viewer: Viewer) -> PhaseOut:
+def find_phase(slug: str, track: str, phase: str, ctx: Ctx, viewer: Viewer) -> PhaseOut:
     """Look a phase up by names (its id is what the other endpoints take)."""
-    found = phase_service.find_phase(session, slug, track, phase)
-    return phase_out(session, found, viewer, utcnow())
+    with ctx.db.read() as session:
+        found = phase_service.find_phase(session, slug, track, phase)
+        return phase_out(session, found, viewer, utcnow())
 
 
 @router.get("/phases/{phase_id}", response_model=PhaseOut)
-def get_phase(phase_id: int, session: ReadSession, viewer: Viewer) -> PhaseOut:
-    return phase_out(session, phase_service.get_phase(session, phase_id), viewer, utcnow())
+def get_phase(phase_id: int, ctx: Ctx, viewer: Viewer) -> PhaseOut:
+    with ctx.db.read() as session:
+        return phase_out(session, phase_service.get_phase(session, phase_id), viewer, utcnow())
 
 
 @router.patch(
     "/phases/{phase_id}", response_model=PhaseOut, responses=responses(401, 403, 409, 422)
 )
-def update_phase(
-    phase_id: int, body: PhaseUpdate, session: WriteSession, organizer: Organizer
-) -> PhaseOut:
+def update_phase(phase_id: int, body: PhaseUpdate, ctx: Ctx, organizer: Organizer) -> PhaseOut:
     """Change a phase's window, visibility, quota, counting rule, budgets or limits (audited)."""
-    phase = phase_service.get_phase(session, phase_id)
     changes: dict[str, Any] = body.model_dump(exclude_unset=True, exclude={"unlimited_quota"})
     if body.unlimited_quota:
         changes["quota"] = None
-    phase_service.update_phase(session, phase, changes, organizer.actor)
-    session.flush()
-    return phase_out(session, phase, organizer, utcnow())
+    with ctx.db.write() as session:
+        phase = phase_service.get_phase(session, phase_id)
+        phase_service.update_phase(session, phase, changes, organizer.actor)
+        session.flush()
+        return phase_out(session, phase, organizer, utcnow())
 
 
 @router.get("/competitions/{slug}/tracks/{track}/downloads", response_model=list[DownloadOut])
-def list_downloads(slug: str, track: str, session: ReadSession, ctx: Ctx) -> list[DownloadOut]:
+def list_downloads(slug: str, track: str, ctx: Ctx) -> list[DownloadOut]:
     """The participant data of a track: training data, submission template, starter files."""
-    competition = _competition(session, slug)
-    _track(competition, track)
+    with ctx.db.read() as session:
+        competition = _competition(session, slug)
+        _track(competition, track)
     root = ctx.bundle(competition.bundle_path, competition.bundle_checksum).root
     return [
         DownloadOut(
@@ -126,9 +130,10 @@ def list_downloads(slug: str, track: str, session: ReadSession, ctx: Ctx) -> lis
     response_class=FileResponse,
     responses={200: {"content": {"application/octet-stream": {}}}},
 )
-def download(slug: str, track: str, name: str, session: ReadSession, ctx: Ctx) -> FileResponse:
-    competition = _competition(session, slug)
-    _track(competition, track)
+def download(slug: str, track: str, name: str, ctx: Ctx) -> FileResponse:
+    with ctx.db.read() as session:
+        competition = _competition(session, slug)
+        _track(competition, track)
     root = ctx.bundle(competition.bundle_path, competition.bundle_checksum).root
     item = downloads.find(root, track, name)
     path = downloads.materialise(root, competition.bundle_checksum, item, ctx.downloads_dir)

@@ -6,7 +6,7 @@ from typing import Annotated
 
 from fastapi import APIRouter, Query
 
-from server.api.deps import ReadSession, Viewer
+from server.api.deps import Ctx, Viewer
 from server.api.problems import ApiProblemError, responses
 from server.api.schemas.leaderboards import Leaderboard, LeaderboardRow
 from server.services import leaderboards
@@ -20,50 +20,51 @@ router = APIRouter(prefix="/api/v1", tags=["leaderboards"], responses=responses(
 @router.get("/phases/{phase_id}/leaderboard", response_model=Leaderboard, responses=responses(403))
 def get_leaderboard(
     phase_id: int,
-    session: ReadSession,
+    ctx: Ctx,
     viewer: Viewer,
     result_set: Annotated[int | None, Query(description="organizers: another result set")] = None,
 ) -> Leaderboard:
     """Rank, team, score (full precision), per-kind and per-system columns, submission count and
     time of the counting submission, from the phase's official result set."""
-    phase = phase_service.get_phase(session, phase_id)
-    organizer = viewer is not None and viewer.is_organizer
-    if result_set is not None:
-        if not organizer:
-            raise ApiProblemError(
-                403, "organizer_only", "only organizers may view other result sets"
-            )
-        rs = get_result_set(session, result_set)
-        if rs.phase_id != phase.id:
-            raise ApiProblemError(
-                404, "result_set_not_found", "that result set belongs to another phase"
-            )
-    else:
-        rs = official_result_set(session, phase.id)
-    visible = scores_visible(phase, rs, organizer=organizer)
-    rows = []
-    if visible:
-        rows = [
-            LeaderboardRow(
-                rank=r.ranked.rank,
-                team=r.ranked.team,
-                score=r.ranked.score,
-                submission_id=r.ranked.entry.submission_id,
-                submitted_at=r.ranked.entry.submitted_at,
-                submission_count=r.ranked.submission_count,
-                kinds=r.kinds,
-                systems=r.systems,
-            )
-            for r in leaderboards.board(session, phase, rs)
-        ]
-    return Leaderboard(
-        competition=phase.track.competition.slug,
-        track=phase.track.name,
-        phase=phase.name,
-        phase_id=phase.id,
-        result_set_id=rs.id,
-        counting_rule=phase.counting_rule.value,
-        hidden=not visible,
-        active=leaderboards.active_count(session, rs.id),
-        rows=rows,
-    )
+    with ctx.db.read() as session:
+        phase = phase_service.get_phase(session, phase_id)
+        organizer = viewer is not None and viewer.is_organizer
+        if result_set is not None:
+            if not organizer:
+                raise ApiProblemError(
+                    403, "organizer_only", "only organizers may view other result sets"
+                )
+            rs = get_result_set(session, result_set)
+            if rs.phase_id != phase.id:
+                raise ApiProblemError(
+                    404, "result_set_not_found", "that result set belongs to another phase"
+                )
+        else:
+            rs = official_result_set(session, phase.id)
+        visible = scores_visible(phase, rs, organizer=organizer)
+        rows = []
+        if visible:
+            rows = [
+                LeaderboardRow(
+                    rank=r.ranked.rank,
+                    team=r.ranked.team,
+                    score=r.ranked.score,
+                    submission_id=r.ranked.entry.submission_id,
+                    submitted_at=r.ranked.entry.submitted_at,
+                    submission_count=r.ranked.submission_count,
+                    kinds=r.kinds,
+                    systems=r.systems,
+                )
+                for r in leaderboards.board(session, phase, rs)
+            ]
+        return Leaderboard(
+            competition=phase.track.competition.slug,
+            track=phase.track.name,
+            phase=phase.name,
+            phase_id=phase.id,
+            result_set_id=rs.id,
+            counting_rule=phase.counting_rule.value,
+            hidden=not visible,
+            active=leaderboards.active_count(session, rs.id),
+            rows=rows,
+        )

@@ -7,7 +7,7 @@ from fastapi.responses import PlainTextResponse
 from pydantic import BaseModel
 from sqlalchemy import text
 
-from server.api.deps import Ctx, ReadSession
+from server.api.deps import Ctx
 from server.db.base import utcnow
 from server.db.migrate import current_revision, head_revision
 from server.services import metrics
@@ -23,9 +23,10 @@ class Health(BaseModel):
 
 
 @router.get("/healthz", response_model=Health)
-def healthz(session: ReadSession, ctx: Ctx) -> Health:
+def healthz(ctx: Ctx) -> Health:
     """200 when the database answers and its schema is current."""
-    session.execute(text("SELECT 1"))
+    with ctx.db.read() as session:
+        session.execute(text("SELECT 1"))
     revision = current_revision(ctx.db.engine)
     return Health(
         status="ok",
@@ -40,7 +41,8 @@ def healthz(session: ReadSession, ctx: Ctx) -> Health:
     response_class=PlainTextResponse,
     responses={200: {"content": {metrics.CONTENT_TYPE: {}}}},
 )
-def get_metrics(session: ReadSession, ctx: Ctx) -> PlainTextResponse:
+def get_metrics(ctx: Ctx) -> PlainTextResponse:
     """Prometheus text: queue depth, evaluations by state and verdict, durations, heartbeats."""
-    body = metrics.render(session, ctx.settings, utcnow())
+    with ctx.db.read() as session:
+        body = metrics.render(session, ctx.settings, utcnow())
     return PlainTextResponse(body, media_type=metrics.CONTENT_TYPE)

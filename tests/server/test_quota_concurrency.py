@@ -1,0 +1,89 @@
+"""Quota under concurrency: 50 simultaneous uploads against a quota of 10 create exactly 10
+submissions (PostgreSQL row locks; SQLite write serialisation), through a real HTTP server."""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from collections import Counter
+from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
+
+import httpx
+import pytest
+import uvicorn
+from conftest import ChemFiles
+from fastapi.testclient import TestClient
+from sqlalchemy import func, select
+from tests_server_helpers import auth
+
+from server.app import create_app
+from server.db.engine import Database
+from server.db.models import Evaluation, QuotaCounter, Submission
+from server.queue.dispatch import RecordingDispatcher
+from server.settings import Settings
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+@pytest.fixture
+def live_url(
+    settings: Settings, db: Database, competition: dict[tuple[str, str], int]
+) -> Iterator[str]:
+    """The app on a real uvicorn server in a thread (the API's thread pool runs requests at once)."""
+    app = create_app(settings, database=db, dispatcher=RecordingDispatcher())
+    port = _free_port()
+    server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
+    thread = threading.Thread(target=server.run, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 20
+    while not server.started:
+        assert time.monotonic() < deadline, "uvicorn did not start"
+        time.sleep(0.02)
+    yield f"http://127.0.0.1:{port}"
+    server.should_exit = True
+    thread.join(10)
+
+
+def test_fifty_concurrent_uploads_against_quota_ten_make_exactly_ten(
+    live_url: str,
+    client: TestClient,
+    db: Database,
+    competition: dict[tuple[str, str], int],
+    organizer: str,
+    make_user: Callable[..., str],
+    chem_files: ChemFiles,
+) -> None:
+    phase = competition[("chem", "validation")]
+    client.patch(f"/api/v1/phases/{phase}", json={"quota": 10}, headers=auth(organizer))
+    token = make_user("rush", "Rush")
+    barrier = threading.Barrier(50)
+
+    def one(i: int) -> int:
+        with httpx.Client(base_url=live_url, timeout=120) as http:
+            barrier.wait()
+            response = http.post(
+                f"/api/v1/phases/{phase}/submissions",
+                files={"file": (f"s{i}.csv", chem_files.ajoo, "text/csv")},
+                headers=auth(token),
+            )
+            return response.status_code
+
+    with ThreadPoolExecutor(max_workers=50) as pool:
+        codes = Counter(pool.map(one, range(50)))
+    assert codes == {201: 10, 429: 40}
+    with db.read() as session:
+        submissions = session.scalar(
+            select(func.count(Submission.id)).where(Submission.phase_id == phase)
+        )
+        evaluations = session.scalar(
+            select(func.count(Evaluation.id)).where(Evaluation.phase_id == phase)
+        )
+        used = session.scalar(select(QuotaCounter.used).where(QuotaCounter.phase_id == phase))
+    assert (submissions, evaluations, used) == (10, 10, 10)
