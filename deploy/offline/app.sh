@@ -1,61 +1,39 @@
 #!/bin/bash
-# The lbd-eval application image (api, worker and migrations use the same image), built from
-# Debian packages and PyPI wheels only: Debian's python3 (3.11) in a minimal bookworm rootfs, the
-# pinned manylinux cp311 wheels of deploy/offline/requirements-app.txt (installed by the host's pip
-# with --target, hashes required), the lbd-eval wheel built from CONTEXT, and the bundles.
+# The lbd-eval application image (api, worker and migrate run it): the base image of
+# app-base.sh plus lbd-eval itself, as one thin layer added by `docker build` (the classic
+# builder, offline: its only input is the local base image). The host's pip builds the wheel of
+# CONTEXT and installs it with --target into /opt/lbd-eval, next to the bundles, which the
+# package finds there (simulators.bundle.default_bundle_path).
 #
-# Environment: IMG, RECIPE_HASH (see common.sh); CONTEXT (required): a copy of the source tree
-# (`lbd images build` makes it from exactly the files it hashed); PIP (default: python3 -m pip);
-# LOCK (default: requirements-app.txt beside this script).
+# Environment: IMG, RECIPE_HASH (see common.sh); BASE (required): the app-base image;
+# CONTEXT (required): a copy of the source tree (`lbd images build` makes it from exactly the
+# files it hashed); PIP (default: python3 -m pip).
 set -euo pipefail
 HERE=$(cd "$(dirname "$0")" && pwd)
-# shellcheck source=common.sh
-. "$HERE/common.sh"
+: "${IMG:?IMG (the tag to build) is required}"
+: "${BASE:?BASE (the app-base image) is required}"
 : "${CONTEXT:?CONTEXT (a copy of the source tree) is required}"
+RECIPE_HASH=${RECIPE_HASH:-unknown}
+DOCKER=${DOCKER:-docker}
 PIP=${PIP:-python3 -m pip}
-LOCK=$(realpath "${LOCK:-$HERE/requirements-app.txt}")
-SP=/usr/local/lib/python3.11/dist-packages
-APP=/opt/lbd-eval
-PIP_TARGET_FLAGS="--quiet --no-compile --no-warn-script-location --disable-pip-version-check --only-binary=:all: --python-version 3.11 --implementation cp --abi cp311"
-for platform in $(grep -v '^#' "$HERE/wheel-platforms.txt"); do
-  PIP_TARGET_FLAGS="$PIP_TARGET_FLAGS --platform $platform"
-done
+export TMPDIR=${TMPDIR:-/var/tmp}
+STAGE=$(mktemp -d "$TMPDIR/lbd-app.XXXXXX")
+trap 'rm -rf "$STAGE"' EXIT
 
-WHEELS=$(mktemp -d "$TMPDIR/lbd-wheel.XXXXXX")
-trap 'rm -rf "$WHEELS"' EXIT
 # The project's own wheel, built in the copy (setuptools writes build/ next to the sources).
-(cd "$CONTEXT" && $PIP wheel --quiet --no-deps --disable-pip-version-check -w "$WHEELS" .)
-WHEEL=$(ls "$WHEELS"/lbd_eval-*.whl)
-
-# Console-script launchers, written into the rootfs by a hook: pip --target would give them the
-# shebang of the host's interpreter.
-LAUNCHERS='mkdir -p "$1/usr/local/bin"
-for spec in lbd=server.cli.main:main celery=celery.__main__:main alembic=alembic.config:main uvicorn=uvicorn.main:main; do
-  name=${spec%%=*}; target=${spec#*=}
-  printf "#!/usr/bin/python3\nimport sys\nfrom %s import %s as _main\nsys.exit(_main())\n" "${target%%:*}" "${target##*:}" > "$1/usr/local/bin/$name"
-  chmod 0755 "$1/usr/local/bin/$name"
-done'
-
-INCLUDE=python3,libstdc++6,libgcc-s1,mount,libc-bin
-HOOKS=(
-  --extract-hook='echo "lbd:x:10001:10001:lbd-eval:/var/lib/lbd:/usr/sbin/nologin" >> "$1/etc/passwd"; echo "lbd:x:10001:" >> "$1/etc/group"'
-  --extract-hook="$PIP install $PIP_TARGET_FLAGS --no-deps --require-hashes --target \"\$1$SP\" -r '$LOCK'"
-  --extract-hook="$PIP install $PIP_TARGET_FLAGS --no-deps --target \"\$1$APP\" '$WHEEL'"
-  --extract-hook="mkdir -p \"\$1$APP/bundles\" && cp -a '$CONTEXT/bundles/.' \"\$1$APP/bundles/\""
-  --extract-hook="rm -rf \"\$1$SP/bin\" \"\$1$APP/bin\"; echo '$APP' > \"\$1$SP/lbd-eval.pth\""
-  --extract-hook="$LAUNCHERS"
-  --extract-hook='mkdir -p "$1/var/lib/lbd/data" && chown -R 10001:10001 "$1/var/lib/lbd" && chmod 0750 "$1/var/lib/lbd/data"'
-  # mmdebstrap clamps mtimes, so timestamp-based .pyc files would be stale: hash-based ones.
-  --extract-hook="chroot \"\$1\" /usr/bin/python3 -m compileall -q -j0 --invalidation-mode unchecked-hash /usr/lib/python3.11 $SP $APP >/dev/null || true"
-  --extract-hook="chroot \"\$1\" /usr/bin/python3 -c 'import server.cli.main, simulators.bundle, numpy, scipy, fastapi, uvicorn, sqlalchemy, alembic, psycopg, celery, redis, docker, matplotlib, zmq; simulators.bundle.load_bundle(simulators.bundle.default_bundle_path())'"
-)
-CHANGES=(
-  -c 'ENV LANG=C.UTF-8 PYTHONUNBUFFERED=1 PYTHONDONTWRITEBYTECODE=1 MPLBACKEND=Agg MPLCONFIGDIR=/tmp/matplotlib HOME=/var/lib/lbd LBD_DATA_DIR=/var/lib/lbd/data'
-  -c 'USER 10001:10001'
-  -c 'WORKDIR /var/lib/lbd'
-  -c 'EXPOSE 8000'
-  -c 'ENTRYPOINT ["/usr/local/bin/lbd"]'
-  -c 'CMD ["--help"]'
-)
-build_image
+(cd "$CONTEXT" && $PIP wheel --quiet --no-deps --disable-pip-version-check -w "$STAGE/wheel" .)
+$PIP install --quiet --no-deps --no-compile --disable-pip-version-check \
+  --target "$STAGE/opt/lbd-eval" "$STAGE"/wheel/lbd_eval-*.whl
+rm -rf "$STAGE/opt/lbd-eval/bin" "$STAGE/wheel"
+cp -a "$CONTEXT/bundles" "$STAGE/opt/lbd-eval/bundles"
+cat > "$STAGE/Dockerfile" <<DOCKERFILE
+FROM $BASE
+USER 0:0
+COPY opt /opt
+RUN ["/usr/bin/python3", "-m", "compileall", "-q", "--invalidation-mode", "unchecked-hash", "/opt/lbd-eval"]
+RUN ["/usr/bin/python3", "-c", "import server.cli.main, simulators.bundle as b; b.load_bundle(b.default_bundle_path())"]
+USER 10001:10001
+LABEL org.lbd-eval.recipe-hash=$RECIPE_HASH org.lbd-eval.base=$BASE
+DOCKERFILE
+DOCKER_BUILDKIT=0 "$DOCKER" build --quiet --network none --tag "$IMG" "$STAGE" >/dev/null
 "$DOCKER" run --rm --network none --read-only "$IMG" --version

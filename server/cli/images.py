@@ -58,23 +58,29 @@ class Recipe:
     inputs: tuple[str, ...]
     #: the application image needs a copy of the source tree as its build context
     needs_context: bool = False
+    #: the recipe whose image this one is built on (passed to the script as BASE)
+    base: str | None = None
 
     @property
     def repository(self) -> str:
         return f"{REPOSITORY}/{self.name}"
 
 
+APP_BASE_INPUTS = (
+    "deploy/offline/app-base.sh",
+    "deploy/offline/requirements-app.txt",
+    "deploy/offline/wheel-platforms.txt",
+)
 RECIPES: dict[str, Recipe] = {
+    # Debian's python3 and the pinned wheels: rebuilt only when the pins or the recipe change.
+    "app-base": Recipe("app-base", "deploy/offline/app-base.sh", APP_BASE_INPUTS),
+    # lbd-eval itself, one thin layer on app-base: rebuilt on every source change, in seconds.
     "app": Recipe(
         "app",
         "deploy/offline/app.sh",
-        (
-            "deploy/offline/app.sh",
-            "deploy/offline/requirements-app.txt",
-            "deploy/offline/wheel-platforms.txt",
-            *APP_SOURCES,
-        ),
+        ("deploy/offline/app.sh", *APP_BASE_INPUTS, *APP_SOURCES),
         needs_context=True,
+        base="app-base",
     ),
     "postgres": Recipe(
         "postgres",
@@ -95,6 +101,8 @@ RECIPES: dict[str, Recipe] = {
         ),
     ),
 }
+#: what `lbd images build` builds without arguments: the images docker-compose.yml runs
+STACK_IMAGES = ("app", "postgres", "redis")
 
 
 @dataclass(frozen=True)
@@ -234,12 +242,14 @@ def build(
     started = time.monotonic()
     built = False
     if state.image_id is None or force:
+        base = build(root, RECIPES[recipe.base], force=False) if recipe.base else None
         env = {
             **os.environ,
             "IMG": state.tag,
             "RECIPE_HASH": state.recipe_hash,
             "DOCKER": _docker(),
             "PIP": f"{sys.executable} -m pip",
+            **({"BASE": base.tag} if base else {}),
         }
         with tempfile.TemporaryDirectory(prefix=f"lbd-{recipe.name}-", dir="/var/tmp") as tmp:
             if recipe.needs_context:
@@ -273,6 +283,38 @@ def build(
             raise ImageBuildError(f"docker tag {tag} failed: {proc.stderr.strip()}")
     seconds = round(time.monotonic() - started, 1) if built else 0.0
     return dataclasses.replace(state, image_id=image_id, built=built, seconds=seconds)
+
+
+def prune(recipe: Recipe, *, keep: int) -> list[str]:
+    """Untag all but the ``keep`` newest hash-tagged images of ``recipe`` (never ``latest``).
+
+    Every source change makes a new application image; without this they pile up. The one
+    before the current is kept by default, for a rollback. An image a container still uses is
+    left alone (``docker rmi`` refuses), so pruning never breaks a running stack.
+    """
+    proc = _run(
+        [_docker(), "image", "ls", recipe.repository, "--format", "{{.Tag}} {{.ID}} {{.CreatedAt}}"]
+    )
+    if proc.returncode != 0:
+        raise ImageBuildError(f"docker image ls failed: {proc.stderr.strip()}")
+    rows = [
+        row for row in (line.split(" ", 2) for line in proc.stdout.splitlines()) if len(row) == 3
+    ]
+    latest_ids = {image_id for tag, image_id, _ in rows if tag == "latest"}
+    hashed = [
+        row for row in rows if len(row[0]) == 12 and all(c in "0123456789abcdef" for c in row[0])
+    ]
+    hashed.sort(key=lambda row: row[2], reverse=True)
+    kept: list[str] = []
+    removed = []
+    for tag, image_id, _ in hashed:
+        if image_id in latest_ids or image_id in kept or len(kept) < keep:
+            if image_id not in kept:
+                kept.append(image_id)
+            continue
+        if _run([_docker(), "rmi", f"{recipe.repository}:{tag}"]).returncode == 0:
+            removed.append(f"{recipe.repository}:{tag}")
+    return removed
 
 
 # -- the wheel lock of the application image --------------------------------------------------
@@ -392,7 +434,7 @@ def _selected(names: Sequence[str]) -> list[Recipe]:
         raise click.BadParameter(
             f"unknown image {', '.join(unknown)} (known: {', '.join(RECIPES)})", param_hint="NAME"
         )
-    return [RECIPES[n] for n in (names or RECIPES)]
+    return [RECIPES[n] for n in (names or STACK_IMAGES)]
 
 
 @click.group()
@@ -403,9 +445,16 @@ def images() -> None:
 @images.command("build")
 @click.argument("names", nargs=-1, metavar="[NAME]...")
 @click.option("--force", is_flag=True, help="Rebuild even when an image with the same hash exists.")
+@click.option(
+    "--keep",
+    type=click.IntRange(min=1),
+    default=2,
+    show_default=True,
+    help="Hash-tagged images to keep per repository (the newest; older ones are untagged).",
+)
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object per image.")
-def build_command(names: tuple[str, ...], force: bool, as_json: bool) -> None:
-    """Build the images NAME (default: all), skipping any whose content hash is built already.
+def build_command(names: tuple[str, ...], force: bool, keep: int, as_json: bool) -> None:
+    """Build the images NAME (default: app, postgres, redis), skipping any whose hash is built.
 
     Needs a Docker engine, mmdebstrap, and the Debian mirror and PyPI (or their local mirrors);
     no container registry. Tags lbd-eval/NAME:HASH12 and lbd-eval/NAME:latest.
@@ -415,6 +464,8 @@ def build_command(names: tuple[str, ...], force: bool, as_json: bool) -> None:
         if not as_json:
             click.echo(f"{recipe.repository}: ", nl=False)
         state = build(root, recipe, force=force)
+        for built in (recipe, *([RECIPES[recipe.base]] if recipe.base else [])):
+            prune(built, keep=keep)
         if as_json:
             click.echo(json.dumps(asdict(state)))
         else:

@@ -106,10 +106,29 @@ def test_build_is_skipped_when_an_image_has_the_hash(
     assert state["image_id"] == "sha256:feed"
     lines = calls.read_text().splitlines()
     assert f"label={images.HASH_LABEL}={recipe_hash}" in lines[0]
-    assert lines[1:] == [
+    assert lines[1:3] == [
         f"tag sha256:feed lbd-eval/redis:{recipe_hash[:12]}",
         "tag sha256:feed lbd-eval/redis:latest",
     ]
+    assert not [line for line in lines if line.startswith("rmi")]
+
+
+def test_prune_keeps_latest_and_the_newest_hash_tags(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    rows = [
+        "latest sha256:c 2026-01-03 10:00:00 +0000 UTC",
+        "cccccccccccc sha256:c 2026-01-03 10:00:00 +0000 UTC",
+        "bbbbbbbbbbbb sha256:b 2026-01-02 10:00:00 +0000 UTC",
+        "aaaaaaaaaaaa sha256:a 2026-01-01 10:00:00 +0000 UTC",
+        "999999999999 sha256:9 2025-12-31 10:00:00 +0000 UTC",
+        "handmade sha256:h 2025-01-01 10:00:00 +0000 UTC",
+    ]
+    calls = _stand_in(tmp_path, monkeypatch, "\n".join(rows) + "\n")
+    removed = images.prune(images.RECIPES["app"], keep=2)
+    assert removed == ["lbd-eval/app:aaaaaaaaaaaa", "lbd-eval/app:999999999999"]
+    rmi = [line for line in calls.read_text().splitlines() if line.startswith("rmi")]
+    assert rmi == ["rmi lbd-eval/app:aaaaaaaaaaaa", "rmi lbd-eval/app:999999999999"]
 
 
 def test_status_reports_a_missing_image_and_fails(
