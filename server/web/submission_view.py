@@ -33,6 +33,7 @@ from simulators.errors import Location
 #: Detail plots shown by default: the worst items, so bad ones are in front of the reader.
 DEFAULT_DETAILS = 3
 TERM_ORDER = ("j_dev", "j_ctrl", "loss", "dev", "scaled_dev", "ctrl", "scaled_ctrl")
+PROVENANCE_VALUE_CAP = 20_000
 HIDDEN_SCORE = "Scores of this phase are hidden until the organizers publish them."
 
 
@@ -121,7 +122,10 @@ def _flat(prefix: str, value: Any) -> list[tuple[str, str]]:
             out += _flat(f"{prefix}.{k}" if prefix else str(k), value[k])
         return out
     if isinstance(value, list | tuple):
-        return [(prefix, json.dumps(value, default=str))]
+        text = json.dumps(value, default=str)
+        if len(text) > PROVENANCE_VALUE_CAP:
+            text = text[:PROVENANCE_VALUE_CAP] + f"… ({len(value)} entries)"
+        return [(prefix, text)]
     return [(prefix, "" if value is None else str(value))]
 
 

@@ -41,6 +41,13 @@ CHROMIUM_ARGS = [
 ]
 SHOTS = REPO / "test-artifacts" / "screenshots"
 BAD_CSV = b"ID,System,U1\n1!,system_01,0.5\n"
+ZERO_CONTROLLER = (
+    b"class controller:\n"
+    b"    def __init__(self, system, d_control):\n"
+    b"        self.p = d_control\n"
+    b"    def get_input(self, state, position, target):\n"
+    b"        return [0.0] * self.p\n"
+)
 
 
 def chromium_path() -> str:
@@ -79,6 +86,10 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
         "LBD_PORT": str(port),
         "LBD_HOST": "127.0.0.1",
         "LBD_POLL_SECONDS": "0.2",
+        "LBD_HEARTBEAT_SECONDS": "1",  # progress reaches the database with each heartbeat
+        # ROBO runs our own trusted zero controller here: the local runner is explicitly allowed
+        "LBD_RUNNER": "local",
+        "LBD_ALLOW_LOCAL_RUNNER": "true",
         "PYTHONUNBUFFERED": "1",
     }
     log = (data / "serve.log").open("w")
@@ -223,7 +234,8 @@ def test_pages_in_a_real_browser(server: Server, browser: Browser) -> None:
     else:
         pytest.fail(f"the page never showed a verdict; progress seen: {seen}")
     assert seen, "no progress was ever shown"
-    assert seen[0].startswith("queued") or "/300 instances" in seen[0]
+    for label_text in seen:  # queued behind bob and carol, then running, then done
+        assert re.fullmatch(r"queued \(position \d\)|running|\d+/300 instances", label_text), seen
     assert page.locator("#verdict").inner_text() == "scored"
     assert page.locator("#score").inner_text() == "0.0841"  # ACCEPTANCE.md, validation 0.084143
 
@@ -365,3 +377,50 @@ def test_pages_work_without_javascript(server: Server, browser: Browser) -> None
     page.goto(f"{server.url}/sign-in")
     assert page.get_by_label("API token").count() == 1
     shot(page, "leaderboard-no-js")
+
+
+def test_robo_progress_advances_and_plots_render(server: Server, browser: Browser) -> None:
+    """A real ROBO evaluation (the zero controller, 240 validation trajectories, local runner):
+    the progress bar advances trajectory by trajectory to done, then the plots render."""
+    token = server.create_user("rob", "roboteers")
+    page = browser.new_context(viewport={"width": 1280, "height": 900}).new_page()
+    errors: list[str] = []
+    page.on("pageerror", lambda exc: errors.append(str(exc)))
+    sign_in(page, server, token)
+    field = page.locator("#file-robo-validation")
+    field.set_input_files(
+        files=FilePayload(name="controller.py", mimeType="text/x-python", buffer=ZERO_CONTROLLER)
+    )
+    field.locator("xpath=ancestor::form").get_by_role("button", name="Upload").click()
+    page.wait_for_url(re.compile(r".*/submissions/\d+$"))
+    done: list[int] = []
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline and not page.locator("#verdict").count():
+        if page.locator("#progress-bar").count():
+            value, maximum = page.eval_on_selector("#progress-bar", "b => [b.value, b.max]")
+            if maximum == 240 and (not done or value != done[-1]):
+                done.append(int(value))
+                if len(done) == 3:
+                    shot(page, "submission-robo-running")
+        time.sleep(0.2)
+    assert page.locator("#verdict").inner_text() == "scored"
+    assert done == sorted(done), f"progress went backwards: {done}"
+    assert len(done) >= 4, f"the bar did not advance in steps: {done}"
+    assert 0 < done[len(done) // 2] < 240
+    assert page.locator("#score").inner_text() == "100.000"  # ACCEPTANCE.md: zero controller
+    page.wait_for_function(
+        "() => [...document.querySelectorAll('img.plot')].every(i => i.complete && i.naturalWidth > 0)",
+        timeout=120_000,
+    )
+    sizes = page.eval_on_selector_all(
+        "img.plot", "imgs => imgs.map(i => [i.naturalWidth, i.naturalHeight])"
+    )
+    assert len(sizes) == 1 + 3  # the thumbnail grid and the three worst trajectories
+    assert sizes[0][1] > 600  # 240 cells
+    shot(page, "submission-robo-done")
+    page.goto(f"{server.url}/tracks/robo/phases/validation")
+    row = page.locator("#board tbody tr").first.inner_text()
+    assert "roboteers" in row
+    assert row.count("100.000") == 4  # the score and the bumblebee, beetle, butterfly means
+    shot(page, "leaderboard-robo")
+    assert errors == [], errors
