@@ -148,13 +148,17 @@ services:
   # Scale with `docker compose up -d --scale worker=N`. Root inside the container (it holds the
   # Docker socket, which is root on the host anyway) with CAP_SYS_ADMIN, to mount each controller's
   # capped nosymfollow tmpfs under LBD_SANDBOX_DIR; rshared propagation makes those mounts visible
-  # to the host's engine. `pid: host` keeps process ids unique across workers on one host, which
-  # the sandbox's reaper uses to tell a live owner from a dead one.
+  # to the host's engine. All workers of a host share its pid namespace and one host name
+  # (LBD_NODE_NAME): worker ids (`name:pid`) stay unique, and a worker's reaper can tell that the
+  # owner of a controller container, a killed sibling worker, is gone and remove the container
+  # at once instead of at its deadline. The host's cgroup tree (read-only) gives the controllers'
+  # CPU time.
   worker:
     <<: *app
     command: ["worker"]
     user: "0:0"
     pid: host
+    hostname: ${LBD_NODE_NAME:-lbd-node}
     cap_drop:
       - ALL
     cap_add:
@@ -162,7 +166,6 @@ services:
       - CHOWN
       - DAC_OVERRIDE
       - FOWNER
-      - KILL
     security_opt:
       - no-new-privileges:true
       - apparmor=unconfined
@@ -187,6 +190,10 @@ services:
         target: ${LBD_WORKER_TMP:-/var/lib/lbd-eval/worker-tmp}
         bind:
           create_host_path: false
+      - type: bind
+        source: /sys/fs/cgroup
+        target: /sys/fs/cgroup
+        read_only: true
     depends_on:
       migrate:
         condition: service_completed_successfully

@@ -6,25 +6,24 @@
 # host, at the same paths inside the worker:
 #   LBD_SANDBOX_DIR (default /run/lbd-sandbox): each controller's working directory is a small
 #     tmpfs (nosymfollow,nosuid,nodev,noexec) the worker mounts here. For the engine to see a mount
-#     made inside the worker container, this directory must be a *shared* mount on the host; we
-#     make it its own tmpfs (capped by LBD_SANDBOX_SIZE, default 1g) with shared propagation.
-#     (systemd hosts mount / and /run shared already; hosts without systemd do not.)
+#     made inside the worker container, this directory must be a *shared* mount on the host: we
+#     bind it onto itself (keeping whatever is mounted in it) and mark it rshared. (systemd
+#     hosts mount / and /run shared already; hosts without systemd, like our CI, do not.)
 #   LBD_WORKER_TMP (default /var/lib/lbd-eval/worker-tmp): where the worker unpacks submissions
 #     (TMPDIR); they are mounted read-only into the controllers.
-# Mounts under /run vanish at reboot: run this from boot (a systemd unit, rc.local) or use the
-# fstab line docs/operations.md gives.
+# Mounts vanish at reboot: run this from boot (a systemd unit, rc.local; docs/operations.md).
 set -euo pipefail
 SANDBOX_DIR=${LBD_SANDBOX_DIR:-/run/lbd-sandbox}
-SANDBOX_SIZE=${LBD_SANDBOX_SIZE:-1g}
 WORKER_TMP=${LBD_WORKER_TMP:-/var/lib/lbd-eval/worker-tmp}
 log() { printf '[host-setup] %s\n' "$*" >&2; }
 [ "$(id -u)" = 0 ] || { log "run as root"; exit 1; }
 
 mkdir -p "$SANDBOX_DIR" "$WORKER_TMP"
 chmod 0711 "$WORKER_TMP"
+chmod 0711 "$SANDBOX_DIR"
 if ! mountpoint -q "$SANDBOX_DIR"; then
-  mount -t tmpfs -o "size=$SANDBOX_SIZE,mode=0711,nosuid,nodev" lbd-sandbox "$SANDBOX_DIR"
-  log "mounted a $SANDBOX_SIZE tmpfs on $SANDBOX_DIR"
+  mount --rbind "$SANDBOX_DIR" "$SANDBOX_DIR"
+  log "bound $SANDBOX_DIR onto itself"
 fi
 mount --make-rshared "$SANDBOX_DIR"
 propagation=$(findmnt -n -o PROPAGATION --target "$SANDBOX_DIR")
