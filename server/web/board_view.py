@@ -4,7 +4,7 @@ robot kind for ROBO, per system for CHEM), and the visibility rule applied *befo
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from sqlalchemy.orm import Session
 
@@ -129,8 +129,6 @@ def build(
         )
         for r in leaderboards.board(session, phase, rs)
     )
-    from dataclasses import replace
-
     return replace(board, rows=rows)
 
 

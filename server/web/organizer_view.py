@@ -20,7 +20,7 @@ from leaderboard.organizer_page import (
     WorkerLine,
 )
 from server.context import ServiceContext
-from server.db.models import Phase, Visibility
+from server.db.models import Phase
 from server.services import queue_status, reruns
 from server.services.errors import ServiceError
 from server.web import queries
@@ -170,7 +170,3 @@ def result_sets(
         diff=diff,
         diff_error=error,
     )
-
-
-def is_hidden_phase(phase: Phase) -> bool:
-    return phase.visibility is not Visibility.PUBLIC

@@ -4,6 +4,7 @@ its submissions with scores only where visible, the downloads, and a refused upl
 from __future__ import annotations
 
 from datetime import datetime
+from http import HTTPStatus
 from typing import Any
 
 from sqlalchemy.orm import Session
@@ -128,8 +129,6 @@ def download_list(ctx: ServiceContext, session: Session) -> tuple[Download, ...]
 
 def problem_of(error: ServiceError, track: str, phase: str) -> Problem:
     """The API's problem for a refused upload, as the page shows it (same code, same detail)."""
-    from http import HTTPStatus
-
     extra: dict[str, Any] = error.extra
     location = extra.get("location")
     return Problem(

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from datetime import datetime, timedelta
 
 from sqlalchemy import func, select
-from sqlalchemy.orm import Session, joinedload
+from sqlalchemy.orm import Session, defer, joinedload
 
 from server.db.models import (
     ACTIVE_STATES,
@@ -122,8 +122,6 @@ def item_results(session: Session, evaluation_id: int, *, with_series: bool) -> 
     """Per-instance or per-trajectory rows in item order; ``with_series`` loads the plot blobs."""
     query = select(ItemResult).where(ItemResult.evaluation_id == evaluation_id)
     if not with_series:
-        from sqlalchemy.orm import defer
-
         query = query.options(defer(ItemResult.series))
     return list(session.scalars(query.order_by(ItemResult.item)))
 

@@ -1,0 +1,67 @@
+"""Every link the templates build (``leaderboard.urls``) is served by a route of the app."""
+
+from __future__ import annotations
+
+from urllib.parse import urlsplit
+
+import pytest
+from conftest import Site
+from starlette.routing import Match
+
+from leaderboard import urls
+
+LINKS = {
+    "home": urls.home(),
+    "board": urls.board("chem", "validation"),
+    "board search": urls.board("robo", "final", "a b&c"),
+    "board status": urls.board_status("chem", "final"),
+    "submission": urls.submission(12),
+    "progress": urls.submission_progress(12),
+    "plot": urls.plot(12, "grid"),
+    "plot svg item": urls.plot(12, "instance", "svg", item="123!"),
+    "sign in": urls.sign_in(),
+    "me": urls.me(),
+    "organizer": urls.organizer(),
+    "organizer status": urls.organizer_status(),
+    "result sets": urls.result_sets("chem", "final"),
+    "static": urls.static("lbd.css", "abc"),
+}
+POSTS = {
+    "sign out": urls.sign_out(),
+    "upload": urls.upload("chem", "validation"),
+    "promote": urls.result_set_action("chem", "final", "promote"),
+}
+
+
+def _routed(site: Site, path: str, method: str) -> bool:
+    from server.app import create_app
+
+    app = create_app(site.settings, context=site.ctx)
+    scope = {"type": "http", "path": urlsplit(path).path, "method": method}
+    return any(route.matches(scope)[0] is Match.FULL for route in app.routes)
+
+
+@pytest.mark.parametrize("name", sorted(LINKS))
+def test_link_has_a_get_route(site: Site, name: str) -> None:
+    assert _routed(site, LINKS[name], "GET"), LINKS[name]
+
+
+@pytest.mark.parametrize("name", sorted(POSTS))
+def test_form_target_has_a_post_route(site: Site, name: str) -> None:
+    assert _routed(site, POSTS[name], "POST"), POSTS[name]
+
+
+def test_unroutable_path_is_caught() -> None:
+    """The check above can fail: a path no route serves is reported."""
+    from server.app import create_app
+    from server.settings import Settings
+
+    app = create_app(Settings(database_url="sqlite://"))
+    scope = {"type": "http", "path": "/no/such/page", "method": "GET"}
+    assert not any(route.matches(scope)[0] is Match.FULL for route in app.routes)
+
+
+def test_segments_are_quoted() -> None:
+    assert urls.board("a/b", "c d") == "/tracks/a%2Fb/phases/c%20d"
+    assert urls.board("chem", "validation", "x&y") == "/tracks/chem/phases/validation?q=x%26y"
+    assert urls.plot(1, "instance", item="12!") == "/submissions/1/plots/instance.png?item=12%21"
