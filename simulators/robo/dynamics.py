@@ -17,6 +17,7 @@ argument on purpose; callers must hand the solver a private copy of the state.
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from collections.abc import Callable
 
 import numpy as np
@@ -31,17 +32,20 @@ FORCE_SCALE = 1000.0
 FORCE_LIMIT = 1e4
 
 
+_INF = math.inf
+_FLOAT_MAX = float(np.finfo(np.float64).max)  # what nan_to_num puts for +inf
+_gesv = _umath_linalg.solve1
+
+
 def solve(M: FloatArray, b: FloatArray) -> FloatArray:
     """``np.linalg.solve(M, b)`` for a float64 matrix and vector, bit for bit, without the wrapper.
 
-    A singular ``M`` gives NaN (and numpy's invalid-value flag) instead of ``LinAlgError``; the
-    episode reports the resulting non-finite state as a divergence.
+    Both operands must be float64 (the gufunc then runs the ``dd->d`` loop ``np.linalg.solve``
+    requests). A singular ``M`` gives NaN (and numpy's invalid-value flag) instead of
+    ``LinAlgError``; the episode reports the resulting non-finite state as a divergence.
     """
-    x: FloatArray = _gesv(M, b, signature="dd->d")
+    x: FloatArray = _gesv(M, b)
     return x
-
-
-_gesv = _umath_linalg.solve1
 
 
 def generalised_force(system: RoboSystem, u: FloatArray) -> FloatArray:
@@ -68,11 +72,7 @@ def generalised_force(system: RoboSystem, u: FloatArray) -> FloatArray:
     return np.array(forces)
 
 
-_INF = math.inf
-_FLOAT_MAX = float(np.finfo(np.float64).max)  # what nan_to_num puts for +inf
-
-
-class ArmModel:
+class ArmModel(ABC):
     """A robot's dynamics: :meth:`rhs` binds a constant force ``tau`` for one control step."""
 
     def __init__(self, system: RoboSystem) -> None:
@@ -85,8 +85,9 @@ class ArmModel:
         self.inertias = system.inertias
         self.masslocs = system.masslocs
 
-    def rhs(self, tau: FloatArray) -> Rhs:  # pragma: no cover - overridden by every kind
-        raise NotImplementedError
+    @abstractmethod
+    def rhs(self, tau: FloatArray) -> Rhs:
+        """The right-hand side for the generalised force ``tau`` (shape ``(q,)``) held constant."""
 
 
 class Prismatic2Model(ArmModel):
@@ -109,11 +110,11 @@ class Prismatic2Model(ArmModel):
         n1, n2 = float(self.N[0]), float(self.N[1])
         (L1, L2), (l1, l2) = self.lengths, self.limits
         t1, t2 = float(tau[0]), float(tau[1])
-        array, gesv = np.array, _gesv
+        array = np.array
 
         def f(t: float, x: FloatArray) -> FloatArray:
             q1, q2, v1, v2 = x.tolist()
-            a1, a2 = gesv(M, array([t1 - friction * v1 - n1, t2 - friction * v2 - n2])).tolist()
+            a1, a2 = solve(M, array([t1 - friction * v1 - n1, t2 - friction * v2 - n2])).tolist()
             # The reference's position derivative is a view of x[2:]: zeroing it zeroes the
             # solver's state (SPEC.md 2.3). The acceleration is left unchanged.
             e1, e2 = L1 + q1, L2 + q2
@@ -144,7 +145,7 @@ class Rotational2Model(ArmModel):
         m1gr1, m2g, r2, L1 = self.grav1
         m2gr2 = self.grav2
         t1, t2 = float(tau[0]), float(tau[1])
-        cos, sin, array, gesv = math.cos, math.sin, np.array, _gesv
+        cos, sin, array = math.cos, math.sin, np.array
 
         def f(t: float, x: FloatArray) -> FloatArray:
             q1, q2, dq1, dq2 = x.tolist()
@@ -156,7 +157,7 @@ class Rotational2Model(ArmModel):
             cq2 = beta * s2 * dq1 * dq1
             n1 = m1gr1 * c1 + m2g * (r2 * c12 + L1 * c1) + friction * dq1
             n2 = m2gr2 * c12 + friction * dq2
-            a1, a2 = gesv(M, array([t1 - cq1 - n1, t2 - cq2 - n2])).tolist()
+            a1, a2 = solve(M, array([t1 - cq1 - n1, t2 - cq2 - n2])).tolist()
             return array([dq1, dq2, a1, a2])
 
         return f
@@ -186,7 +187,7 @@ class Rotational3Model(ArmModel):
         g1, g2, g3 = self.gravity_gains
         friction = self.friction
         t1, t2, t3 = float(tau[0]), float(tau[1]), float(tau[2])
-        cos, sin, array, gesv = math.cos, math.sin, np.array, _gesv
+        cos, sin, array = math.cos, math.sin, np.array
 
         def f(t: float, x: FloatArray) -> FloatArray:
             q1, q2, q3, dq1, dq2, dq3 = x.tolist()
@@ -198,7 +199,7 @@ class Rotational3Model(ArmModel):
             b1 = t1 + (a12 * s21 * dq2**2 + a13 * s31 * dq3**2) + g1 * sin(q1) - friction * dq1
             b2 = t2 + (-a12 * s21 * dq1**2 + a23 * s32 * dq3**2) + g2 * sin(q2) - friction * dq2
             b3 = t3 + (-a13 * s31 * dq1**2 - a23 * s32 * dq2**2) + g3 * sin(q3) - friction * dq3
-            a1, a2, a3 = gesv(M, array([b1, b2, b3])).tolist()
+            a1, a2, a3 = solve(M, array([b1, b2, b3])).tolist()
             return array([dq1, dq2, dq3, a1, a2, a3])
 
         return f

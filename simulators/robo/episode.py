@@ -94,8 +94,8 @@ class Episode:
 
         ``u`` is recorded for the control cost as given; non-finite entries are simulated as the
         reference does (NaN force -> 0, infinities clipped) and make the trajectory's loss NaN.
-        Raises ``ValueError`` for a wrong shape (nothing changes), :class:`SimulationDiverged` when
-        the step fails or ends in a non-finite state (the episode is then unusable).
+        Raises ``ValueError`` for a wrong shape, :class:`SimulationDiverged` when the step fails or
+        ends in a non-finite state; in both cases the step is not taken and nothing is recorded.
         """
         if self.done:
             raise RuntimeError(f"{self.trajectory.file}: the episode is over")
@@ -118,9 +118,11 @@ class Episode:
                 self._n_eval,
             )
         except StepError as exc:
-            raise SimulationDiverged(k, str(exc)) from None
+            raise SimulationDiverged(k, f"{self.trajectory.file}: {exc}") from None
         if not all(math.isfinite(v) for v in state.tolist()):
-            raise SimulationDiverged(k, f"non-finite state at t={self._times[k + 1]}")
+            raise SimulationDiverged(
+                k, f"{self.trajectory.file}: non-finite state at t={self._times[k + 1]}"
+            )
         self._controls[k] = u
         self._state = state
         self._observation = self._observe(state)

@@ -9,13 +9,17 @@ from typing import Any
 
 import pytest
 
-# tests/conftest.py puts tests/ on sys.path, where tests/simulators/ (no __init__.py) would be taken
-# for a namespace package ``simulators`` shadowing the real one (the editable install's finder
-# comes after the path finder). With the checkout on sys.path the regular package wins. Remove this
-# once pyproject.toml's pytest options carry ``pythonpath = ["."]``.
+# tests/conftest.py puts tests/ on sys.path, where tests/simulators/ (no __init__.py) is taken for a
+# namespace package ``simulators`` shadowing the real one (the editable install's finder comes after
+# the path finder). With the checkout on sys.path the regular package wins; if an earlier test
+# module already imported the empty namespace package, it is dropped so the real one is imported.
+# Remove this once pyproject.toml's pytest options carry ``pythonpath = ["."]``.
 _REPO = str(Path(__file__).resolve().parents[3])
 if _REPO not in sys.path:
     sys.path.append(_REPO)
+if getattr(sys.modules.get("simulators"), "__file__", "") is None:
+    for _name in [n for n in sys.modules if n == "simulators" or n.startswith("simulators.")]:
+        del sys.modules[_name]
 
 from robo_golden import GOLDEN_DIR  # noqa: E402
 
