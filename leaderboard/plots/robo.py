@@ -128,12 +128,12 @@ def _limit_to_target(ax: object, target: FloatArray, positions: FloatArray) -> N
 
 
 def short_label(trace: RoboTrace) -> str:
-    """``gd-beetle 004`` for ``great-devious-beetle_004``: fits a thumbnail, still unambiguous."""
+    """``gd-beet 004`` for ``great-devious-beetle_004``: fits a thumbnail, still unambiguous."""
     system, _, repetition = trace.key.rpartition("_")
     words = (system or trace.system).split("-")
     if len(words) < 2:
         return trace.key
-    return f"{''.join(w[:1] for w in words[:-1])}-{words[-1]} {repetition}".strip()
+    return f"{''.join(w[:1] for w in words[:-1])}-{words[-1][:4]} {repetition}".strip()
 
 
 def grid_shape(n: int, max_columns: int = 16) -> tuple[int, int]:
@@ -198,13 +198,10 @@ def thumbnail_grid_figure(traces: Sequence[RoboTrace]) -> Figure:
             )
         )
         name = short_label(trace)
-        ax.text(
-            col + 0.06,
-            row * 1.1 + 0.15,
-            f"{name}  {'—' if trace.loss is None or not math.isfinite(trace.loss) else f'{trace.loss:.1f}'}",
-            fontsize=5.5,
-            color="#7d1014" if bad else "#1b1f24",
-        )
+        colour = "#7d1014" if bad else "#1b1f24"
+        ax.text(col + 0.06, row * 1.1 + 0.15, name, fontsize=5.5, color=colour)
+        loss = "—" if trace.loss is None or not math.isfinite(trace.loss) else f"{trace.loss:.1f}"
+        ax.text(col + 0.94, row * 1.1 + 1.04, loss, fontsize=5.5, color=colour, ha="right")
     ax.add_collection(LineCollection(target_lines, colors=TARGET, linewidths=0.6, linestyles="--"))
     ax.add_collection(LineCollection(realized_lines, colors=REALIZED, linewidths=0.8))
     return fig

@@ -32,7 +32,7 @@ from simulators.errors import Location
 
 #: Detail plots shown by default: the worst items, so bad ones are in front of the reader.
 DEFAULT_DETAILS = 3
-TERM_ORDER = ("j_dev", "j_ctrl", "loss", "dev", "scaled_dev", "ctrl", "scaled_ctrl")
+TERM_ORDER = ("j_dev", "j_ctrl", "dev", "scaled_dev", "ctrl", "scaled_ctrl")
 PROVENANCE_VALUE_CAP = 20_000
 HIDDEN_SCORE = "Scores of this phase are hidden until the organizers publish them."
 
@@ -79,7 +79,7 @@ def _terms(systems: Sequence[Any]) -> tuple[str, ...]:
             for k, v in (s.terms or {}).items()
             if isinstance(v, int | float) and not k.startswith("n_")
         }
-    keys.discard("score")
+    keys -= {"score", "loss"}  # the score column already is the (mean) loss
     ordered = [k for k in TERM_ORDER if k in keys]
     return tuple(ordered + sorted(keys - set(ordered)))
 

@@ -94,7 +94,9 @@ def test_thumbnail_grid_has_a_cell_per_trajectory(bundle) -> None:  # type: igno
     ax = fig.axes[0]
     assert len(ax.patches) == 24  # one frame per trajectory
     labels = [t.get_text() for t in ax.texts]
-    assert [label.split("  ")[0] for label in labels] == [short_label(t) for t in traces]
+    assert labels[0::2] == [short_label(t) for t in traces]  # name, then loss, per cell
+    assert labels[1::2] == [f"{t.loss:.1f}" for t in traces]
+    assert short_label(traces[0]).endswith(traces[0].key.rsplit("_", 1)[1])
     assert is_drawn(image_of(to_bytes(fig, "png")))
 
 
