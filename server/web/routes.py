@@ -487,7 +487,8 @@ def result_set_action(
     csrf: Annotated[str, Form(max_length=200)] = "",
     result_set: Annotated[int | None, Form()] = None,
 ) -> Response:
-    """Promote a result set to official, or publish the phase's official scores (audited)."""
+    """Rerun the phase into a new result set, promote a result set to official, or publish the
+    phase's official scores (all audited by the service layer)."""
     ctx = _ctx(request)
     web = web_session.current(ctx, request)
     refused = _organizer_gate(request, web)
@@ -511,6 +512,21 @@ def result_set_action(
                     )
                 reruns.promote(session, rs, web.principal.actor)
                 notice = f"Result set {rs.id} is now official."
+            elif action == "rerun":
+                rs, queued = reruns.create_rerun(
+                    session,
+                    ctx.settings,
+                    ctx.dispatcher,
+                    found,
+                    submission_ids=None,
+                    name=None,
+                    note="rerun from the organizer page",
+                    actor=web.principal.actor,
+                )
+                notice = (
+                    f"Result set {rs.id} created with {len(queued)} evaluations queued; "
+                    "promote it when they are done."
+                )
             elif action == "publish":
                 rs = reruns.publish(session, found, web.principal.actor)
                 notice = f"Published: participants now see the scores of result set {rs.id}."

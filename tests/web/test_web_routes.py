@@ -13,9 +13,7 @@ from PIL import Image
 
 from sandbox.verdicts import Verdict
 from server.db.models import Evaluation, Phase, QuotaCounter
-from server.services import reruns
-from server.services.audit import SYSTEM
-from server.web import queries
+from server.web import queries, routes
 from simulators.bundle import default_bundle_path, load_bundle
 
 BAD_CSV = b"ID,System,U1\n1!,system_01,0.5\n"
@@ -82,6 +80,11 @@ def test_upload_evaluate_and_see_it_everywhere(site: Site) -> None:
         assert response.headers["content-type"] == "image/png"
         image = Image.open(io.BytesIO(response.content))
         assert image.size == (int(width), int(height))
+    cache = routes._plot_cache(site.ctx)
+    rendered = cache.renders
+    for url, _, _ in plots:  # cached per result: nothing is drawn again
+        assert alice.get(url.replace("&amp;", "&")).status_code == 200
+    assert cache.renders == rendered
     svg = alice.get(f"/submissions/{sid}/plots/distribution.svg")
     assert svg.status_code == 200
     assert svg.content.lstrip().startswith(b"<?xml")
@@ -254,24 +257,24 @@ def test_organizer_pages(site: Site) -> None:
     assert "test-worker" in status
     assert olga.get("/organizer/status.json").json()["version"]
 
-    # a rerun into a new result set: identical scores, an empty diff, then promote it
-    with site.ctx.db.write() as session:
+    # a rerun from the page into a new result set: identical scores, an empty diff, promote it
+    page = valid_page(olga.get("/organizer/tracks/chem/phases/validation/result-sets"))
+    started = olga.post(
+        "/organizer/tracks/chem/phases/validation/result-sets/rerun", data={"csrf": csrf_of(page)}
+    )
+    assert started.status_code == 303
+    notice = valid_page(olga.get(started.headers["location"]))
+    found = re.search(r"Result set (\d+) created with 2 evaluations queued", notice)
+    assert found, notice
+    rerun_id = int(found.group(1))
+    with site.ctx.db.read() as session:
         phase = session.get(Phase, 1)
         assert phase is not None
-        assert phase.track.name == "chem"
-        assert phase.name == "validation"
-        rerun, _ = reruns.create_rerun(
-            session,
-            site.settings,
-            site.ctx.dispatcher,
-            phase,
-            submission_ids=None,
-            name="rerun <1>",
-            note="determinism check",
-            actor=SYSTEM,
-        )
-        rerun_id = rerun.id
-    site.run_queue()
+        assert (phase.track.name, phase.name) == ("chem", "validation")
+        official = queries.official(session, 1)
+        assert official is not None
+        assert official.id != rerun_id  # untouched until promoted
+    assert site.run_queue() == 2
     page = valid_page(olga.get("/organizer/tracks/chem/phases/validation/result-sets"))
     assert f'<td class="num">{rerun_id}</td>' in page
     assert 'id="diff-empty"' in page
