@@ -203,10 +203,14 @@ def robo_outcome(result: Any, bundle: Bundle, keep_curves: bool, log_tail_bytes:
         else (w if isinstance(w, dict) else {"message": str(w)})
         for w in getattr(result, "warnings", ()) or ()
     )
+    message = getattr(result, "message", None)
+    reason = getattr(result, "reason", None)
+    if reason and message and not message.startswith(reason):
+        message = f"{reason}: {message}"
     return Outcome(
         verdict=verdict,
         score=score if verdict is Verdict.SCORED else None,
-        message=getattr(result, "message", None),
+        message=message,
         location=dict(location or {}),
         summary=summary,
         systems=systems,

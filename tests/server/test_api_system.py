@@ -1,0 +1,201 @@
+"""OpenAPI document, problem+json everywhere, /healthz, /metrics, public downloads."""
+
+from __future__ import annotations
+
+import io
+import zipfile
+from collections.abc import Callable
+
+from conftest import BUNDLE, ChemFiles, run_queue, upload
+from fastapi.testclient import TestClient
+from tests_server_helpers import PROBLEM, auth
+
+from server.db.engine import Database
+from server.settings import Settings
+
+EXPECTED_OPERATIONS = {
+    ("get", "/healthz"),
+    ("get", "/metrics"),
+    ("get", "/api/v1/me"),
+    ("get", "/api/v1/teams"),
+    ("post", "/api/v1/teams"),
+    ("get", "/api/v1/users"),
+    ("post", "/api/v1/users"),
+    ("get", "/api/v1/users/{user_id}/tokens"),
+    ("post", "/api/v1/users/{user_id}/tokens"),
+    ("post", "/api/v1/tokens/{token_id}/revoke"),
+    ("get", "/api/v1/competitions"),
+    ("get", "/api/v1/competitions/{slug}"),
+    ("get", "/api/v1/competitions/{slug}/tracks/{track}/phases/{phase}"),
+    ("get", "/api/v1/competitions/{slug}/tracks/{track}/downloads"),
+    ("get", "/api/v1/competitions/{slug}/tracks/{track}/downloads/{name}"),
+    ("get", "/api/v1/phases/{phase_id}"),
+    ("patch", "/api/v1/phases/{phase_id}"),
+    ("post", "/api/v1/phases/{phase_id}/submissions"),
+    ("get", "/api/v1/phases/{phase_id}/submissions"),
+    ("get", "/api/v1/submissions/{submission_id}"),
+    ("get", "/api/v1/submissions/{submission_id}/items"),
+    ("get", "/api/v1/submissions/{submission_id}/items/{item}/series"),
+    ("post", "/api/v1/submissions/{submission_id}/select"),
+    ("post", "/api/v1/submissions/{submission_id}/cancel"),
+    ("post", "/api/v1/submissions/{submission_id}/disqualify"),
+    ("get", "/api/v1/phases/{phase_id}/leaderboard"),
+    ("get", "/api/v1/admin/queue"),
+    ("get", "/api/v1/admin/workers"),
+    ("get", "/api/v1/admin/audit"),
+    ("post", "/api/v1/phases/{phase_id}/quota-grants"),
+    ("get", "/api/v1/phases/{phase_id}/result-sets"),
+    ("post", "/api/v1/phases/{phase_id}/reruns"),
+    ("get", "/api/v1/result-sets/{result_set_id}"),
+    ("get", "/api/v1/result-sets/{result_set_id}/diff"),
+    ("post", "/api/v1/result-sets/{result_set_id}/promote"),
+    ("post", "/api/v1/phases/{phase_id}/publish"),
+}
+
+
+def test_openapi_documents_every_operation_and_problem_errors(client: TestClient) -> None:
+    spec = client.get("/openapi.json").json()
+    assert spec["openapi"].startswith("3.")
+    operations = {
+        (method, path)
+        for path, item in spec["paths"].items()
+        for method in item
+        if method in {"get", "post", "patch", "put", "delete"}
+    }
+    api_only = {
+        op for op in operations if op[1].startswith("/api/") or op[1] in {"/healthz", "/metrics"}
+    }
+    assert api_only == EXPECTED_OPERATIONS
+    problem = spec["components"]["schemas"]["Problem"]
+    assert {"type", "title", "status", "detail", "code"} <= set(problem["properties"])
+    for method, path in EXPECTED_OPERATIONS:
+        responses = spec["paths"][path][method]["responses"]
+        for status, response in responses.items():
+            if status.startswith(("4", "5")) and status != "422":
+                assert PROBLEM in response["content"], (method, path, status)
+        if (
+            path.startswith("/api/v1/admin")
+            or (method in {"post", "patch"}
+            and path != "/api/v1/users")
+        ):
+            assert any(s in responses for s in ("401", "403")), (method, path)
+    upload_op = spec["paths"]["/api/v1/phases/{phase_id}/submissions"]["post"]
+    assert {"201", "413", "422", "429"} <= set(upload_op["responses"])
+    assert "multipart/form-data" in upload_op["requestBody"]["content"]
+    assert spec["components"]["securitySchemes"]["HTTPBearer"]["scheme"] == "bearer"
+
+
+def test_unknown_routes_and_methods_are_problems(client: TestClient) -> None:
+    missing = client.get("/api/v1/nothing-here")
+    assert (missing.status_code, missing.headers["content-type"]) == (404, PROBLEM)
+    assert missing.json()["code"] == "not_found"
+    wrong = client.delete("/api/v1/competitions")
+    assert (wrong.status_code, wrong.json()["code"]) == (405, "method_not_allowed")
+    no_phase = client.get("/api/v1/phases/999")
+    assert (no_phase.status_code, no_phase.json()["code"]) == (404, "phase_not_found")
+    assert no_phase.json()["instance"] == "/api/v1/phases/999"
+    bad_id = client.get("/api/v1/phases/abc")
+    assert (bad_id.status_code, bad_id.json()["code"]) == (422, "request_invalid")
+
+
+def test_competition_phases_and_2021_budgets(client: TestClient) -> None:
+    comp = client.get("/api/v1/competitions/lbd2021").json()
+    phases = {(t["name"], p["name"]): p for t in comp["tracks"] for p in t["phases"]}
+    assert set(phases) == {
+        ("chem", "validation"),
+        ("chem", "final"),
+        ("robo", "validation"),
+        ("robo", "final"),
+    }
+    final = phases[("robo", "final")]
+    assert (final["visibility"], final["published"]) == ("on_publish", False)
+    assert phases[("robo", "validation")]["visibility"] == "public"
+    budgets = final["budgets"]
+    assert (budgets["first_answer_s"], budgets["per_trajectory_s"], budgets["trajectories"]) == (
+        16.0,
+        32.0,
+        240,
+    )
+    assert budgets["total_s"] == 32.0 * 240  # 7680 s, SPEC.md 2.9
+    assert budgets["step_s"] == 0.08
+    found = client.get("/api/v1/competitions/lbd2021/tracks/robo/phases/final").json()
+    assert found["id"] == final["id"]
+    assert client.get("/api/v1/competitions/nope").json()["code"] == "competition_not_found"
+
+
+def test_downloads_offer_participant_data_only(client: TestClient) -> None:
+    listed = client.get("/api/v1/competitions/lbd2021/tracks/chem/downloads").json()
+    assert {d["name"] for d in listed} == {
+        "submission_template.csv",
+        "training_data.zip",
+        "starter_kit.zip",
+    }
+    template = client.get(
+        "/api/v1/competitions/lbd2021/tracks/chem/downloads/submission_template.csv"
+    )
+    assert template.content == (BUNDLE / "chem/starter_kit/submission_template.csv").read_bytes()
+    training = client.get("/api/v1/competitions/lbd2021/tracks/chem/downloads/training_data.zip")
+    with zipfile.ZipFile(io.BytesIO(training.content)) as zf:
+        names = zf.namelist()
+        assert len(names) == len(list((BUNDLE / "chem/training_data").iterdir()))
+        first = sorted(names)[0]
+        assert zf.read(first) == (BUNDLE / "chem" / first).read_bytes()
+    again = client.get("/api/v1/competitions/lbd2021/tracks/chem/downloads/training_data.zip")
+    assert again.content == training.content  # built once, deterministically
+    for hidden in ("test_instances.csv", "..%2Ftest_instances.csv", "systems.json"):
+        response = client.get(f"/api/v1/competitions/lbd2021/tracks/chem/downloads/{hidden}")
+        assert response.status_code == 404
+        assert b"system_01" not in response.content
+    robo = client.get("/api/v1/competitions/lbd2021/tracks/robo/downloads").json()
+    assert [d["name"] for d in robo] == ["training_trajectories.zip"]
+
+
+def test_healthz_and_metrics_report_queue_workers_and_verdicts(
+    client: TestClient,
+    db: Database,
+    settings: Settings,
+    competition: dict[tuple[str, str], int],
+    make_user: Callable[..., str],
+    chem_files: ChemFiles,
+) -> None:
+    health = client.get("/healthz").json()
+    assert health["status"] == "ok"
+    assert health["schema_current"] is True
+    token = make_user("m", "M")
+    phase = competition[("chem", "validation")]
+    upload(client, token, phase, chem_files.ajoo)
+    upload(client, token, phase, chem_files.ajoo)
+    before = client.get("/metrics")
+    assert before.headers["content-type"].startswith("text/plain; version=0.0.4")
+    assert "lbd_queue_depth 2\n" in before.text
+    assert 'lbd_evaluations{track="chem",state="queued"} 2' in before.text
+    run_queue(db, settings, worker_id="metrics-worker")
+    after = client.get("/metrics").text
+    assert "lbd_queue_depth 0\n" in after
+    assert 'lbd_evaluations_finished{track="chem",verdict="scored"} 2' in after
+    assert 'lbd_evaluation_duration_seconds_count{track="chem"} 2' in after
+    assert 'lbd_evaluation_duration_seconds_bucket{track="chem",le="+Inf"} 2' in after
+    assert 'lbd_worker_up{worker="metrics-worker"} 1' in after
+    assert "lbd_worker_heartbeat_timestamp_seconds{" in after
+    # every sample line parses as name{labels} value
+    for line in after.splitlines():
+        if line and not line.startswith("#"):
+            name, value = line.rsplit(" ", 1)
+            float(value)
+            assert name.split("{")[0].startswith("lbd_")
+
+
+def test_queue_status_for_organizers(
+    client: TestClient,
+    organizer: str,
+    competition: dict[tuple[str, str], int],
+    make_user: Callable[..., str],
+    chem_files: ChemFiles,
+) -> None:
+    token = make_user("s", "S")
+    upload(client, token, competition[("chem", "validation")], chem_files.ajoo)
+    queue = client.get("/api/v1/admin/queue", headers=auth(organizer)).json()
+    assert queue["depth"] == 1
+    assert queue["by_track"]["chem"]["queued"] == 1
+    assert queue["oldest_queued_age_s"] >= 0
+    assert queue["robo_isolation"].startswith("none")

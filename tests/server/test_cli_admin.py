@@ -1,0 +1,56 @@
+"""``lbd admin create-user``: works on the database directly and prints only the new token."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from server.cli.main import cli
+from server.db.engine import Database
+from server.services import accounts
+
+
+@pytest.fixture
+def env(database_url: str, tmp_path: Path) -> dict[str, str]:
+    return {"LBD_DATABASE_URL": database_url, "LBD_DATA_DIR": str(tmp_path / "data")}
+
+
+def test_create_user_prints_only_a_working_token(env: dict[str, str], database_url: str) -> None:
+    runner = CliRunner()
+    result = runner.invoke(
+        cli, ["admin", "create-user", "ada", "--team", "Lovelace"], env=env, catch_exceptions=False
+    )
+    assert result.exit_code == 0, result.output
+    assert result.stdout.count("\n") == 1
+    token = result.stdout.strip()
+    assert token.startswith("lbd_")
+    db = Database(database_url)
+    with db.read() as session:
+        user = accounts.authenticate(session, token)
+        assert user is not None
+        assert (user.name, user.role.value, user.team.name if user.team else None) == (
+            "ada",
+            "participant",
+            "Lovelace",
+        )
+    db.dispose()
+
+
+def test_json_and_errors(env: dict[str, str]) -> None:
+    runner = CliRunner()
+    out = runner.invoke(
+        cli, ["admin", "create-user", "boss", "--role", "organizer", "--json"], env=env
+    )
+    assert out.exit_code == 0, out.output
+    body = json.loads(out.stdout)
+    assert (body["name"], body["role"], body["team"]) == ("boss", "organizer", None)
+    assert body["token"].startswith("lbd_")
+    again = runner.invoke(cli, ["admin", "create-user", "boss", "--role", "organizer"], env=env)
+    assert again.exit_code == 1
+    assert "user_exists" in again.output
+    no_team = runner.invoke(cli, ["admin", "create-user", "solo"], env=env)
+    assert no_team.exit_code == 1
+    assert "team_required" in no_team.output
