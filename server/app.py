@@ -9,7 +9,7 @@ from __future__ import annotations
 from fastapi import FastAPI
 
 import server.web.routes
-from server.api import problems
+from server.api import body_limit, problems
 from server.api.routes import accounts, competitions, leaderboards, organizer, submissions, system
 from server.context import ServiceContext
 from server.db.engine import Database
@@ -41,6 +41,7 @@ def create_app(
     )
     app.state.ctx = ctx
     problems.install(app)
+    body_limit.install(app, settings.max_upload_bytes)
     for router in (
         system.router,
         accounts.router,

@@ -44,7 +44,9 @@ def serve(
     from server.app import create_app
     from server.bootstrap import first_organizer, load_competition, open_database
     from server.queue.capabilities import detect
+    from server.queue.dispatch import NullDispatcher
     from server.queue.embedded import EmbeddedExecutor
+    from server.queue.janitor_loop import JanitorLoop
     from server.settings import QueueMode, Settings
 
     logging.basicConfig(
@@ -86,13 +88,17 @@ def serve(
         click.echo(f"{executor.n_workers} embedded worker process(es) started", err=True)
     else:
         click.echo("queue mode celery: run workers with `lbd worker`", err=True)
-    app = create_app(settings, database=db, dispatcher=executor)
+    dispatcher = executor if executor is not None else NullDispatcher()
+    janitor = JanitorLoop(settings, db, dispatcher)
+    janitor.start()
+    app = create_app(settings, database=db, dispatcher=dispatcher)
     click.echo(f"serving on http://{settings.host}:{settings.port}", err=True)
     try:
         uvicorn.run(
             app, host=settings.host, port=settings.port, log_level=log_level, access_log=False
         )
     finally:
+        janitor.stop()
         if executor is not None:
             executor.stop()
         db.dispose()

@@ -23,6 +23,8 @@ from sqlalchemy.orm import Session, sessionmaker
 from server.db import hooks
 
 WRITE_OPTION = "lbd_write"
+#: enough connections for the API's thread pool (40) so that requests rarely wait for one
+POOL = {"pool_size": 10, "max_overflow": 30, "pool_timeout": 30}
 
 
 def _install_sqlite_rules(engine: Engine) -> None:
@@ -57,11 +59,13 @@ def make_engine(url: str, **kwargs: Any) -> Engine:
         if parsed.database and parsed.database != ":memory:":
             Path(parsed.database).parent.mkdir(parents=True, exist_ok=True)
         engine = create_engine(
-            url, connect_args={"timeout": 30, "check_same_thread": False}, **kwargs
+            url,
+            connect_args={"timeout": 30, "check_same_thread": False},
+            **{**POOL, **kwargs},
         )
         _install_sqlite_rules(engine)
         return engine
-    return create_engine(url, pool_pre_ping=True, **kwargs)
+    return create_engine(url, pool_pre_ping=True, **{**POOL, **kwargs})
 
 
 class Database:

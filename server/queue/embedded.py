@@ -1,9 +1,10 @@
-"""The embedded executor of ``lbd serve``: worker processes on this machine, and the janitor.
+"""The embedded executor of ``lbd serve``: evaluation worker processes on this machine.
 
 Evaluations never run in the API's event loop or thread pool: they run in ``workers`` separate
 processes (``spawn``), each with its own database connections. Dispatching puts a wake-up on a
 shared inbox; which process takes it does not matter, every worker claims the next queued row by
-priority. A supervisor thread restarts dead worker processes and runs the janitor sweep.
+priority. A supervisor thread restarts dead worker processes. (The janitor runs beside it, see
+:mod:`server.queue.janitor_loop`.)
 """
 
 from __future__ import annotations
@@ -16,9 +17,8 @@ from collections.abc import Sequence
 from multiprocessing.context import SpawnProcess
 from typing import Any
 
-from server.db.base import utcnow
 from server.db.engine import Database
-from server.queue import janitor, worker_process
+from server.queue import worker_process
 from server.queue.capabilities import Capabilities
 from server.settings import Settings
 
@@ -26,7 +26,7 @@ log = logging.getLogger(__name__)
 
 
 class EmbeddedExecutor:
-    """Worker processes plus a supervisor/janitor thread; also the app's dispatcher."""
+    """Worker processes plus a supervisor thread; also the app's dispatcher."""
 
     def __init__(
         self,
@@ -35,13 +35,11 @@ class EmbeddedExecutor:
         capabilities: Capabilities,
         *,
         workers: int | None = None,
-        run_janitor: bool = True,
     ) -> None:
         self.settings = settings
         self.db = db
         self.capabilities = capabilities
         self.n_workers = settings.workers if workers is None else workers
-        self.run_janitor = run_janitor
         self._ctx = multiprocessing.get_context("spawn")
         self._inbox: Any = self._ctx.Queue()
         self._procs: dict[str, SpawnProcess] = {}
@@ -83,10 +81,6 @@ class EmbeddedExecutor:
         )
         self._supervisor.start()
 
-    def sweep_once(self) -> janitor.SweepReport:
-        with self.db.write() as session:
-            return janitor.sweep(session, self.settings, now=utcnow(), dispatch=self.dispatch)
-
     def _supervise(self) -> None:
         while not self._stop.wait(self.settings.janitor_seconds):
             for slot, proc in list(self._procs.items()):
@@ -95,13 +89,6 @@ class EmbeddedExecutor:
                         "worker process %s exited with %s; restarting", proc.pid, proc.exitcode
                     )
                     self._spawn(int(slot))
-            if self.run_janitor:
-                try:
-                    report = self.sweep_once()
-                    if report.changed:
-                        log.info("janitor: %s", report)
-                except Exception:
-                    log.exception("janitor sweep failed")
 
     def stop(self, timeout: float = 30.0) -> None:
         """Ask workers to finish (an interrupted evaluation goes back to the queue), then wait."""

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import io
 import zipfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 from conftest import BUNDLE, ChemFiles, run_queue, upload
 from fastapi.testclient import TestClient
@@ -73,10 +73,8 @@ def test_openapi_documents_every_operation_and_problem_errors(client: TestClient
         for status, response in responses.items():
             if status.startswith(("4", "5")) and status != "422":
                 assert PROBLEM in response["content"], (method, path, status)
-        if (
-            path.startswith("/api/v1/admin")
-            or (method in {"post", "patch"}
-            and path != "/api/v1/users")
+        if path.startswith("/api/v1/admin") or (
+            method in {"post", "patch"} and path != "/api/v1/users"
         ):
             assert any(s in responses for s in ("401", "403")), (method, path)
     upload_op = spec["paths"]["/api/v1/phases/{phase_id}/submissions"]["post"]
@@ -199,3 +197,32 @@ def test_queue_status_for_organizers(
     assert queue["by_track"]["chem"]["queued"] == 1
     assert queue["oldest_queued_age_s"] >= 0
     assert queue["robo_isolation"].startswith("none")
+
+
+def test_bodies_over_the_global_cap_are_refused_before_parsing(
+    settings: Settings, db: Database, competition: dict[tuple[str, str], int], organizer: str
+) -> None:
+    from server.app import create_app
+
+    small = settings.model_copy(update={"max_upload_bytes": 1000})
+    with TestClient(create_app(small, database=db)) as client:
+        phase = competition[("chem", "validation")]
+        declared = client.post(
+            f"/api/v1/phases/{phase}/submissions",
+            files={"file": ("big.csv", b"x" * 200_000)},
+            headers=auth(organizer),
+        )
+        assert (declared.status_code, declared.headers["content-type"]) == (413, PROBLEM)
+        assert declared.json()["code"] == "upload_too_large"
+
+        def chunks() -> Iterator[bytes]:
+            for _ in range(100):
+                yield b"y" * 10_000
+
+        streamed = client.post(
+            f"/api/v1/phases/{phase}/submissions",
+            content=chunks(),
+            headers={**auth(organizer), "content-type": "multipart/form-data; boundary=zz"},
+        )
+        assert (streamed.status_code, streamed.json()["code"]) == (413, "upload_too_large")
+        assert client.get("/healthz").status_code == 200
