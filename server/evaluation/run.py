@@ -228,9 +228,10 @@ def evaluate_robo(job: EvaluationJob, progress: ProgressFn, should_stop: StopFn)
 
     bundle = _bundle(job)
     data = _read_blob(job)
-    known = set(Budgets.__dataclass_fields__)
-    overrides = {k: v for k, v in job.budgets.items() if k in known}
-    budgets = Budgets.from_track(bundle.robo, **overrides)
+    try:
+        budgets = Budgets.from_track(bundle.robo, **job.budgets)
+    except (TypeError, ValueError) as exc:
+        raise PlatformFault(f"the phase's budgets are invalid: {exc}") from exc
     with tempfile.TemporaryDirectory(prefix=f"lbd-eval-{job.evaluation_id}-") as tmp:
         name = Path(job.filename).name or "submission.zip"
         path = Path(tmp) / name

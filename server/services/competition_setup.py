@@ -12,6 +12,7 @@ from typing import Any
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from sandbox.budgets import Budgets
 from server.db.models import (
     Competition,
     Counting,
@@ -46,19 +47,11 @@ UPLOAD_LIMITS = {"chem": 16 * 1024 * 1024, "robo": 64 * 1024 * 1024}
 
 
 def robo_budgets(bundle: Bundle, phase: str) -> dict[str, Any]:
-    """The 2021 harness budgets (SPEC.md 2.9) for a ROBO phase."""
-    limits = bundle.robo.limits
+    """The 2021 harness budgets (SPEC.md 2.9) for a ROBO phase, as :class:`sandbox.budgets.Budgets`
+    fields; the total is written out (32 s x the phase's trajectories = 7680 s)."""
     n = len(bundle.robo.trajectories_for(phase))  # type: ignore[arg-type]
-    return {
-        "first_answer_s": limits.first_request_s,
-        "step_s": limits.step_s,
-        "step_factor": limits.step_factor,
-        "single_answer_max_s": limits.single_request_max_s,
-        "per_trajectory_s": limits.per_trajectory_s,
-        "total_s": limits.per_trajectory_s * n,
-        "trajectories": n,
-        "strict_2021": False,
-    }
+    budgets = Budgets.from_track(bundle.robo)
+    return budgets.replace(total_s=budgets.total_for(n)).as_dict()
 
 
 def ensure_competition(session: Session, bundle: Bundle) -> Competition:

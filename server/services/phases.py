@@ -8,11 +8,15 @@ from typing import Any
 from sqlalchemy import select
 from sqlalchemy.orm import Session, joinedload
 
+from sandbox.budgets import Budgets
 from server.db.models import Competition, Phase, Track
 from server.services import audit
 from server.services.audit import Actor
 from server.services.errors import ConflictError, NotFoundError
 from server.services.jsonsafe import json_safe
+
+#: what a phase's ``limits`` may set
+LIMIT_KEYS = frozenset({"max_upload_bytes"})
 
 
 def get_phase(session: Session, phase_id: int) -> Phase:
@@ -60,8 +64,39 @@ def check_open(phase: Phase, now: datetime) -> None:
         )
 
 
+def check_budgets(track: str, budgets: dict[str, Any]) -> dict[str, Any]:
+    """``budgets`` validated for ``track`` (ROBO: the fields of :class:`sandbox.budgets.Budgets`)."""
+    if track != "robo":
+        if budgets:
+            raise ConflictError("only ROBO phases have compute budgets", code="budgets_invalid")
+        return {}
+    try:
+        return Budgets(**budgets).as_dict()
+    except (TypeError, ValueError) as exc:
+        raise ConflictError(f"invalid budgets: {exc}", code="budgets_invalid") from None
+
+
+def check_limits(limits: dict[str, Any]) -> dict[str, Any]:
+    unknown = set(limits) - LIMIT_KEYS
+    if unknown:
+        raise ConflictError(f"unknown limits {sorted(unknown)}", code="limits_invalid")
+    for key, value in limits.items():
+        if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
+            raise ConflictError(f"limit {key} must be a positive integer", code="limits_invalid")
+    return dict(limits)
+
+
 def update_phase(session: Session, phase: Phase, changes: dict[str, Any], actor: Actor) -> Phase:
-    """Apply organizer ``changes`` (already validated field names) and audit the old values."""
+    """Apply organizer ``changes`` (field names validated by the API) and audit the old values.
+
+    ``budgets`` and ``limits`` are merged into the current ones and checked.
+    """
+    if "budgets" in changes:
+        changes["budgets"] = check_budgets(
+            phase.track.name, {**phase.budgets, **changes["budgets"]}
+        )
+    if "limits" in changes:
+        changes["limits"] = check_limits({**phase.limits, **changes["limits"]})
     before = {k: getattr(phase, k) for k in changes}
     for key, value in changes.items():
         setattr(phase, key, value)

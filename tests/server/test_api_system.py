@@ -109,16 +109,38 @@ def test_competition_phases_and_2021_budgets(client: TestClient) -> None:
     assert (final["visibility"], final["published"]) == ("on_publish", False)
     assert phases[("robo", "validation")]["visibility"] == "public"
     budgets = final["budgets"]
-    assert (budgets["first_answer_s"], budgets["per_trajectory_s"], budgets["trajectories"]) == (
-        16.0,
-        32.0,
-        240,
-    )
-    assert budgets["total_s"] == 32.0 * 240  # 7680 s, SPEC.md 2.9
-    assert budgets["step_s"] == 0.08
+    assert (budgets["first_answer_s"], budgets["per_trajectory_s"]) == (16.0, 32.0)
+    assert budgets["total_s"] == 32.0 * 240  # 7680 s for 240 trajectories, SPEC.md 2.9
+    assert budgets["step_answer_s"] == 0.08
+    assert phases[("chem", "final")]["budgets"] == {}
     found = client.get("/api/v1/competitions/lbd2021/tracks/robo/phases/final").json()
     assert found["id"] == final["id"]
     assert client.get("/api/v1/competitions/nope").json()["code"] == "competition_not_found"
+
+
+def test_phase_budgets_and_limits_are_checked(
+    client: TestClient, competition: dict[tuple[str, str], int], organizer: str
+) -> None:
+    robo = competition[("robo", "validation")]
+    changed = client.patch(
+        f"/api/v1/phases/{robo}", json={"budgets": {"strict_2021": True}}, headers=auth(organizer)
+    )
+    assert changed.status_code == 200
+    assert changed.json()["budgets"]["strict_2021"] is True
+    assert changed.json()["budgets"]["first_answer_s"] == 16.0  # merged, not replaced
+    for body, code in [
+        ({"budgets": {"step_s": 1}}, "budgets_invalid"),
+        ({"budgets": {"first_answer_s": -1}}, "budgets_invalid"),
+        ({"limits": {"max_files": 3}}, "limits_invalid"),
+        ({"limits": {"max_upload_bytes": 0}}, "limits_invalid"),
+    ]:
+        response = client.patch(f"/api/v1/phases/{robo}", json=body, headers=auth(organizer))
+        assert (response.status_code, response.json()["code"]) == (409, code), body
+    chem = competition[("chem", "validation")]
+    response = client.patch(
+        f"/api/v1/phases/{chem}", json={"budgets": {"total_s": 1}}, headers=auth(organizer)
+    )
+    assert response.json()["code"] == "budgets_invalid"
 
 
 def test_downloads_offer_participant_data_only(client: TestClient) -> None:
