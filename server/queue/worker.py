@@ -83,6 +83,16 @@ class Worker:
 
     # ---------------------------------------------------------------- registration, heartbeat
 
+    def start(self) -> None:
+        """Register and start heartbeating; call once per process before :meth:`process`."""
+        self.register()
+        self.start_heartbeat()
+
+    def stop(self) -> None:
+        self.stopping.set()
+        self.stop_heartbeat()
+        self.unregister()
+
     def register(self) -> None:
         now = utcnow()
         with self.db.write() as session:

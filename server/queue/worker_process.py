@@ -53,13 +53,11 @@ def main(
         if message is STOP:
             worker.stopping.set()
 
-    worker.register()
-    worker.start_heartbeat()
+    worker.start()
     try:
         worker.run(wait, keep_going=keep_going)
     finally:
-        worker.stop_heartbeat()
         try:
-            worker.unregister()
+            worker.stop()
         finally:
             db.dispose()
