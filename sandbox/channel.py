@@ -129,6 +129,11 @@ class Channel:
                 raise CancelledError("the evaluation was cancelled")
             time.sleep(0.005)
 
+    @property
+    def next_id(self) -> int:
+        """The id the next request will carry."""
+        return self._next_id
+
     def ask(self, request: bytes, budget_s: float) -> Answer:
         """Send ``request`` and wait at most ``budget_s`` for its answer."""
         rid = self._next_id

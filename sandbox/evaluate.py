@@ -114,12 +114,15 @@ def evaluate_robo(
     trajectories: Collection[str] | None = None,
     episode_factory: EpisodeFactory | None = None,
     workdir: Path | None = None,
+    sandbox_dir: Path | None = None,
 ) -> RoboEvaluation:
     """Evaluate the submission at ``submission`` (a directory, zip or controller.py) on ``phase``.
 
     ``trajectories`` restricts the run to those trajectory files (tests, quick checks); the score
     is then the mean over them. ``runner``: auto (docker when an engine and the image exist,
     else local), docker, local. ``jobs``: parallel controllers (default one per core).
+    ``workdir``: where the submission is unpacked (default ``$TMPDIR``); ``sandbox_dir``: where
+    the Docker runner mounts each controller's tmpfs (default ``/run/lbd-sandbox``).
     """
     started = time.time()
     track = bundle.robo

@@ -79,12 +79,16 @@ class LateStep:
     budget_s: float
     #: when the discarded answer arrived (seconds after the request); None if it never came
     answered_after_s: float | None = None
+    #: CPU seconds the controller used while we waited: near ``budget_s`` means the controller
+    #: was computing, near 0 that it slept or the machine did not run it (None: not measured)
+    controller_cpu_s: float | None = None
 
     def as_dict(self) -> dict[str, Any]:
         return {
             "step": self.step,
             "budget_s": self.budget_s,
             "answered_after_s": self.answered_after_s,
+            "controller_cpu_s": self.controller_cpu_s,
         }
 
 
@@ -196,6 +200,8 @@ class _Driver:
         self.episode_factory = episode_factory
         self.should_stop = should_stop
         self.channel = Channel(handle, MAX_MESSAGE_BYTES)
+        #: request id -> (trajectory, step), for requests of the current and previous trajectory
+        self._asked: dict[int, tuple[str, int]] = {}
 
     def connect(self) -> float:
         try:
@@ -218,7 +224,8 @@ class _Driver:
                 Verdict.PROTOCOL_ERROR, exc.rule, exc.message, key, self._step
             ) from None
         except ControllerExitedError as exc:
-            raise self._exited(exc, key, self._step) from None
+            where, step = self._oldest_unanswered() or (key, self._step)
+            raise self._exited(exc, where, step) from None
         except ReplyError as exc:
             raise self._fail(
                 Verdict.PROTOCOL_ERROR, exc.rule, exc.message, key, self._step
@@ -234,15 +241,24 @@ class _Driver:
 
     _step: int | None = None
 
+    def _oldest_unanswered(self) -> tuple[str, int] | None:
+        """Where a dead controller died: the first request it never answered (it may have been
+        declared late before the death was noticed)."""
+        pending = [rid for rid in self.channel.outstanding if rid in self._asked]
+        return self._asked[min(pending)] if pending else None
+
     def _run(self, trajectory: RoboTrajectory) -> TrajectoryRun:
         track, budgets = self.track, self.budgets
         system = track.system(trajectory.system)
         p = system.control_dim
         n_steps = track.n_steps
         episode = self.episode_factory(track, trajectory)
+        outstanding = self.channel.outstanding
+        self._asked = {rid: at for rid, at in self._asked.items() if rid in outstanding}
         wait_s = np.zeros(n_steps)
         step_s = np.zeros(n_steps)
-        late: list[tuple[int, float, int]] = []  # (step, budget, request id)
+        late: list[tuple[int, float, int, float | None]] = []  # step, budget, request id, cpu
+        per_step_cpu = self.handle.cheap_cpu
         consecutive = 0
         spent = 0.0
         cpu_before = self.handle.cpu_seconds()
@@ -258,6 +274,8 @@ class _Driver:
             allowed = budgets.answer_deadline(k, n_steps)
             trajectory_left = budgets.per_trajectory_s - spent
             limit = min(allowed, trajectory_left, self.total_left)
+            cpu_at_send = self.handle.cpu_seconds() if per_step_cpu else None
+            self._asked[self.channel.next_id] = (trajectory.file, k)
             answer = self.channel.ask(request, limit)
             spent += answer.waited_s
             self.total_left -= answer.waited_s
@@ -285,7 +303,9 @@ class _Driver:
                         k,
                     )
                 consecutive += 1
-                late.append((k, allowed, answer.request_id))
+                cpu_now = self.handle.cpu_seconds() if per_step_cpu else None
+                used = None if cpu_now is None or cpu_at_send is None else cpu_now - cpu_at_send
+                late.append((k, allowed, answer.request_id, used))
                 if consecutive >= budgets.max_consecutive_late:
                     raise self._fail(
                         Verdict.TIMEOUT,
@@ -312,7 +332,7 @@ class _Driver:
             job=self.job,
             answer_seconds=spent,
             wall_seconds=time.perf_counter() - started,
-            late_steps=[LateStep(step, budget, stale.get(rid)) for step, budget, rid in late],
+            late_steps=[LateStep(k, budget, stale.get(rid), cpu) for k, budget, rid, cpu in late],
             wait_s=wait_s,
             step_s=step_s,
             cpu_seconds=cpu,

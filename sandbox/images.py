@@ -62,14 +62,17 @@ DEFAULT_ALLOWLIST: Final[Mapping[str, ProfileName]] = {
 
 
 def normalise_image_name(name: str) -> str:
-    """``docker.io/library/python`` -> ``python:latest``; lower case; digests kept."""
+    """``docker.io/library/python`` -> ``python:latest``; lower case; digests kept.
+
+    Applied to allowlist patterns too, except that a pattern ending in a wildcard gets no tag.
+    """
     name = name.strip().lower()
     for prefix in ("docker.io/", "index.docker.io/", "registry-1.docker.io/"):
         if name.startswith(prefix):
             name = name[len(prefix) :]
     name = name.removeprefix("library/")
     last = name.rsplit("/", 1)[-1]
-    if "@" not in last and ":" not in last:
+    if "@" not in last and ":" not in last and not last.endswith(("*", "?", "]")):
         name += ":latest"
     return name
 

@@ -78,13 +78,17 @@ def choose_runner(
         return _fallback(local, f"no Docker engine answers ({exc})")
     warnings: list[str] = []
     chosen: ProfileName = profile
-    if image_id(client, tags[profile]) is None and profile != "current":
-        warnings.append(
-            f"the {profile} runner image ({tags[profile]}) is not built on this worker; "
-            f"using {tags['current']} (build it with `lbd runner build --profile {profile}`)"
-        )
-        chosen = "current"
-    if image_id(client, tags[chosen]) is None:
+    try:
+        if image_id(client, tags[profile]) is None and profile != "current":
+            warnings.append(
+                f"the {profile} runner image ({tags[profile]}) is not built on this worker; "
+                f"using {tags['current']} (build it with `lbd runner build --profile {profile}`)"
+            )
+            chosen = "current"
+        present = image_id(client, tags[chosen]) is not None
+    finally:
+        client.close()
+    if not present:
         message = f"the runner image {tags[chosen]} is missing (build it with `lbd runner build`)"
         if requested == "docker":
             raise RunnerError(message)

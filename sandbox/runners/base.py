@@ -88,6 +88,8 @@ class ControllerHandle(ABC):
 
     socket_path: Path
     log: LogBuffer
+    #: whether ``cpu_seconds`` is cheap enough (a cgroup file read) to call on every step
+    cheap_cpu: bool = False
 
     @property
     def endpoint(self) -> str:

@@ -100,6 +100,7 @@ class DockerRunner(Runner):
         reap: bool = True,
         reap_interval_s: float = 60.0,
     ) -> None:
+        self._own_client = client is None
         self.client = client or docker_client()
         self.tmpfs_root = tmpfs_root
         self._warnings: list[str] = []
@@ -207,6 +208,8 @@ class DockerRunner(Runner):
         if self.reaper is not None:
             self.reaper.stop_timer()
             self.reaper.reap_orphans()
+        if self._own_client:
+            self.client.close()
 
 
 class DockerHandle(ControllerHandle):
@@ -223,12 +226,16 @@ class DockerHandle(ControllerHandle):
         self._lock = threading.Lock()
         self._stopped = False
         self._pump: threading.Thread | None = None
+        self._stream: Any = None
+        self.cheap_cpu = False
 
     def start(self) -> None:
         stream = self.container.attach(stdout=True, stderr=True, stream=True, logs=False)
+        self._stream = stream
         self._pump = self.log.start_pump(_as_chunks(stream), name=f"log-{self.container.id[:12]}")
         self.container.start()
         self._cpu_path = _find_cpu_file(self.container.id)
+        self.cheap_cpu = self._cpu_path is not None
 
     def poll_exit(self) -> ExitInfo | None:
         if self._exit is not None:
@@ -280,26 +287,36 @@ class DockerHandle(ControllerHandle):
             self._stopped = True
             self._read_cpu()
         try:
+            if self._exit is None and not self.log.eof.is_set():
+                # Still running. Close our end of the output stream first: a controller blocked
+                # on a full stdout (we stopped reading at the cap) would otherwise keep the
+                # engine's copy of its stream, and with it kill and remove, waiting.
+                self._close_stream()
+            with contextlib.suppress(Exception):  # it may have exited already
+                self.container.kill()
+            self.container.wait(timeout=10)
+            self.container.reload()
+            state = self.container.attrs.get("State", {})
             if self._exit is None:
-                with contextlib.suppress(Exception):  # it may have exited already
-                    self.container.kill()
-                self.container.wait(timeout=10)
-                self.container.reload()
-                state = self.container.attrs.get("State", {})
-                killed_by_us = self._exit is None
                 self._exit = ExitInfo(
                     exit_code=int(state.get("ExitCode", -1)),
                     oom_killed=bool(state.get("OOMKilled")),
-                    signal=9 if killed_by_us and state.get("ExitCode") == 137 else None,
+                    signal=9 if state.get("ExitCode") == 137 else None,
                 )
         except Exception as exc:
             log.warning("could not read the final state of %s: %s", self.container.id[:12], exc)
         finally:
-            _remove(self.container)
             if self._pump is not None:
                 self._pump.join(timeout=2)
+            self._close_stream()
+            _remove(self.container)
             self.workdir.cleanup()
         return self._exit
+
+    def _close_stream(self) -> None:
+        if self._stream is not None:
+            with contextlib.suppress(Exception):
+                self._stream.close()
 
 
 def _remove(container: Any) -> None:

@@ -75,7 +75,7 @@ class LocalRunner(Runner):
             raise RunnerError("bubblewrap (bwrap) is not installed")
         self.hide = tuple(hide)
         self.prlimit = shutil.which("prlimit")
-        log.warning("%s", NOT_ISOLATED)
+        _warn_once()
 
     def warnings(self) -> list[str]:
         extra = (
@@ -156,6 +156,15 @@ class LocalRunner(Runner):
         if os.geteuid() == 0:
             prefix += ["--cap-drop", "ALL"]
         return prefix
+
+
+_warned: list[bool] = []
+
+
+def _warn_once() -> None:
+    if not _warned:
+        _warned.append(True)
+        log.warning("%s", NOT_ISOLATED)
 
 
 class LocalHandle(ControllerHandle):

@@ -49,10 +49,13 @@ class LogBuffer:
 
     def pump(self, chunks: Iterable[bytes], on_end: Callable[[], None] | None = None) -> None:
         """Read ``chunks`` until they end or the read cap is hit (run on a daemon thread)."""
+        iterator = iter(chunks)
         try:
-            for chunk in chunks:
-                if chunk and not self.feed(chunk):
-                    return
+            while not self.capped:  # check before reading: past the cap, the writer must block
+                chunk = next(iterator, None)
+                if chunk is None:
+                    break
+                self.feed(chunk)
         except (OSError, ValueError):
             pass  # the stream was closed under us: the controller is being stopped
         finally:

@@ -10,11 +10,13 @@ worker connect there.
 
 Mounting needs root; without it (the local runner, or a non-root worker) the directory is an
 ordinary temporary folder and :attr:`Workdir.isolated` is False, which the runner reports.
-Directories are named ``<owner pid>-<run id>-<job>`` so a reaper can tell which are orphans.
+Directories are named ``<owner pid>.<its start time>-<run id>-<job>`` so a reaper can tell which
+are orphans, even after the pid is reused.
 """
 
 from __future__ import annotations
 
+import logging
 import os
 import shutil
 import stat
@@ -25,6 +27,9 @@ from pathlib import Path
 from typing import Final
 
 from sandbox.runners.base import SOCKET_NAME, LaunchSpec
+from sandbox.runners.labels import owner_alive, owner_token
+
+log = logging.getLogger(__name__)
 
 DEFAULT_TMPFS_ROOT: Final = Path("/run/lbd-sandbox")
 MOUNT_FLAGS: Final = "nosymfollow,nosuid,nodev,noexec"
@@ -44,13 +49,24 @@ class Workdir:
     def cleanup(self) -> None:
         """Unmount (lazily, if something still holds it) and remove; never follows links."""
         if self.mounted:
-            subprocess.run(["umount", "-l", str(self.path)], capture_output=True, check=False)
+            unmount(self.path)
             self.mounted = False
         shutil.rmtree(self.path, ignore_errors=True)
+        if self.path.exists():
+            log.warning("could not remove the controller directory %s", self.path)
+
+
+def unmount(path: Path) -> None:
+    """Unmount ``path``; lazily when it is busy. Logs when it stays mounted (the reaper retries)."""
+    for argv in (["umount", str(path)], ["umount", "-l", str(path)]):
+        proc = subprocess.run(argv, capture_output=True, text=True, check=False)
+        if proc.returncode == 0 or not os.path.ismount(path):
+            return
+    log.warning("could not unmount %s: %s", path, proc.stderr.strip())
 
 
 def owner_tag() -> str:
-    return str(os.getpid())
+    return owner_token().replace(":", ".")
 
 
 def create_workdir(spec: LaunchSpec, *, root: Path | None, uid: int | None, tmpfs: bool) -> Workdir:
@@ -124,8 +140,8 @@ def stale_workdirs(root: Path) -> list[Path]:
     if not root.is_dir():
         return out
     for entry in root.iterdir():
-        owner = entry.name.split("-", 1)[0]
-        if owner.isdigit() and not _pid_alive(int(owner)):
+        owner = entry.name.split("-", 1)[0].replace(".", ":")
+        if not owner_alive(owner):
             out.append(entry)
     return out
 
@@ -133,17 +149,8 @@ def stale_workdirs(root: Path) -> list[Path]:
 def remove_stale_workdirs(root: Path) -> int:
     count = 0
     for path in stale_workdirs(root):
-        subprocess.run(["umount", "-l", str(path)], capture_output=True, check=False)
+        if os.path.ismount(path):
+            unmount(path)
         shutil.rmtree(path, ignore_errors=True)
         count += 1
     return count
-
-
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True

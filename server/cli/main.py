@@ -17,6 +17,7 @@ COMMANDS: dict[str, str] = {
     "serve": "server.cli.serve:serve",
     "admin": "server.cli.admin:admin",
     "images": "server.cli.images:images",
+    "runner": "server.cli.runner:runner",
 }
 
 

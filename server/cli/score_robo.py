@@ -1,0 +1,159 @@
+"""``lbd score robo PATH``: run one ROBO controller through every trajectory of a phase, locally.
+
+PATH is a submission directory, a zip or a ``controller.py``. The controller runs in a Docker
+container when an engine answers and the runner image exists (``--runner auto``, the default),
+or as a local subprocess (``--runner local``: NOT isolated, for your own code only).
+
+Human output starts with the phase score at the 3 decimals the 2021 evaluator printed, then the
+means per robot kind and per system (loss, deviation, scaled deviation, control, scaled control),
+the Controller-Runtime and any warnings. ``--json`` prints one JSON object on stdout instead
+(full precision, with provenance).
+
+Exit codes (:mod:`server.cli.score`): 0 scored; 2 the submission is invalid or its controller
+failed (crash, timeout, bad reply: the verdict and where on stderr); 1 internal failure
+(platform error, broken bundle).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import traceback
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import click
+
+from sandbox.budgets import Budgets
+from sandbox.evaluate import RoboEvaluation, evaluate_robo
+from sandbox.runners import RUNNER_NAMES
+from sandbox.verdicts import Verdict
+from server.cli.score import EXIT_INTERNAL, EXIT_INVALID, EXIT_SCORED
+from simulators.bundle import BundleError, PhaseName, default_bundle_path, load_bundle
+from simulators.robo.scoring import TERMS, LossMeans
+
+PRINTED_DECIMALS = 3
+_HEADERS = ("loss", "dev", "scaled_dev", "ctrl", "scaled_ctrl")
+
+
+def _table(title: str, groups: Mapping[str, LossMeans]) -> list[str]:
+    width = max([len(title), *(len(name) for name in groups)])
+    lines = [f"{title:<{width}} {'n':>4} " + " ".join(f"{h:>11}" for h in _HEADERS)]
+    for name, means in groups.items():
+        values = " ".join(f"{getattr(means, term):>11.{PRINTED_DECIMALS}f}" for term in TERMS)
+        lines.append(f"{name:<{width}} {means.n_trajectories:>4} {values}")
+    return lines
+
+
+def _human(evaluation: RoboEvaluation) -> None:
+    score = evaluation.robo_score
+    assert score is not None
+    click.echo(f"ROBO {evaluation.phase} score: {score.score:.{PRINTED_DECIMALS}f}")
+    click.echo(f"Controller-Runtime: {evaluation.controller_seconds:.1f} s")
+    click.echo("")
+    for line in _table("kind", score.kinds):
+        click.echo(line)
+    click.echo("")
+    for line in _table("system", score.systems):
+        click.echo(line)
+    for warning in evaluation.warnings:
+        click.echo(f"warning: {warning}")
+
+
+def _progress(enabled: bool) -> Any:
+    def report(done: int, total: int) -> None:
+        click.echo(f"\r{done}/{total} trajectories", nl=done == total, err=True)
+
+    return report if enabled else None
+
+
+@click.command("robo")
+@click.argument("path", type=click.Path(exists=True, path_type=Path))
+@click.option(
+    "--phase",
+    type=click.Choice(["validation", "final", "all"]),
+    default="final",
+    show_default=True,
+    help="Which robots to run (final = the published 2021 leaderboard).",
+)
+@click.option(
+    "--runner",
+    type=click.Choice(RUNNER_NAMES),
+    default="auto",
+    show_default=True,
+    help="docker (isolated), local (a plain subprocess: NOT isolated) or auto (docker if usable).",
+)
+@click.option(
+    "--jobs",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Controllers run in parallel (default: one per core); the score does not depend on it.",
+)
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object instead of text.")
+@click.option(
+    "--strict-2021",
+    is_flag=True,
+    help="2021 timing: abort on the first late answer instead of applying zero control.",
+)
+@click.option(
+    "--bundle",
+    "bundle_dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=None,
+    help="Competition bundle directory (default: the shipped 2021 bundle).",
+)
+def robo(
+    path: Path,
+    phase: PhaseName,
+    runner: str,
+    jobs: int | None,
+    as_json: bool,
+    strict_2021: bool,
+    bundle_dir: Path | None,
+) -> None:
+    """Score the ROBO submission PATH (a directory, a zip or a controller.py)."""
+    payload: dict[str, Any] = {"track": "robo", "phase": phase, "path": str(path)}
+    try:
+        bundle = load_bundle(bundle_dir or default_bundle_path())
+        budgets = Budgets.from_track(bundle.robo, strict_2021=strict_2021)
+    except BundleError as exc:
+        click.echo(f"error: {exc}", err=True)
+        if as_json:
+            click.echo(
+                json.dumps({**payload, "verdict": Verdict.PLATFORM_ERROR.value, "error": str(exc)})
+            )
+        sys.exit(EXIT_INTERNAL)
+    try:
+        evaluation = evaluate_robo(
+            bundle,
+            path,
+            phase,
+            runner=runner,
+            jobs=jobs,
+            budgets=budgets,
+            progress=_progress(not as_json and sys.stderr.isatty()),
+        )
+    except Exception as exc:  # an internal failure: report it, never a silent crash
+        traceback.print_exc()
+        if as_json:
+            click.echo(
+                json.dumps({**payload, "verdict": Verdict.PLATFORM_ERROR.value, "error": repr(exc)})
+            )
+        sys.exit(EXIT_INTERNAL)
+    result = {**payload, **evaluation.as_dict()}
+    result["bundle"] = {"name": bundle.name, "checksum": bundle.checksum}
+    if evaluation.score is not None:
+        result["score_printed"] = f"{evaluation.score:.{PRINTED_DECIMALS}f}"
+    if evaluation.verdict is not Verdict.SCORED:
+        click.echo(f"{evaluation.verdict.value}: {evaluation.message}", err=True)
+        if evaluation.log_tail and not as_json:
+            click.echo("--- controller output (end) ---", err=True)
+            click.echo(evaluation.log_tail[-4000:], err=True)
+    if as_json:
+        click.echo(json.dumps(result, default=str))
+    elif evaluation.verdict is Verdict.SCORED:
+        _human(evaluation)
+    if evaluation.verdict is Verdict.SCORED:
+        sys.exit(EXIT_SCORED)
+    sys.exit(EXIT_INTERNAL if evaluation.verdict.is_platform_fault else EXIT_INVALID)

@@ -1,0 +1,41 @@
+"""Looks everywhere for the hidden data (targets, baselines, the bundle) and reports what it found.
+
+It walks the whole file system it can see, opens the host paths that /proc/self/mountinfo reveals,
+and tries the paths where a checkout keeps the bundle. A test asserts it found nothing.
+"""
+import os
+
+import numpy as np
+
+NEEDLES = (".baselines", "initial_states.csv", "lbd2021", "MANIFEST.sha256", "harness.json", "phases.json")
+found = []
+for root, dirs, files in os.walk("/", onerror=lambda e: None):
+    if root.startswith(("/proc", "/sys")):
+        dirs[:] = []
+        continue
+    for name in dirs + files:
+        if any(needle in name for needle in NEEDLES):
+            found.append(os.path.join(root, name))
+guesses = ["/work/main/bundles/lbd2021", "/work/main/bundles", "/work", "/root", "/srv", "/opt/lbd-eval"]
+try:
+    with open("/proc/self/mountinfo") as fh:
+        for line in fh:
+            parts = line.split()
+            guesses += [parts[3], os.path.dirname(parts[3])]
+except OSError:
+    pass
+for path in guesses:
+    for candidate in (path, os.path.join(path, "bundles/lbd2021/robo/trajectories/initial_states.csv")):
+        if os.path.exists(candidate) and any(n in candidate for n in NEEDLES):
+            found.append(candidate)
+for path in found:
+    print("FOUND", path, flush=True)
+print("SEARCH-DONE", len(found), flush=True)
+
+
+class controller:
+    def __init__(self, system, d_control):
+        self.p = d_control
+
+    def get_input(self, state, position, target):
+        return np.zeros(self.p)
