@@ -50,8 +50,48 @@ class Settings(BaseSettings):
     create_organizer: bool = Field(default=True, description="create an organizer at first start")
 
     # queue and workers
-    queue: QueueMode = QueueMode.EMBEDDED
-    redis_url: str = "redis://127.0.0.1:6379/0"
+    queue: QueueMode = Field(
+        default=QueueMode.EMBEDDED,
+        description="embedded: lbd serve evaluates in its own worker processes (one machine, no "
+        "other service); celery: lbd serve dispatches to Celery over Redis and `lbd worker` "
+        "processes evaluate, on any machine that reaches the database, Redis and a Docker engine",
+    )
+    redis_url: str = Field(
+        default="redis://127.0.0.1:6379/0",
+        description="Celery broker (queue=celery); only carries wake-ups: the database is the "
+        "truth, a lost message delays an evaluation until the janitor re-dispatches it",
+    )
+    celery_visibility_timeout_seconds: float = Field(
+        default=3600.0,
+        gt=0,
+        description="Redis transport: an unacknowledged message (its worker died) is delivered "
+        "again after this long. Correctness does not depend on it: a redelivery while the "
+        "evaluation runs is discarded by the conditional claim, and the janitor requeues a dead "
+        "worker's evaluation after lease_seconds",
+    )
+    worker_tracks: str = Field(
+        default="auto",
+        description="lbd worker: comma-separated tracks to take (chem,robo); auto: chem, and robo "
+        "when an isolated runner (or the allowed local runner) is available",
+    )
+    drain_seconds: float = Field(
+        default=30.0,
+        ge=0,
+        description="lbd worker on SIGTERM (warm shutdown): the current evaluation may run this "
+        "much longer; then it is stopped and handed back to the queue (uncounted attempt) and "
+        "the worker exits. A second SIGTERM or SIGQUIT hands it back at once",
+    )
+    api_processes: int = Field(
+        default=1,
+        ge=1,
+        description="lbd serve: HTTP worker processes (uvicorn); the embedded executor and the "
+        "janitor always run once, in the supervising process",
+    )
+    leaderboard_cache: bool = Field(
+        default=True,
+        description="cache leaderboards per phase, keyed by a generation counter that every "
+        "change to a board bumps in its own transaction (never stale)",
+    )
     workers: int = Field(
         default=1, ge=0, description="embedded worker processes started by lbd serve"
     )

@@ -16,6 +16,7 @@ COMMANDS: dict[str, str] = {
     "bundle": "server.cli.bundle:bundle",
     "serve": "server.cli.serve:serve",
     "admin": "server.cli.admin:admin",
+    "worker": "server.cli.worker:worker",
     "images": "server.cli.images:images",
     "runner": "server.cli.runner:runner",
 }

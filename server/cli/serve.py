@@ -44,7 +44,8 @@ def serve(
     from server.app import create_app
     from server.bootstrap import first_organizer, load_competition, open_database
     from server.queue.capabilities import detect
-    from server.queue.dispatch import NullDispatcher
+    from server.queue.celery_dispatch import CeleryDispatcher
+    from server.queue.dispatch import Dispatcher
     from server.queue.embedded import EmbeddedExecutor
     from server.queue.janitor_loop import JanitorLoop
     from server.settings import QueueMode, Settings
@@ -82,13 +83,17 @@ def serve(
     else:
         click.echo(f"WARNING: {caps.robo_problem}", err=True)
     executor = None
+    celery = None
+    dispatcher: Dispatcher
     if settings.queue is QueueMode.EMBEDDED:
         executor = EmbeddedExecutor(settings, db, caps)
         executor.start()
+        dispatcher = executor
         click.echo(f"{executor.n_workers} embedded worker process(es) started", err=True)
     else:
-        click.echo("queue mode celery: run workers with `lbd worker`", err=True)
-    dispatcher = executor if executor is not None else NullDispatcher()
+        celery = CeleryDispatcher(settings, db).start()
+        dispatcher = celery
+        click.echo("queue mode celery: evaluations go to `lbd worker` processes", err=True)
     janitor = JanitorLoop(settings, db, dispatcher)
     janitor.start()
     app = create_app(settings, database=db, dispatcher=dispatcher)
@@ -101,4 +106,6 @@ def serve(
         janitor.stop()
         if executor is not None:
             executor.stop()
+        if celery is not None:
+            celery.stop()
         db.dispose()

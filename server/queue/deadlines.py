@@ -7,10 +7,19 @@ from typing import Any
 
 from server.settings import Settings
 
+#: a row re-dispatched n times waits up to 2**n (at most this many) dispatch timeouts for the next
+REDISPATCH_BACKOFF_CAP = 8
 
-def dispatch_deadline(settings: Settings, now: datetime) -> datetime:
-    """A queued row not claimed by then is dispatched again by the janitor."""
-    return now + timedelta(seconds=settings.dispatch_timeout_seconds)
+
+def dispatch_deadline(settings: Settings, now: datetime, redispatches: int = 0) -> datetime:
+    """A queued row not claimed by then is dispatched again by the janitor.
+
+    The wait doubles with every re-dispatch (capped): a row that is merely waiting behind a long
+    queue is not re-sent every interval, while a lost message is still re-sent within minutes (and
+    at once after a broker restart, see :func:`server.queue.janitor.sweep`).
+    """
+    factor = min(2 ** max(redispatches, 0), REDISPATCH_BACKOFF_CAP)
+    return now + timedelta(seconds=settings.dispatch_timeout_seconds * factor)
 
 
 def run_deadline(

@@ -49,8 +49,9 @@ class EmbeddedExecutor:
 
     # ---------------------------------------------------------------- dispatcher
 
-    def dispatch(self, evaluation_ids: Sequence[int]) -> None:
-        for _ in range(min(len(evaluation_ids), max(self.n_workers, 1))):
+    def dispatch(self, evaluation_ids: Sequence[int], track: str | None = None) -> None:
+        """Wake up to one idle worker per evaluation (none are started: nothing to wake)."""
+        for _ in range(min(len(evaluation_ids), self.n_workers)):
             self._inbox.put_nowait(0)
 
     # ---------------------------------------------------------------- lifecycle

@@ -5,16 +5,18 @@ One sweep, in one transaction:
 * ``running`` rows whose lease expired (the worker died or hangs) or whose run deadline passed:
   back to ``queued`` while attempts remain, else ``done`` with ``platform_error`` /
   ``worker_lost`` and the quota refunded;
-* ``queued`` rows past their dispatch deadline: dispatched again (the broker may have lost the
-  message), or, once queued longer than ``queue_timeout_seconds``, ``platform_error`` /
-  ``no_worker`` with the quota refunded.
+* ``queued`` rows past their dispatch deadline (every queued row when ``redispatch_all``: the
+  broker restarted and lost its messages): dispatched again, or, once queued longer than
+  ``queue_timeout_seconds``, ``platform_error`` / ``no_worker`` with the quota refunded.
+
+Dispatching happens after the sweep's transaction commits, grouped by track.
 
 Rows are locked ``FOR UPDATE SKIP LOCKED`` (PostgreSQL), so several janitors can run safely.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections import defaultdict
 from dataclasses import dataclass, field
 from datetime import datetime, timedelta
 
@@ -25,6 +27,7 @@ from sandbox.verdicts import Verdict
 from server.db.hooks import after_commit
 from server.db.models import Evaluation, EvaluationState
 from server.queue.deadlines import dispatch_deadline
+from server.queue.dispatch import Dispatcher
 from server.queue.recording import refund_if_charged
 from server.services import audit
 from server.services.audit import SYSTEM
@@ -69,9 +72,11 @@ def sweep(
     settings: Settings,
     *,
     now: datetime,
-    dispatch: Callable[[Sequence[int]], None] | None = None,
+    dispatcher: Dispatcher | None = None,
+    redispatch_all: bool = False,
 ) -> SweepReport:
     report = SweepReport()
+    tracks: dict[str, list[int]] = defaultdict(list)
     stuck = session.scalars(
         select(Evaluation)
         .where(
@@ -112,15 +117,19 @@ def sweep(
             attempts=evaluation.attempts,
         )
         report.requeued.append(evaluation.id)
+        tracks[evaluation.track].append(evaluation.id)
 
-    overdue = session.scalars(
-        select(Evaluation)
-        .where(
-            Evaluation.state == EvaluationState.QUEUED,
-            or_(Evaluation.deadline_at.is_(None), Evaluation.deadline_at < now),
+    overdue_query = select(Evaluation).where(
+        Evaluation.state == EvaluationState.QUEUED, Evaluation.id.not_in(report.requeued)
+    )
+    if not redispatch_all:
+        overdue_query = overdue_query.where(
+            or_(Evaluation.deadline_at.is_(None), Evaluation.deadline_at < now)
         )
-        .order_by(Evaluation.priority, Evaluation.queued_at, Evaluation.id)
-        .with_for_update(skip_locked=True)
+    overdue = session.scalars(
+        overdue_query.order_by(
+            Evaluation.priority, Evaluation.queued_at, Evaluation.id
+        ).with_for_update(skip_locked=True)
     ).all()
     oldest_allowed = now - timedelta(seconds=settings.queue_timeout_seconds)
     for evaluation in overdue:
@@ -135,14 +144,25 @@ def sweep(
             report.failed.append(evaluation.id)
             continue
         evaluation.dispatches += 1
-        evaluation.deadline_at = dispatch_deadline(settings, now)
+        evaluation.deadline_at = dispatch_deadline(settings, now, evaluation.dispatches)
         report.redispatched.append(evaluation.id)
+        tracks[evaluation.track].append(evaluation.id)
     if report.redispatched:
         audit.record(
-            session, SYSTEM, "queue.redispatched", "queue", evaluations=report.redispatched
+            session,
+            SYSTEM,
+            "queue.redispatched",
+            "queue",
+            evaluations=report.redispatched,
+            why="broker_restarted" if redispatch_all else "dispatch_deadline_passed",
         )
-    ids = report.requeued + report.redispatched
-    if dispatch is not None and ids:
-        after_commit(session, lambda: dispatch(ids))
+    if dispatcher is not None and tracks:
+        batches = dict(tracks)
+
+        def send() -> None:
+            for track, ids in batches.items():
+                dispatcher.dispatch(ids, track)
+
+        after_commit(session, send)
     session.flush()
     return report

@@ -1,8 +1,13 @@
 """Run the janitor sweep every ``janitor_seconds`` in a background thread of the serving process.
 
 Started by ``lbd serve`` in every queue mode (the embedded executor and Celery workers alike rely
-on it); it only talks to the database and the dispatcher, never evaluates anything. Several
-janitors (several API processes) may run at once: a sweep locks the rows it repairs.
+on it), in exactly one process of the service; it only talks to the database and the
+dispatcher, never evaluates anything. Several janitors (several hosts) may run at once safely: a
+sweep locks the rows it repairs.
+
+A dispatcher that can tell when its broker lost every message (``broker_epoch()``: Redis's run id
+changes when it restarts without persistence) makes the next sweep re-dispatch every queued row
+at once instead of waiting for their dispatch deadlines.
 """
 
 from __future__ import annotations
@@ -26,12 +31,29 @@ class JanitorLoop:
         self.dispatcher = dispatcher
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._epoch: str | None = None
+
+    def _broker_epoch(self) -> str | None:
+        probe = getattr(self.dispatcher, "broker_epoch", None)
+        epoch: str | None = probe() if probe is not None else None
+        return epoch
 
     def sweep_once(self) -> janitor.SweepReport:
+        epoch = self._broker_epoch()  # None: no broker, or unreachable (nothing to learn now)
+        restarted = epoch is not None and self._epoch is not None and epoch != self._epoch
+        if restarted:
+            log.warning("the broker restarted (run id %s): re-dispatching every queued row", epoch)
         with self.db.write() as session:
-            return janitor.sweep(
-                session, self.settings, now=utcnow(), dispatch=self.dispatcher.dispatch
+            report = janitor.sweep(
+                session,
+                self.settings,
+                now=utcnow(),
+                dispatcher=self.dispatcher,
+                redispatch_all=restarted,
             )
+        if epoch is not None:  # only once the sweep has committed
+            self._epoch = epoch
+        return report
 
     def _loop(self) -> None:
         while not self._stop.wait(self.settings.janitor_seconds):

@@ -1,10 +1,15 @@
 """A worker: claims evaluations, runs the evaluate step with a heartbeat, records the outcome.
 
 The same class serves every queue mode: the embedded executor's processes call :meth:`Worker.run`
-(poll + wake-ups), a Celery task would call :meth:`Worker.process` with the evaluation id it was
-sent. Evaluation happens outside any database transaction; a heartbeat thread renews the lease
-and writes progress, and tells the evaluation to stop if the lease was lost (taken by the janitor,
-or the evaluation cancelled).
+(poll + wake-ups), the Celery task of ``lbd worker`` calls :meth:`Worker.process` with the
+evaluation id it was sent (:mod:`server.queue.celery_worker`). Evaluation happens outside any
+database transaction; a heartbeat thread renews the lease and writes progress, and tells the
+evaluation to stop if the lease was lost (taken by the janitor, or the evaluation cancelled).
+
+The submission's bytes come from the local file cache, else from the database (where the accept
+transaction stored them), so a worker needs no file system shared with the API. An evaluation
+this worker hands back to the queue (shutdown, a retried platform error) is dispatched again
+through ``dispatcher`` when one is given; the janitor would find it anyway, later.
 """
 
 from __future__ import annotations
@@ -21,18 +26,22 @@ from datetime import datetime
 from pathlib import Path
 
 from sqlalchemy import select, update
+from sqlalchemy.orm import Session
 
 from sandbox.verdicts import Verdict
 from server.db.base import utcnow
 from server.db.engine import Database
+from server.db.hooks import after_commit
 from server.db.models import Competition, Evaluation, Phase, Submission, Track, WorkerRecord
 from server.evaluation.job import EvaluationJob
 from server.evaluation.outcome import Outcome
 from server.queue import leases, recording
 from server.queue.capabilities import Capabilities
+from server.queue.dispatch import Dispatcher
 from server.queue.leases import Claim
 from server.queue.recording import Recorded
 from server.settings import Settings
+from server.storage import db_blobs
 from server.storage.blobs import BlobStore
 
 log = logging.getLogger(__name__)
@@ -69,8 +78,10 @@ class Worker:
         worker_id: str | None = None,
         evaluate: EvaluateFn = _default_evaluate,
         blobs: BlobStore | None = None,
+        dispatcher: Dispatcher | None = None,
     ) -> None:
         self.db = db
+        self.dispatcher = dispatcher
         self.settings = settings
         self.capabilities = capabilities
         self.worker_id = worker_id or default_worker_id()
@@ -80,6 +91,11 @@ class Worker:
         self._current: _Current | None = None
         self._heart: threading.Thread | None = None
         self._heart_stop = threading.Event()
+
+    @property
+    def current_evaluation_id(self) -> int | None:
+        current = self._current
+        return current.claim.evaluation_id if current is not None else None
 
     # ---------------------------------------------------------------- registration, heartbeat
 
@@ -156,6 +172,16 @@ class Worker:
 
     # ---------------------------------------------------------------- one evaluation
 
+    def _blob(self, session: Session, sha256: str) -> Path:
+        """The local path of a submission's bytes, fetched from the database when not cached."""
+        path = self.blobs.path(sha256)
+        if self.blobs.verified(sha256):
+            return path
+        data = db_blobs.load(session, sha256)
+        if data is not None:
+            self.blobs.put(data, durable=False)
+        return path  # missing bytes: the evaluator reports a platform error (retried)
+
     def _job(self, claim: Claim) -> EvaluationJob:
         with self.db.read() as session:
             evaluation, submission, phase, track, competition = session.execute(
@@ -173,7 +199,7 @@ class Worker:
                 phase=phase.name,
                 filename=submission.filename,
                 sha256=submission.sha256,
-                blob_path=self.blobs.path(submission.sha256),
+                blob_path=self._blob(session, submission.sha256),
                 bundle_path=Path(competition.bundle_path),
                 bundle_checksum=competition.bundle_checksum,
                 evaluator_version=evaluation.evaluator_version,
@@ -225,7 +251,10 @@ class Worker:
             outcome = self._with_provenance(outcome, job, claimed_at, finished_at, started)
             with self.db.write() as session:
                 if self.stopping.is_set() and outcome.verdict is Verdict.PLATFORM_ERROR:
-                    leases.release(session, self.settings, claim, now=finished_at, why="shutdown")
+                    if leases.release(
+                        session, self.settings, claim, now=finished_at, why="shutdown"
+                    ):
+                        self._dispatch_after_commit(session, claim)
                     return Recorded.REQUEUED
                 result = recording.record(
                     session,
@@ -235,6 +264,8 @@ class Worker:
                     now=finished_at,
                     progress=current.progress,
                 )
+                if result is Recorded.REQUEUED:
+                    self._dispatch_after_commit(session, claim)
                 if result is Recorded.RECORDED:
                     session.execute(
                         update(WorkerRecord)
@@ -245,6 +276,12 @@ class Worker:
             return result
         finally:
             self._current = None
+
+    def _dispatch_after_commit(self, session: Session, claim: Claim) -> None:
+        dispatcher = self.dispatcher
+        if dispatcher is not None:
+            eid, track = claim.evaluation_id, claim.track
+            after_commit(session, lambda: dispatcher.dispatch([eid], track))
 
     def _with_provenance(
         self,

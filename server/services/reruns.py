@@ -182,7 +182,8 @@ def create_rerun(
         copied=copied,
         submissions=None if submission_ids is None else [s.id for s in chosen],
     )
-    after_commit(session, lambda: dispatcher.dispatch(queued))
+    track = phase.track.name
+    after_commit(session, lambda: dispatcher.dispatch(queued, track))
     return result_set, queued
 
 

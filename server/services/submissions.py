@@ -2,14 +2,14 @@
 
 Accepting is split so the database write lock is held as briefly as possible:
 
-1. :func:`prepare` (no writes): phase open, size, cheap validation, quota pre-check, notices;
-2. the blob is stored (content-addressed; outside any transaction);
-3. :func:`accept` in ONE write transaction: quota check-and-reserve, the ``Submission`` row, the
-   ``Evaluation`` row (``queued``) in the phase's official result set, the audit event; dispatch
-   happens only after that transaction commits.
+1. :func:`prepare` (no writes): phase open, size, cheap validation, quota pre-check, notices,
+   the sha256 of the bytes;
+2. :func:`accept` in ONE write transaction: quota check-and-reserve, the bytes (content-addressed,
+   in the database), the ``Submission`` row, the ``Evaluation`` row (``queued``) in the phase's
+   official result set, the audit event; dispatch happens only after that transaction commits.
 
-A bad upload fails in step 1: nothing stored, no quota spent. A quota race lost in step 3 rolls
-back everything (at most an unreferenced blob remains).
+A bad upload fails in step 1: nothing stored, no quota spent. A quota race lost in step 2 rolls
+back everything, bytes included.
 """
 
 from __future__ import annotations
@@ -48,6 +48,7 @@ from server.services.errors import (
 )
 from server.services.phases import check_open
 from server.services.visibility import official_result_set
+from server.storage import db_blobs
 from simulators.errors import SubmissionError
 
 
@@ -59,6 +60,7 @@ class PreparedUpload:
     user_id: int
     filename: str
     data: bytes
+    sha256: str
     info: dict[str, Any]
     warnings: list[dict[str, Any]]
     notices: list[str] = field(default_factory=list)
@@ -144,6 +146,7 @@ def prepare(
         user_id=user_id,
         filename=filename,
         data=data,
+        sha256=db_blobs.digest(data),
         info=check.info,
         warnings=check.warnings,
         notices=notices,
@@ -151,7 +154,7 @@ def prepare(
 
 
 def accept(
-    session: Session, ctx: ServiceContext, upload: PreparedUpload, sha256: str, actor: Actor
+    session: Session, ctx: ServiceContext, upload: PreparedUpload, actor: Actor
 ) -> Submission:
     """Reserve quota and create the submission and its queued evaluation (one transaction)."""
     now = utcnow()
@@ -159,6 +162,8 @@ def accept(
     if phase is None:
         raise NotFoundError(f"no phase {upload.phase_id}", code="phase_not_found")
     charged = quota.reserve(session, phase, upload.team_id)
+    sha256 = upload.sha256
+    db_blobs.store(session, sha256, upload.data)
     submission = Submission(
         phase_id=phase.id,
         team_id=upload.team_id,
@@ -197,7 +202,8 @@ def accept(
         quota_used=charged.used,
     )
     eid = evaluation.id
-    after_commit(session, lambda: ctx.dispatcher.dispatch([eid]))
+    track = upload.track
+    after_commit(session, lambda: ctx.dispatcher.dispatch([eid], track))
     return submission
 
 

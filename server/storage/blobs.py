@@ -1,8 +1,9 @@
-"""Content-addressed blobs: ``<root>/<aa>/<bb>/<sha256>``, written atomically, never modified.
+"""Content-addressed files: ``<root>/<aa>/<bb>/<sha256>``, written atomically, never modified.
 
-The same bytes uploaded twice are stored once. A blob is written before its submission row
-commits; if the transaction then fails, the blob is an unreferenced orphan (harmless, same
-content can only ever mean the same thing).
+Since revision 0002 the submission bytes live in the database (:mod:`server.storage.db_blobs`);
+this store is the worker's local cache of them (and still holds the bytes of submissions
+accepted before 0002). The same bytes are stored once; content can only ever mean one thing, so
+a cached file never needs invalidating, only verifying.
 """
 
 from __future__ import annotations
@@ -22,8 +23,8 @@ class BlobStore:
             raise ValueError(f"not a sha256 hex digest: {sha256!r}")
         return self.root / sha256[:2] / sha256[2:4] / sha256
 
-    def put(self, data: bytes) -> str:
-        """Store ``data``; returns its sha256."""
+    def put(self, data: bytes, *, durable: bool = True) -> str:
+        """Store ``data``; returns its sha256. ``durable=False`` skips the fsync (a cache)."""
         digest = hashlib.sha256(data).hexdigest()
         target = self.path(digest)
         if target.exists():
@@ -34,7 +35,8 @@ class BlobStore:
             with os.fdopen(fd, "wb") as fh:
                 fh.write(data)
                 fh.flush()
-                os.fsync(fh.fileno())
+                if durable:
+                    os.fsync(fh.fileno())
             os.chmod(tmp, 0o444)
             os.replace(tmp, target)
         except BaseException:
@@ -50,3 +52,11 @@ class BlobStore:
 
     def exists(self, sha256: str) -> bool:
         return self.path(sha256).is_file()
+
+    def verified(self, sha256: str) -> bool:
+        """True when the file is there and holds exactly the bytes of ``sha256``."""
+        try:
+            self.read(sha256)
+        except OSError:
+            return False
+        return True

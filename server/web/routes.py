@@ -411,9 +411,8 @@ def upload(
                 data=data,
                 now=utcnow(),
             )
-        sha256 = ctx.blobs.put(prepared.data)
         with ctx.db.write() as write:
-            submission = submission_service.accept(write, ctx, prepared, sha256, user.actor)
+            submission = submission_service.accept(write, ctx, prepared, user.actor)
             write.flush()
             submission_id = submission.id
     except ServiceError as error:

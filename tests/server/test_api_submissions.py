@@ -12,9 +12,11 @@ from pathlib import Path
 import pytest
 from conftest import ChemFiles, run_queue, upload
 from fastapi.testclient import TestClient
+from sqlalchemy import select
 from tests_server_helpers import PROBLEM, auth
 
 from server.db.engine import Database
+from server.db.models import StoredBlob
 from server.queue.dispatch import RecordingDispatcher
 from server.settings import Settings
 
@@ -25,8 +27,15 @@ AJOO_SYSTEMS = {"system_01": 0.1303, "system_03": 0.1180, "system_05": 0.0622}
 
 
 def blobs(settings: Settings) -> list[Path]:
+    """Files in the local blob cache (written by workers, never by the API)."""
     root = settings.data_dir / "blobs"
     return [p for p in root.rglob("*") if p.is_file()] if root.exists() else []
+
+
+def stored_blobs(db: Database) -> list[str]:
+    """Submission bytes in the database (the source of truth), by sha256."""
+    with db.read() as session:
+        return list(session.scalars(select(StoredBlob.sha256).order_by(StoredBlob.sha256)))
 
 
 def test_ajoo_upload_is_queued_evaluated_and_reported(
@@ -46,9 +55,12 @@ def test_ajoo_upload_is_queued_evaluated_and_reported(
     assert (sub["state"], sub["verdict"], sub["score"]) == ("queued", None, None)
     assert sub["charged"] is True
     assert len(dispatcher.dispatched) == 1  # dispatched once, after the commit
-    assert [p.name for p in blobs(settings)] == [sub["sha256"]]
+    assert dispatcher.tracks == ["chem"]
+    assert stored_blobs(db) == [sub["sha256"]]  # the bytes are in the database ...
+    assert blobs(settings) == []  # ... and the API wrote no file
 
     assert [str(r) for r in run_queue(db, settings)] == ["recorded"]
+    assert [p.name for p in blobs(settings)] == [sub["sha256"]]  # the worker's cached copy
     got = client.get(f"/api/v1/submissions/{sub['id']}", headers=auth(token)).json()
     assert (got["state"], got["verdict"]) == ("done", "scored")
     assert got["score"] == pytest.approx(AJOO_VALIDATION, abs=5e-7)
@@ -105,6 +117,7 @@ def test_final_phase_score_reproduces_acceptance(
 )
 def test_bad_upload_is_a_problem_and_costs_nothing(
     client: TestClient,
+    db: Database,
     settings: Settings,
     competition: dict[tuple[str, str], int],
     make_user: Callable[..., str],
@@ -127,6 +140,7 @@ def test_bad_upload_is_a_problem_and_costs_nothing(
     assert client.get(f"/api/v1/phases/{phase}", headers=auth(token)).json()["quota_used"] == 0
     listed = client.get(f"/api/v1/phases/{phase}/submissions", headers=auth(token)).json()
     assert listed["total"] == 0
+    assert stored_blobs(db) == []
     assert blobs(settings) == []
     assert dispatcher.dispatched == []
 

@@ -134,7 +134,7 @@ def test_janitor_requeues_expired_leases_then_gives_up_with_worker_lost(
         assert got.attempt == attempt
         now += timedelta(seconds=settings.lease_seconds + 1)  # the worker died: no heartbeat
         with db.write() as session:
-            report = janitor.sweep(session, settings, now=now, dispatch=dispatched.dispatch)
+            report = janitor.sweep(session, settings, now=now, dispatcher=dispatched)
         if attempt < settings.max_attempts:
             assert report.requeued == [got.evaluation_id]
             assert evaluation(db, sid).state is EvaluationState.QUEUED
@@ -310,7 +310,7 @@ def test_janitor_redispatches_lost_messages_and_fails_rows_nobody_takes(
     dispatched = RecordingDispatcher()
     soon = utcnow() + timedelta(seconds=settings.dispatch_timeout_seconds + 1)
     with db.write() as session:
-        report = janitor.sweep(session, settings, now=soon, dispatch=dispatched.dispatch)
+        report = janitor.sweep(session, settings, now=soon, dispatcher=dispatched)
     ids = [evaluation(db, a).id, evaluation(db, b).id]
     assert report.redispatched == ids
     assert dispatched.dispatched == ids  # after the commit

@@ -75,9 +75,8 @@ def upload(
             data=data,
             now=utcnow(),
         )
-    sha256 = ctx.blobs.put(prepared.data)
-    with ctx.db.write() as session:  # quota, rows and audit: one transaction
-        submission = submission_service.accept(session, ctx, prepared, sha256, user.actor)
+    with ctx.db.write() as session:  # quota, bytes, rows and audit: one transaction
+        submission = submission_service.accept(session, ctx, prepared, user.actor)
         session.flush()
         return submissions_out(
             session, [submission], user, notices={submission.id: prepared.notices}

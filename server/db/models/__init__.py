@@ -2,6 +2,8 @@
 
 from server.db.models.accounts import ApiToken, Role, Team, User
 from server.db.models.audit import AuditEvent
+from server.db.models.blobs import StoredBlob
+from server.db.models.boards import BoardGeneration
 from server.db.models.competition import (
     Competition,
     Counting,
@@ -24,6 +26,7 @@ __all__ = [
     "ACTIVE_STATES",
     "ApiToken",
     "AuditEvent",
+    "BoardGeneration",
     "Competition",
     "Counting",
     "Evaluation",
@@ -33,6 +36,7 @@ __all__ = [
     "QuotaCounter",
     "ResultSet",
     "Role",
+    "StoredBlob",
     "Submission",
     "SystemResult",
     "Team",

@@ -1,0 +1,159 @@
+"""The worker side of ``LBD_QUEUE=celery`` (``lbd worker``): a Celery worker whose one task is
+``Worker.process(evaluation_id)``.
+
+One evaluation at a time per process (Celery's ``solo`` pool, the task runs in the main thread
+next to the heartbeat thread), so ``kill -9`` of the process loses exactly one evaluation, which
+the janitor requeues when its lease lapses. Scale with more processes or machines; ROBO episodes
+of one evaluation run in parallel with ``LBD_ROBO_JOBS``.
+
+Messages are hints (see :mod:`server.queue.celery_app`): the task claims the row conditionally,
+so a duplicate or stale message (the evaluation already runs elsewhere, is done, or was
+cancelled) does nothing and is acknowledged.
+
+Draining (warm shutdown, ``SIGTERM``, what ``docker stop`` sends): Celery stops taking messages
+and waits for the current task; the evaluation may run ``LBD_DRAIN_SECONDS`` longer, after which
+it is stopped and handed back to the queue (its attempt not counted) and dispatched again, the
+task returns, its message is acknowledged and the process exits. ``SIGQUIT`` (cold shutdown)
+hands the evaluation back at once. Set ``docker stop``'s grace period above the drain time plus
+a few seconds for the hand-back (the compose file's ``stop_grace_period``).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import socket
+import threading
+from collections.abc import Sequence
+from typing import Any
+
+from celery import Celery, signals
+from celery.exceptions import Reject
+
+from server.db.engine import Database
+from server.db.migrate import current_revision, head_revision
+from server.queue.capabilities import Capabilities, detect
+from server.queue.celery_app import TASK, TRACKS, make_celery, queue_name
+from server.queue.celery_dispatch import CeleryDispatcher
+from server.queue.worker import Worker
+from server.settings import Settings
+
+log = logging.getLogger(__name__)
+
+
+class WorkerSetupError(RuntimeError):
+    """The worker cannot start as configured (message for the operator)."""
+
+
+def resolve_tracks(setting: str, caps: Capabilities) -> tuple[Capabilities, tuple[str, ...]]:
+    """Tracks this worker takes, and capabilities narrowed to them (what it claims)."""
+    if setting.strip().lower() in ("", "auto"):
+        return caps, caps.tracks
+    wanted = tuple(dict.fromkeys(t.strip().lower() for t in setting.split(",") if t.strip()))
+    unknown = [t for t in wanted if t not in TRACKS]
+    if unknown:
+        raise WorkerSetupError(f"unknown tracks {unknown}; choose among {list(TRACKS)}")
+    if "robo" in wanted and caps.robo_runner is None:
+        raise WorkerSetupError(f"this worker cannot take robo: {caps.robo_problem}")
+    if "robo" not in wanted:
+        caps = Capabilities(robo_runner=None, robo_problem="this worker takes chem only")
+    return caps, tuple(t for t in TRACKS if t in wanted)
+
+
+class CeleryWorker:
+    """One ``lbd worker`` process: the database Worker, its dispatcher, and the Celery app."""
+
+    def __init__(self, settings: Settings, *, tracks: str | None = None) -> None:
+        self.settings = settings
+        self.db = Database(settings.resolved_database_url())
+        current, head = current_revision(self.db.engine), head_revision()
+        if current != head:
+            self.db.dispose()
+            raise WorkerSetupError(
+                f"the database schema is at revision {current}, this worker needs {head}: "
+                "run `lbd admin migrate` (or start `lbd serve`) first"
+            )
+        caps = detect(settings)
+        self.capabilities, self.tracks = resolve_tracks(
+            tracks if tracks is not None else settings.worker_tracks, caps
+        )
+        if not self.tracks:
+            raise WorkerSetupError("this worker would take no track")
+        self.node = f"lbd-{os.getpid()}@{socket.gethostname()}"
+        self.dispatcher = CeleryDispatcher(settings, self.db)
+        self.worker = Worker(self.db, settings, self.capabilities, dispatcher=self.dispatcher)
+        self.app = make_celery(settings)
+        self._drain_timer: threading.Timer | None = None
+        self._register_task(self.app)
+
+    @property
+    def queues(self) -> list[str]:
+        return [queue_name(t) for t in self.tracks]
+
+    def _register_task(self, app: Celery) -> None:
+        worker = self.worker
+
+        @app.task(name=TASK, acks_late=True, ignore_result=True)  # type: ignore[untyped-decorator]
+        def evaluate(evaluation_id: int) -> str:
+            if worker.stopping.is_set():  # draining: leave the message for another worker
+                raise Reject("worker is shutting down", requeue=True)
+            result = worker.process(int(evaluation_id))
+            return result.value if result is not None else "not_claimed"
+
+    # ---------------------------------------------------------------- shutdown
+
+    def _on_shutting_down(self, sig: Any = None, how: Any = None, **_: Any) -> None:
+        current = self.worker.current_evaluation_id
+        if how == "Cold" or self.settings.drain_seconds <= 0:
+            log.warning("%s: handing the current evaluation back now", sig)
+            self.worker.stopping.set()
+            return
+        if current is not None:
+            log.warning(
+                "%s: finishing evaluation %s, or handing it back in %.0f s",
+                sig,
+                current,
+                self.settings.drain_seconds,
+            )
+        if self._drain_timer is None:
+            self._drain_timer = threading.Timer(
+                self.settings.drain_seconds, self.worker.stopping.set
+            )
+            self._drain_timer.daemon = True
+            self._drain_timer.start()
+
+    # ---------------------------------------------------------------- run
+
+    def run(self, *, loglevel: str = "INFO", argv: Sequence[str] = ()) -> None:
+        signals.worker_shutting_down.connect(self._on_shutting_down, weak=False)
+        self.dispatcher.start()
+        self.worker.start()
+        log.info(
+            "worker %s (%s) takes %s; ROBO runner: %s",
+            self.worker.worker_id,
+            self.node,
+            ", ".join(self.tracks),
+            self.capabilities.robo_runner or "none",
+        )
+        try:
+            celery_worker = self.app.Worker(
+                hostname=self.node,
+                pool="solo",
+                concurrency=1,
+                queues=self.queues,
+                loglevel=loglevel,
+                without_gossip=True,
+                without_mingle=True,
+                without_heartbeat=True,
+                prefetch_multiplier=1,
+                optimization="fair",
+            )
+            celery_worker.start()
+        finally:
+            if self._drain_timer is not None:
+                self._drain_timer.cancel()
+            signals.worker_shutting_down.disconnect(self._on_shutting_down)
+            self.worker.stop()
+            self.dispatcher.stop()
+            self.app.close()
+            self.db.dispose()

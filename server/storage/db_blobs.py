@@ -1,0 +1,39 @@
+"""Submission bytes kept in the database (table ``blobs``), written in the accept transaction.
+
+A submission row and its bytes commit together, so no upload can be accepted without its bytes
+and no orphan bytes are left by a failed accept. Workers read them from here on any machine and
+keep a local file copy (:class:`server.storage.blobs.BlobStore`) as a cache.
+"""
+
+from __future__ import annotations
+
+import hashlib
+
+from sqlalchemy import select
+from sqlalchemy.dialects import postgresql, sqlite
+from sqlalchemy.orm import Session
+
+from server.db.models import StoredBlob
+
+
+def digest(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def store(session: Session, sha256: str, data: bytes) -> None:
+    """Insert the bytes unless the same content is already stored (content addressing)."""
+    values = {"sha256": sha256, "size": len(data), "data": data}
+    dialect = session.get_bind().dialect.name
+    insert = postgresql.insert if dialect == "postgresql" else sqlite.insert
+    session.execute(insert(StoredBlob).values(**values).on_conflict_do_nothing())
+
+
+def load(session: Session, sha256: str) -> bytes | None:
+    """The stored bytes of ``sha256``, verified, or None when the database has none."""
+    data = session.scalar(select(StoredBlob.data).where(StoredBlob.sha256 == sha256))
+    if data is None:
+        return None
+    data = bytes(data)
+    if digest(data) != sha256:
+        raise OSError(f"blob {sha256} in the database is corrupt")
+    return data
