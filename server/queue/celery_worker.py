@@ -81,7 +81,9 @@ class CeleryWorker:
             raise WorkerSetupError("this worker would take no track")
         self.node = f"lbd-{os.getpid()}@{socket.gethostname()}"
         self.dispatcher = CeleryDispatcher(settings, self.db)
-        self.worker = Worker(self.db, settings, self.capabilities, dispatcher=self.dispatcher)
+        self.worker = Worker(
+            self.db, settings, self.capabilities, dispatcher=self.dispatcher, tracks=self.tracks
+        )
         self.app = make_celery(settings)
         self._drain_timer: threading.Timer | None = None
         self._register_task(self.app)
@@ -93,7 +95,7 @@ class CeleryWorker:
     def _register_task(self, app: Celery) -> None:
         worker = self.worker
 
-        @app.task(name=TASK, acks_late=True, ignore_result=True)  # type: ignore[untyped-decorator]
+        @app.task(name=TASK, shared=False, acks_late=True, ignore_result=True)  # type: ignore[untyped-decorator]
         def evaluate(evaluation_id: int) -> str:
             if worker.stopping.is_set():  # draining: leave the message for another worker
                 raise Reject("worker is shutting down", requeue=True)

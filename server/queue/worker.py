@@ -79,9 +79,12 @@ class Worker:
         evaluate: EvaluateFn = _default_evaluate,
         blobs: BlobStore | None = None,
         dispatcher: Dispatcher | None = None,
+        tracks: tuple[str, ...] | None = None,
     ) -> None:
         self.db = db
         self.dispatcher = dispatcher
+        #: what this worker claims: what it can run, possibly narrowed by the operator
+        self.tracks = tuple(t for t in (tracks or capabilities.tracks) if t in capabilities.tracks)
         self.settings = settings
         self.capabilities = capabilities
         self.worker_id = worker_id or default_worker_id()
@@ -119,7 +122,7 @@ class Worker:
             record.started_at = now
             record.heartbeat_at = now
             record.stopped_at = None
-            record.capabilities = self.capabilities.as_dict()
+            record.capabilities = {**self.capabilities.as_dict(), "tracks": list(self.tracks)}
             record.current_evaluation_id = None
 
     def start_heartbeat(self) -> None:
@@ -221,7 +224,7 @@ class Worker:
                 session,
                 self.settings,
                 worker_id=self.worker_id,
-                tracks=self.capabilities.tracks,
+                tracks=self.tracks,
                 now=claimed_at,
                 evaluation_id=evaluation_id,
             )
