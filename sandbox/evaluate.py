@@ -115,6 +115,7 @@ def evaluate_robo(
     episode_factory: EpisodeFactory | None = None,
     workdir: Path | None = None,
     sandbox_dir: Path | None = None,
+    pin_cpus: bool = True,
 ) -> RoboEvaluation:
     """Evaluate the submission at ``submission`` (a directory, zip or controller.py) on ``phase``.
 
@@ -182,7 +183,7 @@ def evaluate_robo(
             )
         outcome = _run(
             choice, info, unpacked.path, selected, track, budgets, limits, jobs,
-            episode_factory, progress, should_stop, provenance,
+            episode_factory, progress, should_stop, provenance, pin_cpus,
         )  # fmt: skip
         return _result(outcome, choice, info, bundle, phase, selected, provenance, started)
     finally:
@@ -202,6 +203,7 @@ def _run(
     progress: Callable[[int, int], None] | None,
     should_stop: Callable[[], bool] | None,
     provenance: dict[str, Any],
+    pin_cpus: bool,
 ) -> HarnessOutcome:
     run_id = secrets.token_hex(6)
     total = budgets.total_for(len(selected))
@@ -235,6 +237,7 @@ def _run(
             episode_factory=episode_factory,
             progress=progress,
             should_stop=should_stop,
+            pin_cpus=pin_cpus,
         )
     finally:
         if choice.config.name == "docker":

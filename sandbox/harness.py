@@ -19,6 +19,8 @@ at the earliest trajectory (in file order) among those that failed.
 
 from __future__ import annotations
 
+import dataclasses
+import os
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -453,6 +455,9 @@ def job_entry(
     **kwargs: Any,
 ) -> None:
     """Entry point of a job's worker process: report each trajectory, then the outcome."""
+    spec = kwargs.get("spec")
+    if isinstance(spec, LaunchSpec) and spec.cpuset is not None:
+        os.sched_setaffinity(0, {int(c) for c in spec.cpuset.split(",")})
     outcome = run_job(
         job,
         trajectories,
@@ -474,6 +479,7 @@ def run_trajectories(
     episode_factory: EpisodeFactory | None = None,
     progress: Callable[[int, int], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
+    pin_cpus: bool = True,
 ) -> HarnessOutcome:
     """Run ``trajectories`` (file order) on ``jobs`` controllers; the outcome has every result."""
     stop_requested = should_stop or (lambda: False)
@@ -508,7 +514,7 @@ def run_trajectories(
             )
         ]
     else:
-        outcomes = _run_parallel(blocks, shares, spec, common, tick, stop_requested)
+        outcomes = _run_parallel(blocks, shares, spec, common, tick, stop_requested, pin_cpus)
     runs = sorted((run for o in outcomes for run in o.runs), key=lambda r: order[r.file])
     failures = [o.failure for o in outcomes if o.failure is not None]
     failure = None
@@ -528,12 +534,14 @@ def _run_parallel(
     common: dict[str, Any],
     tick: Callable[[str], None],
     should_stop: Callable[[], bool],
+    pin_cpus: bool,
 ) -> list[JobOutcome]:
     processes: list[JobProcess] = []
     outcomes: dict[int, JobOutcome] = {}
     try:
         for job, (block, share) in enumerate(zip(blocks, shares, strict=True)):
-            kwargs = {**common, "spec": _job_spec(spec, job), "total_budget_s": share}
+            job_spec = _job_spec(spec, job, len(blocks), pin_cpus)
+            kwargs = {**common, "spec": job_spec, "total_budget_s": share}
             processes.append(JobProcess(job_entry, job, block, **kwargs))
         stopping = False
         while len(outcomes) < len(processes):
@@ -570,7 +578,9 @@ def _run_parallel(
     return [outcomes[j] for j in sorted(outcomes)]
 
 
-def _job_spec(spec: LaunchSpec, job: int) -> LaunchSpec:
-    from dataclasses import replace
-
-    return replace(spec, job=job)
+def _job_spec(spec: LaunchSpec, job: int, jobs: int, pin: bool) -> LaunchSpec:
+    """The spec of job ``job``: pinned, with its harness process, to one CPU when there are at
+    least as many CPUs as jobs (request and answer then hand over on one core, no migrations)."""
+    cpus = sorted(os.sched_getaffinity(0))
+    cpuset = str(cpus[job]) if pin and jobs <= len(cpus) else None
+    return dataclasses.replace(spec, job=job, cpuset=cpuset)

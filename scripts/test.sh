@@ -13,4 +13,6 @@ export PATH="$PWD/.venv/bin:$PATH"
 echo "== ruff";          ruff check . && ruff format --check .
 echo "== mypy";          mypy simulators sandbox leaderboard server
 echo "== import-linter"; lint-imports
+# ROBO runner images for the docker-marked tests (skipped when the same pins/recipe are built).
+echo "== runner images"; ! docker info >/dev/null 2>&1 || lbd runner build --profile all --if-missing
 echo "== pytest";        pytest "$@"

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Final
 
-from sandbox.images import PROFILES, ProfileName, RunnerProfile
+from sandbox.images import IMAGE_REPOSITORY, PROFILES, ProfileName, RunnerProfile
 
 IMAGE_DIR: Final = Path(__file__).resolve().parent
 SUITE: Final = "bookworm"
@@ -214,7 +214,24 @@ def build_runner_image(
     image_id = _image_id(docker, tag)
     if not image_id:
         raise BuildError(f"docker import reported success but {tag} does not exist")
+    _drop_older_recipes(docker, profile, rtag, say)
     return BuiltImage(profile, tag, rtag, image_id, built=True)
+
+
+def _drop_older_recipes(docker: str, profile: ProfileName, keep: str, say: Log) -> None:
+    """Untag images of earlier recipes of this profile (their layers go when nothing uses them)."""
+    listing = subprocess.run(
+        [docker, "image", "ls", "--format", "{{.Repository}}:{{.Tag}}", IMAGE_REPOSITORY],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    older = [r for r in listing.stdout.split() if r.startswith(f"{IMAGE_REPOSITORY}:{profile}-")]
+    for ref in older:
+        if ref == keep:
+            continue
+        if subprocess.run([docker, "rmi", ref], capture_output=True, check=False).returncode == 0:
+            say(f"removed the earlier recipe {ref}")
 
 
 def _image_id(docker: str, ref: str) -> str | None:

@@ -65,6 +65,8 @@ class LaunchSpec:
     image: str | None = None  # docker image reference; ignored by the local runner
     unpacked_bytes: int = 0
     files: int = 0
+    #: CPUs the controller is pinned to (e.g. "1"), next to its harness process; None: any
+    cpuset: str | None = None
 
 
 @dataclass(frozen=True)

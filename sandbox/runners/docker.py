@@ -187,6 +187,7 @@ class DockerRunner(Runner):
             "pids_limit": limits.pids,
             "cpu_period": CFS_PERIOD_US,
             "cpu_quota": max(1000, int(limits.cpus * CFS_PERIOD_US)),
+            **({"cpuset_cpus": spec.cpuset} if spec.cpuset else {}),
             "cap_drop": ["ALL"],
             "security_opt": ["no-new-privileges"],
             "init": True,
@@ -227,6 +228,7 @@ class DockerHandle(ControllerHandle):
         self._stopped = False
         self._pump: threading.Thread | None = None
         self._stream: Any = None
+        self._cpu_fd: int | None = None
         self.cheap_cpu = False
 
     def start(self) -> None:
@@ -260,10 +262,13 @@ class DockerHandle(ControllerHandle):
         return None
 
     def _read_cpu(self) -> None:
+        """Update the CPU time from the cgroup (one ``pread`` of a file kept open: ~5 us)."""
         if self._cpu_path is None:
             return
         try:
-            raw = Path(self._cpu_path).read_text()
+            if self._cpu_fd is None:
+                self._cpu_fd = os.open(self._cpu_path, os.O_RDONLY)
+            raw = os.pread(self._cpu_fd, 4096, 0).decode()
         except OSError:
             return
         if self._cpu_path.endswith("cpuacct.usage"):
@@ -310,6 +315,9 @@ class DockerHandle(ControllerHandle):
                 self._pump.join(timeout=2)
             self._close_stream()
             _remove(self.container)
+            if self._cpu_fd is not None:
+                os.close(self._cpu_fd)
+                self._cpu_fd = None
             self.workdir.cleanup()
         return self._exit
 

@@ -1,0 +1,172 @@
+"""The Docker runner's hardening as the engine reports it, the reaper, and the runner images."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import secrets
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+from sandbox_testkit import CORPUS, sandbox_containers
+
+from sandbox.image.build import IMAGE_ENV, recipe_tag
+from sandbox.images import PROFILES
+from sandbox.runners import choose_runner
+from sandbox.runners.base import LaunchSpec, ResourceLimits
+from sandbox.runners.docker import CONTAINER_ENV, DockerRunner
+from sandbox.runners.labels import LABEL_DEADLINE, LABEL_OWNER, LABEL_RUN, LABEL_SANDBOX
+from sandbox.runners.reaper import Reaper
+from sandbox.runners.workdir import DEFAULT_TMPFS_ROOT
+from sandbox.submission import inspect_path
+
+pytestmark = pytest.mark.docker
+
+LIMITS = ResourceLimits(
+    memory_bytes=200 << 20, pids=50, cpus=0.5, tmp_bytes=4 << 20, shm_bytes=2 << 20
+)
+
+
+def spec_for(case: str, limits: ResourceLimits = LIMITS, **changes: Any) -> LaunchSpec:
+    info = inspect_path(CORPUS / case)
+    fields: dict[str, Any] = {
+        "submission": CORPUS / case,
+        "layout": info.layout,
+        "entry": info.entry,
+        "entry_args": info.entry_args,
+        "limits": limits,
+        "run_id": secrets.token_hex(6),
+        "job": 0,
+        "deadline": time.time() + 600,
+        "image": PROFILES["current"].tag,
+        "unpacked_bytes": info.unpacked_bytes,
+        "files": info.files,
+    }
+    fields.update(changes)
+    return LaunchSpec(**fields)
+
+
+def test_every_hardening_flag_is_in_force(docker_client: Any) -> None:
+    runner = DockerRunner(reap=False)
+    spec = spec_for("never_bind")
+    handle = runner.start(spec)
+    try:
+        container = docker_client.containers.get(handle.container.id)  # type: ignore[attr-defined]
+        host = container.attrs["HostConfig"]
+        config = container.attrs["Config"]
+        assert host["NetworkMode"] == "none"
+        assert host["ReadonlyRootfs"] is True
+        assert host["CapDrop"] == ["ALL"]
+        assert "no-new-privileges" in host["SecurityOpt"]
+        assert host["Privileged"] is False
+        assert host["Memory"] == host["MemorySwap"] == LIMITS.memory_bytes
+        assert host["PidsLimit"] == LIMITS.pids
+        assert (host["CpuPeriod"], host["CpuQuota"]) == (10_000, 5_000)
+        assert host["Init"] is True
+        assert host["LogConfig"]["Type"] == "none"
+        assert host["ShmSize"] == LIMITS.shm_bytes
+        assert host["Tmpfs"]["/tmp"].startswith(f"size={LIMITS.tmp_bytes},")
+        assert host["AutoRemove"] is False
+        assert {u["Name"] for u in host["Ulimits"]} == {"core", "nofile"}
+        assert config["User"] == "65534:65534"
+        assert sorted(e.split("=", 1)[0] for e in config["Env"]) == sorted(
+            {*CONTAINER_ENV, *IMAGE_ENV}
+        )
+        assert config["Labels"][LABEL_SANDBOX] == "1"
+        assert config["Labels"][LABEL_RUN] == spec.run_id
+        mounts = {m["Destination"]: m for m in container.attrs["Mounts"]}
+        assert mounts["/submission"]["RW"] is False
+        assert mounts["/work"]["RW"] is True
+        workdir = Path(mounts["/work"]["Source"])
+        assert workdir.parent == DEFAULT_TMPFS_ROOT
+        options = next(
+            line.split()[3]
+            for line in Path("/proc/mounts").read_text().splitlines()
+            if line.split()[1] == str(workdir)
+        )
+        for flag in ("nosymfollow", "nosuid", "nodev", "noexec"):
+            assert flag in options.split(","), options
+        assert (workdir / "wrapcontroller.py").is_file()  # the writable copy of the submission
+        assert os.stat(workdir).st_uid == 65534
+    finally:
+        handle.stop()
+        runner.close()
+    assert sandbox_containers(spec.run_id) == []
+    assert not workdir.exists()
+
+
+def test_reaper_removes_orphans_and_keeps_live_controllers(docker_client: Any) -> None:
+    image = PROFILES["current"].tag
+    run = secrets.token_hex(6)
+
+    def make(owner: str, deadline: float) -> Any:
+        return docker_client.containers.create(
+            image,
+            ["python3", "-c", "import time; time.sleep(600)"],
+            labels={LABEL_SANDBOX: "1", LABEL_RUN: run, LABEL_OWNER: owner, LABEL_DEADLINE: f"{deadline:.0f}",
+                    "lbd.host": os.uname().nodename},
+            network_mode="none",
+        )  # fmt: skip
+
+    from sandbox.runners.labels import owner_token
+
+    dead_owner = make("999999999:12345", time.time() + 600)
+    expired = make(owner_token(), time.time() - 1)
+    alive = make(owner_token(), time.time() + 600)
+    try:
+        removed = Reaper(docker_client, DEFAULT_TMPFS_ROOT).reap_orphans()
+        left = set(sandbox_containers(run))
+        assert removed >= 2
+        assert dead_owner.id not in left
+        assert expired.id not in left
+        assert alive.id in left
+    finally:
+        for container in (dead_owner, expired, alive):
+            with contextlib.suppress(Exception):
+                container.remove(force=True)
+
+
+def test_runner_images_have_no_shell_and_run_unprivileged(docker_client: Any) -> None:
+    import docker.errors
+
+    for profile in PROFILES.values():
+        image = docker_client.images.get(profile.tag)
+        assert image.attrs["Config"]["User"] == "65534:65534"
+        env = dict(e.split("=", 1) for e in image.attrs["Config"]["Env"])
+        assert env["OMP_NUM_THREADS"] == env["OPENBLAS_NUM_THREADS"] == "1"
+        assert recipe_tag(profile.name) in image.tags  # built from the pins in the repo
+        for shell in ("/bin/sh", "/bin/bash", "/usr/bin/dash"):
+            container = docker_client.containers.create(
+                profile.tag, entrypoint=[shell], command=["-c", "true"], network_mode="none"
+            )
+            try:
+                with pytest.raises(docker.errors.APIError, match="no such file"):
+                    container.start()
+            finally:
+                container.remove(force=True)
+        out = docker_client.containers.run(
+            profile.tag,
+            ["python3", "-c", "import sys, os; print(sys.version.split()[0], os.getuid())"],
+            remove=True,
+            network_mode="none",
+        )
+        version, uid = out.decode().split()
+        assert version.startswith(profile.python_version + ".")
+        assert uid == "65534"
+
+
+def test_auto_prefers_docker_and_maps_the_2021_profile(docker_client: Any) -> None:
+    choice = choose_runner("auto", "2021")
+    assert (choice.config.name, choice.image, choice.profile) == (
+        "docker",
+        "lbd-runner:2021",
+        "2021",
+    )
+    missing = choose_runner("auto", "2021", images={"2021": "lbd-runner:not-built-here"})
+    assert missing.image == "lbd-runner:current"
+    assert "not built" in missing.warnings[0]
+    fallback = choose_runner("auto", "current", images={"current": "lbd-runner:not-built-here"})
+    assert fallback.config.name == "local"
+    assert "does NOT isolate" in fallback.warnings[0]

@@ -1,0 +1,139 @@
+"""Acceptance: the zero controller scores 100.000 in both phases through the real wire protocol
+(both layouts, local and Docker runners, through ``lbd score robo``), and a model-based tracking
+controller scores far below 100, identically with 1 and 2 parallel containers and on a rerun."""
+
+from __future__ import annotations
+
+import functools
+import json
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from sandbox_testkit import CORPUS
+
+from sandbox.budgets import Budgets
+from sandbox.evaluate import RoboEvaluation, evaluate_robo
+from sandbox.verdicts import Verdict
+from simulators.bundle import Bundle, PhaseName
+from simulators.robo.episode import run_policy, zero_controller
+
+LBD = [sys.executable, "-m", "server.cli.main"]
+REPO = Path(__file__).resolve().parents[2]
+
+
+@functools.cache
+def zero_losses(bundle: Bundle, phase: PhaseName) -> dict[str, float]:
+    """The zero input's loss per trajectory, simulated in-process (no wire, no rounding)."""
+    track = bundle.robo
+    return {
+        t.file: run_policy(track, t, zero_controller(track.system(t.system))).loss
+        for t in track.trajectories_for(phase)
+    }
+
+
+def score_robo(*args: str) -> tuple[int, dict[str, Any], str]:
+    proc = subprocess.run(
+        [*LBD, "score", "robo", *args, "--json"],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=600,
+        check=False,
+    )
+    return proc.returncode, json.loads(proc.stdout), proc.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("runner", [pytest.param("docker", marks=pytest.mark.docker), "local"])
+@pytest.mark.parametrize("layout", ["zero_2021", "zero_bare"])
+@pytest.mark.parametrize("phase", ["validation", "final"])
+def test_zero_controller_scores_100_through_the_cli(
+    bundle: Bundle, runner: str, layout: str, phase: PhaseName, request: pytest.FixtureRequest
+) -> None:
+    if runner == "docker":
+        request.getfixturevalue("docker_client")  # the runner images must exist
+    code, result, stderr = score_robo(
+        str(CORPUS / layout), "--phase", phase, "--runner", runner, "--jobs", "2"
+    )
+    assert code == 0, stderr
+    for key in (
+        "track",
+        "phase",
+        "score",
+        "systems",
+        "kinds",
+        "warnings",
+        "verdict",
+        "controller_seconds",
+        "provenance",
+    ):
+        assert key in result
+    assert (result["track"], result["phase"], result["verdict"]) == ("robo", phase, "scored")
+    assert result["score_printed"] == "100.000"
+    assert abs(result["score"] - 100.0) < 1e-6
+    assert len(result["trajectories"]) == 240
+    # Every trajectory's loss equals the zero input's simulated in-process, exactly: the wire adds
+    # nothing. (That is 100 to 1e-6 except where a .baselines file's 8 digits leave 2e-6.)
+    expected = zero_losses(bundle, phase)
+    assert {t["file"]: t["loss"] for t in result["trajectories"]} == expected
+    systems = {s.name for s in bundle.robo.systems_for(phase)}
+    assert {t["system"] for t in result["trajectories"]} == systems
+    assert set(result["kinds"]) == {"bumblebee", "beetle", "butterfly"}
+    assert result["provenance"]["runner"]["runner"] == runner
+    if runner == "docker":
+        profile = "2021" if layout == "zero_2021" else "current"  # metadata "python:3.8" -> 2021
+        assert result["provenance"]["image_profile"] == profile
+        assert result["provenance"]["runner"]["image_digest"].startswith("sha256:")
+
+
+def _tracking(bundle: Bundle, jobs: int) -> RoboEvaluation:
+    # A generous per-step budget: on a shared CI machine a descheduled step must not turn an
+    # answer into zero control, which would (rightly) change the score; the default 80 ms rule
+    # is exercised by the corpus. The tracking controller needs ~0.1 ms per step.
+    budgets = Budgets.from_track(bundle.robo, step_answer_s=2.0)
+    return evaluate_robo(
+        bundle, CORPUS / "tracking", "final", runner="docker", jobs=jobs, budgets=budgets
+    )
+
+
+@pytest.mark.docker
+@pytest.mark.slow
+def test_tracking_controller_is_good_and_deterministic(bundle: Bundle, docker_client: Any) -> None:
+    one = _tracking(bundle, jobs=1)
+    two = _tracking(bundle, jobs=2)
+    again = _tracking(bundle, jobs=2)
+    for ev in (one, two, again):
+        assert ev.verdict is Verdict.SCORED, ev.message
+        assert ev.late_steps == 0
+    assert one.score is not None
+    assert one.score < 20, one.score  # far below the zero input's 100 (the oracle LQR scores 1)
+    assert one.score == two.score == again.score  # bit-identical, not approximately
+    assert {r.job for r in two.runs} == {0, 1}
+    for a, b, c in zip(one.trajectories, two.trajectories, again.trajectories, strict=True):
+        assert a.file == b.file == c.file
+        assert np.array_equal(a.positions, b.positions)
+        assert np.array_equal(a.controls, b.controls)
+        assert np.array_equal(a.controls, c.controls)
+        assert a.loss == b.loss == c.loss
+    assert one.robo_score is not None
+    for kind in one.robo_score.kinds.values():
+        assert kind.loss < 50
+
+
+def test_tracking_controller_ships_the_bundles_robot_parameters(bundle: Bundle) -> None:
+    """The controller's robots.json must be the bundle's parameters (it knows nothing else)."""
+    robots = json.loads((CORPUS / "tracking" / "robots.json").read_text())
+    assert set(robots) == {s.name for s in bundle.robo.systems}
+    for system in bundle.robo.systems:
+        mine = robots[system.name]
+        assert mine["kind"] == system.kind
+        assert np.array_equal(np.array(mine["interface_matrix_A"]), system.interface_matrix)
+        assert tuple(mine["length_links"]) == system.lengths
+        assert tuple(mine["mass_links"]) == system.masses
+        assert tuple(mine["inertia_links"]) == system.inertias
+        assert tuple(mine["massloc_links"]) == system.masslocs
+        assert mine["friction_viscous"] == system.friction
