@@ -36,8 +36,12 @@ def _queue(track: str) -> Queue:
     return Queue(queue_name(track), routing_key=queue_name(track))  # type: ignore[no-untyped-call]
 
 
-def make_celery(settings: Settings) -> Celery:
-    """A Celery app for ``settings`` (not the process's current app; nothing is imported)."""
+def make_celery(settings: Settings, *, producer: bool = False) -> Celery:
+    """A Celery app for ``settings`` (not the process's current app; nothing is imported).
+
+    ``producer``: for publishing only (the dispatcher); a publish to an unreachable Redis then
+    fails after one quick retry instead of retrying for seconds, and the dispatcher keeps the ids.
+    """
     app = Celery("lbd", broker=settings.redis_url, set_as_current=False)
     app.conf.update(
         task_acks_late=True,
@@ -64,6 +68,7 @@ def make_celery(settings: Settings) -> Celery:
             "socket_keepalive": True,
             "health_check_interval": 10,
             "retry_on_timeout": True,
+            **({"max_retries": 1, "interval_start": 0, "interval_step": 0.2} if producer else {}),
         },
         worker_cancel_long_running_tasks_on_connection_loss=False,
         worker_enable_remote_control=False,

@@ -52,7 +52,7 @@ class CeleryDispatcher:
     def __init__(self, settings: Settings, db: Database | None = None) -> None:
         self.settings = settings
         self.db = db
-        self.app = make_celery(settings)
+        self.app = make_celery(settings, producer=True)
         self._inbox: queue.SimpleQueue[_Item] = queue.SimpleQueue()
         self._pending: dict[int, str] = {}  # id -> track, not yet published
         self._thread: threading.Thread | None = None

@@ -76,13 +76,13 @@ def evaluation_ids(db: Database) -> list[int]:
 
 
 @pytest.mark.redis
-def test_dispatcher_routes_each_track_to_its_queue(settings: Settings, db: Database) -> None:
+def test_dispatcher_routes_each_track_to_its_queue(tmp_path: Path) -> None:
     url = os.environ["LBD_TEST_REDIS_URL"].rsplit("/", 1)[0] + "/11"
     import redis
 
     client = redis.Redis.from_url(url)
     client.flushdb()
-    dispatcher = CeleryDispatcher(settings.model_copy(update={"redis_url": url}), db).start()
+    dispatcher = CeleryDispatcher(Settings(data_dir=tmp_path, redis_url=url)).start()
     try:
         dispatcher.dispatch([1, 2], "chem")
         dispatcher.dispatch([3], "robo")
@@ -119,11 +119,9 @@ def test_dispatcher_looks_up_unknown_tracks_in_the_database(
 
 
 @pytest.mark.redis
-def test_dispatcher_never_blocks_and_publishes_once_redis_is_back(
-    settings: Settings, tmp_path: Path
-) -> None:
+def test_dispatcher_never_blocks_and_publishes_once_redis_is_back(tmp_path: Path) -> None:
     port = free_port()
-    down = settings.model_copy(update={"redis_url": f"redis://127.0.0.1:{port}/0"})
+    down = Settings(data_dir=tmp_path, redis_url=f"redis://127.0.0.1:{port}/0")
     dispatcher = CeleryDispatcher(down).start()
     try:
         t0 = time.monotonic()
@@ -148,9 +146,9 @@ def test_dispatcher_never_blocks_and_publishes_once_redis_is_back(
 
 
 @pytest.mark.redis
-def test_broker_epoch_changes_when_redis_restarts(settings: Settings, tmp_path: Path) -> None:
+def test_broker_epoch_changes_when_redis_restarts(tmp_path: Path) -> None:
     with redis_server(tmp_path) as server:
-        dispatcher = CeleryDispatcher(settings.model_copy(update={"redis_url": server.url}))
+        dispatcher = CeleryDispatcher(Settings(data_dir=tmp_path, redis_url=server.url))
         before = dispatcher.broker_epoch()
         assert before
         assert dispatcher.broker_epoch() == before
