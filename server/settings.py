@@ -140,3 +140,20 @@ class Settings(BaseSettings):
         from simulators.bundle import default_bundle_path
 
         return default_bundle_path()
+
+
+class ClientSettings(BaseSettings):
+    """What the people-facing commands (``lbd submit``, ``status``, ``leaderboard``, ``rerun``,
+    ``publish``) need to reach a server: ``LBD_URL``, ``LBD_TOKEN``, ``LBD_COMPETITION``.
+
+    They talk to the HTTP API only, from any machine; they never read the server's settings.
+    """
+
+    model_config = SettingsConfigDict(env_prefix="LBD_", extra="ignore")
+
+    url: str = Field(default="http://127.0.0.1:8000", description="the server's base URL")
+    token: str | None = Field(default=None, description="your API token (lbd_...)")
+    competition: str | None = Field(
+        default=None, description="competition slug; default: the server's only competition"
+    )
+    timeout_seconds: float = Field(default=120.0, gt=0, description="per HTTP request")

@@ -17,6 +17,11 @@ COMMANDS: dict[str, str] = {
     "serve": "server.cli.serve:serve",
     "admin": "server.cli.admin:admin",
     "worker": "server.cli.worker:worker",
+    "submit": "server.cli.submissions:submit",
+    "status": "server.cli.submissions:status",
+    "leaderboard": "server.cli.leaderboard:leaderboard",
+    "rerun": "server.cli.results:rerun",
+    "publish": "server.cli.results:publish",
     "images": "server.cli.images:images",
     "runner": "server.cli.runner:runner",
 }
