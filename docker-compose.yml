@@ -148,17 +148,15 @@ services:
   # Scale with `docker compose up -d --scale worker=N`. Root inside the container (it holds the
   # Docker socket, which is root on the host anyway) with CAP_SYS_ADMIN, to mount each controller's
   # capped nosymfollow tmpfs under LBD_SANDBOX_DIR; rshared propagation makes those mounts visible
-  # to the host's engine. All workers of a host share its pid namespace and one host name
-  # (LBD_NODE_NAME): worker ids (`name:pid`) stay unique, and a worker's reaper can tell that the
-  # owner of a controller container, a killed sibling worker, is gone and remove the container
-  # at once instead of at its deadline. The host's cgroup tree (read-only) gives the controllers'
-  # CPU time.
+  # to the host's engine. Workers share the host's pid namespace: the sandbox names the working
+  # directories in the shared LBD_SANDBOX_DIR by owner pid and reaps those whose owner is gone,
+  # which is only sound when every worker sees the same pids. The host's cgroup tree (read-only)
+  # gives the controllers' CPU time.
   worker:
     <<: *app
     command: ["worker"]
     user: "0:0"
     pid: host
-    hostname: ${LBD_NODE_NAME:-lbd-node}
     cap_drop:
       - ALL
     cap_add:

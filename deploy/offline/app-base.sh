@@ -21,15 +21,16 @@ for platform in $(grep -v '^#' "$HERE/wheel-platforms.txt"); do
 done
 
 # Console-script launchers, written into the rootfs by a hook: pip --target would give them the
-# shebang of the host's interpreter.
+# shebang of the host's interpreter. The __main__ guard matters: multiprocessing's spawn start
+# method (the embedded executor, the sandbox's parallel episodes) re-imports the main module.
 LAUNCHERS='mkdir -p "$1/usr/local/bin"
 for spec in lbd=server.cli.main:main celery=celery.__main__:main alembic=alembic.config:main uvicorn=uvicorn.main:main; do
   name=${spec%%=*}; target=${spec#*=}
-  printf "#!/usr/bin/python3\nimport sys\nfrom %s import %s as _main\nsys.exit(_main())\n" "${target%%:*}" "${target##*:}" > "$1/usr/local/bin/$name"
+  printf "#!/usr/bin/python3\nimport sys\nfrom %s import %s as _main\nif __name__ == \"__main__\":\n    sys.exit(_main())\n" "${target%%:*}" "${target##*:}" > "$1/usr/local/bin/$name"
   chmod 0755 "$1/usr/local/bin/$name"
 done'
 
-INCLUDE=python3,libstdc++6,libgcc-s1,mount,libc-bin
+INCLUDE=python3,libstdc++6,libgcc-s1,mount,libc-bin,tzdata
 HOOKS=(
   --extract-hook='echo "lbd:x:10001:10001:lbd-eval:/var/lib/lbd:/usr/sbin/nologin" >> "$1/etc/passwd"; echo "lbd:x:10001:" >> "$1/etc/group"'
   --extract-hook="$PIP install $PIP_TARGET_FLAGS --no-deps --require-hashes --target \"\$1$SP\" -r '$LOCK'"
@@ -38,7 +39,7 @@ HOOKS=(
   --extract-hook='mkdir -p "$1/var/lib/lbd/data" && chown -R 10001:10001 "$1/var/lib/lbd" && chmod 0750 "$1/var/lib/lbd/data"'
   # mmdebstrap clamps mtimes, so timestamp-based .pyc files would be stale: hash-based ones.
   --extract-hook="chroot \"\$1\" /usr/bin/python3 -m compileall -q -j0 --invalidation-mode unchecked-hash /usr/lib/python3.11 $SP >/dev/null || true"
-  --extract-hook="chroot \"\$1\" /usr/bin/python3 -c 'import numpy, scipy, fastapi, uvicorn, sqlalchemy, alembic, psycopg, celery, redis, docker, matplotlib, zmq'"
+  --extract-hook="chroot \"\$1\" /usr/bin/python3 -c 'import numpy, scipy, fastapi, uvicorn, sqlalchemy, alembic, psycopg, celery, redis, docker, matplotlib, zmq, zoneinfo, kombu.asynchronous; zoneinfo.ZoneInfo(\"UTC\")'"
 )
 CHANGES=(
   -c 'ENV LANG=C.UTF-8 PYTHONUNBUFFERED=1 PYTHONDONTWRITEBYTECODE=1 MPLBACKEND=Agg MPLCONFIGDIR=/tmp/matplotlib HOME=/var/lib/lbd LBD_DATA_DIR=/var/lib/lbd/data'

@@ -1,0 +1,250 @@
+"""Acceptance of the production stack (issue 6), end to end on this host's Docker engine.
+
+Offline images, `docker compose up -d`, health; a CHEM file and a ROBO controller uploaded over
+HTTP and scored, visible on the leaderboard pages; two workers, one killed in the middle of an
+evaluation, which still finishes exactly once; `docker compose down` and up again with every
+submission and score intact; from inside a controller container, none of the api, postgres,
+redis, the Docker socket or any network is reachable. Everything is torn down afterwards.
+
+Expected scores are computed, not written down: the CHEM figure by `lbd score chem` on the host
+(the same numerics, so the stack must agree exactly), the zero controller's by the definition of
+the baseline scaling (it is the baseline: 100.000 at the printed precision).
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import json
+import secrets
+import shutil
+import subprocess
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from deploy_support import REPO, lbd
+from stack_support import Stack, env_file_text, free_port, zip_dir
+
+from simulators.bundle import default_bundle_path, load_bundle
+
+pytestmark = [pytest.mark.docker, pytest.mark.slow]
+
+AJOO = REPO / "bundles/lbd2021/chem/prize_winners/1_Ajoo/submission.csv"
+ZERO_2021 = REPO / "tests/corpus/robo/zero_2021"
+PROBE = Path(__file__).parent / "controllers/probe_network.py"
+
+
+@pytest.fixture(scope="module")
+def stack(compose: list[str], deploy_images: dict[str, Any], runner_image: str) -> Iterator[Stack]:
+    project = f"lbdtest{secrets.token_hex(3)}"
+    work = Path("/var/lib/lbd-eval") / project
+    worker_tmp = work / "tmp"
+    setup = subprocess.run(
+        ["bash", str(REPO / "deploy/host-setup.sh")],
+        env={"PATH": "/usr/sbin:/usr/bin:/sbin:/bin", "LBD_WORKER_TMP": str(worker_tmp)},
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert setup.returncode == 0, setup.stderr
+    env_file = work / "stack.env"
+    port = free_port()
+    env_file.write_text(
+        env_file_text(
+            project,
+            port,
+            LBD_WORKER_TMP=str(worker_tmp),
+            LBD_LEASE_SECONDS="8",
+            LBD_HEARTBEAT_SECONDS="1",
+            LBD_JANITOR_SECONDS="2",
+        )
+    )
+    stack = Stack(compose, project, env_file, port, work)
+    try:
+        stack.up()
+        stack.tokens["organizer"] = stack.organizer_token()
+        yield stack
+    finally:
+        stack.run("down", "-v", "--remove-orphans", "--timeout", "20", check=False)
+        leftovers = _controllers(stack.worker_hosts)
+        if leftovers:
+            subprocess.run(["docker", "rm", "-f", *leftovers], capture_output=True, check=False)
+        shutil.rmtree(work, ignore_errors=True)
+
+
+def _controllers(hosts: set[str]) -> list[str]:
+    """Controller containers started by the given workers (labelled with their host names)."""
+    out = subprocess.run(
+        ["docker", "ps", "-a", "--filter", "label=lbd.sandbox=1",
+         "--format", '{{.ID}} {{.Label "lbd.host"}}'],
+        capture_output=True, text=True, check=True,
+    ).stdout  # fmt: skip
+    return [
+        cid for cid, _, host in (line.partition(" ") for line in out.splitlines()) if host in hosts
+    ]
+
+
+def _participant(stack: Stack, team: str) -> str:
+    if team not in stack.tokens:
+        stack.tokens[team] = stack.admin_token(f"{team}-user", team, "participant")
+    return stack.tokens[team]
+
+
+def _scored(submission: dict[str, Any]) -> bool:
+    return bool(submission["state"] == "done" and submission["verdict"] == "scored")
+
+
+def test_chem_and_robo_uploads_are_scored_and_ranked(stack: Stack) -> None:
+    phases = stack.phase_ids(stack.tokens["organizer"])
+    chem_token, robo_token = _participant(stack, "alpha"), _participant(stack, "beta")
+    chem = stack.upload(chem_token, phases["chem", "validation"], AJOO.name, AJOO.read_bytes())
+    robo = stack.upload(robo_token, phases["robo", "validation"], "zero.zip", zip_dir(ZERO_2021))
+    chem = stack.wait_done(chem_token, chem["id"], timeout=300)
+    robo = stack.wait_done(robo_token, robo["id"], timeout=600)
+    assert _scored(chem), chem
+    assert _scored(robo), robo
+
+    expected = lbd("score", "chem", str(AJOO), "--phase", "validation", "--json")
+    assert expected.returncode == 0, expected.stderr
+    assert chem["score"] == json.loads(expected.stdout)["score"]
+    assert f"{robo['score']:.3f}" == "100.000"  # as ACCEPTANCE.md states it for the baseline
+    assert robo["provenance"]["runner"]["runner"] == "docker"
+    assert robo["provenance"]["runner"]["isolated"] is True
+
+    with stack.http() as client:
+        chem_page = client.get("/tracks/chem/phases/validation").raise_for_status().text
+        robo_page = client.get("/tracks/robo/phases/validation").raise_for_status().text
+    assert "alpha" in chem_page
+    assert f"{chem['score']:.4f}" in chem_page
+    assert "beta" in robo_page
+    assert "100.000" in robo_page
+
+
+def test_a_killed_worker_s_evaluation_finishes_exactly_once(stack: Stack) -> None:
+    organizer = stack.tokens["organizer"]
+    stack.up("--scale", "worker=2", "--no-recreate")
+    workers = stack.container_ids("worker")
+    assert len(workers) == 2
+    token = _participant(stack, "gamma")
+    phase = stack.phase_ids(organizer)["robo", "final"]
+    upload = stack.upload(token, phase, "zero.zip", zip_dir(ZERO_2021))
+
+    running = stack.wait_for(
+        organizer,
+        upload["id"],
+        lambda s: s["state"] == "running" and s["progress"]["done"] >= 5,
+        timeout=300,
+        what="running",
+    )
+    owner = running["evaluations"][0]["lease_owner"]
+    with stack.http(organizer) as client:
+        records = client.get("/api/v1/admin/workers").raise_for_status().json()
+    host = next(r["host"] for r in records if r["id"] == owner)
+    holder = [w for w in workers if w.startswith(host)]  # a container's host name is its id
+    assert len(holder) == 1, (owner, host, workers)
+    subprocess.run(["docker", "kill", holder[0]], capture_output=True, check=True)
+
+    done = stack.wait_done(organizer, upload["id"], timeout=900)
+    assert _scored(done), done
+    assert f"{done['score']:.3f}" == "100.000"
+    official = [e for e in done["evaluations"] if e["official"]]
+    assert len(official) == 1
+    assert official[0]["attempts"] >= 2
+    assert official[0]["lease_owner"] != owner
+    with stack.http(organizer) as client:
+        items = client.get(f"/api/v1/submissions/{upload['id']}/items").raise_for_status().json()
+    expected = load_bundle(default_bundle_path()).robo.trajectories_for("final")
+    assert len(items) == len(expected)
+    assert len({item["item"] for item in items}) == len(expected)
+    # the survivor's controllers are gone; the killed worker's wait for their deadline (see
+    # docs/operations.md: the reaper cannot tell a dead sibling container from a live one)
+    survivor = next(w for w in workers if w != holder[0])
+    assert _controllers({survivor[:12]}) == []
+
+
+def _address(container: str, network: str) -> str:
+    out = subprocess.run(
+        ["docker", "inspect", container], capture_output=True, text=True, check=True
+    ).stdout
+    return str(json.loads(out)[0]["NetworkSettings"]["Networks"][network]["IPAddress"])
+
+
+def _gateway(network: str) -> str:
+    out = subprocess.run(
+        ["docker", "network", "inspect", network], capture_output=True, text=True, check=True
+    ).stdout
+    config = json.loads(out)[0]["IPAM"]["Config"][0]
+    # the default bridge records only its subnet; its gateway is the subnet's first address
+    return str(config.get("Gateway") or ipaddress.ip_network(config["Subnet"])[1])
+
+
+def test_controllers_reach_neither_the_stack_nor_any_network(stack: Stack) -> None:
+    backend = f"{stack.project}_backend"
+    api, postgres, redis = (stack.container_ids(s)[0] for s in ("api", "postgres", "redis"))
+    targets: dict[str, list[Any]] = {
+        "tcp": [
+            ["api", _address(api, backend), 8000],
+            ["postgres", _address(postgres, backend), 5432],
+            ["redis", _address(redis, backend), 6379],
+            ["backend gateway", _gateway(backend), 80],
+            ["docker bridge gateway", _gateway("bridge"), 80],
+            ["published api port", "127.0.0.1", stack.port],
+        ],
+        "dns": ["api", "postgres", "redis", "worker", "localhost.localdomain"],
+        "unix": ["/var/run/docker.sock", "/run/docker.sock"],
+    }
+    controller = PROBE.read_text()
+    submission = zip_dir(
+        ZERO_2021, {"controller.py": controller, "targets.json": json.dumps(targets)}
+    )
+    token = _participant(stack, "delta")
+    phase = stack.phase_ids(stack.tokens["organizer"])["robo", "validation"]
+    upload = stack.upload(token, phase, "probe.zip", submission)
+    done = stack.wait_done(token, upload["id"], timeout=600)
+    log = done["log_tail"] or ""
+    probes = [line for line in log.splitlines() if line.startswith("PROBE ")]
+    assert "PROBE done" in probes, log
+    reachable = [line for line in probes if "REACHABLE" in line]
+    assert reachable == []
+    assert len(probes) == len(targets["tcp"]) + len(targets["dns"]) + len(targets["unix"]) + 3
+    assert "PROBE interfaces: blocked lo" in probes
+    print("\n".join(probes))  # shown with -s / on failure: what the controller saw
+    assert _scored(done), done
+
+
+def test_down_and_up_keeps_every_submission_and_score(stack: Stack) -> None:
+    organizer = stack.tokens["organizer"]
+    phases = stack.phase_ids(organizer)
+    boards = [key for key in phases if key[1] == "validation"]  # the public leaderboards
+
+    def everything() -> dict[int, tuple[str, str, str | None, float | None]]:
+        out = {}
+        with stack.http(organizer) as client:
+            for phase_id in phases.values():
+                listing = client.get(f"/api/v1/phases/{phase_id}/submissions")
+                for item in listing.raise_for_status().json()["items"]:
+                    out[item["id"]] = (item["team"], item["sha256"], item["verdict"], item["score"])
+        return out
+
+    def pages() -> dict[tuple[str, str], str]:
+        with stack.http() as client:
+            return {
+                (track, phase): client.get(f"/tracks/{track}/phases/{phase}")
+                .raise_for_status()
+                .text
+                for track, phase in boards
+            }
+
+    before, pages_before = everything(), pages()
+    assert before, "the earlier tests left no submissions to compare"
+    assert all(score is not None for *_, score in before.values())
+    stack.run("down", "--timeout", "20")
+    assert stack.container_ids("api") == []
+    stack.up()
+    assert everything() == before
+    pages_after = pages()
+    for key in boards:
+        teams = {team for team, *_ in before.values()}
+        shown = {team for team in teams if team in pages_before[key]}
+        assert shown == {team for team in teams if team in pages_after[key]}, key
