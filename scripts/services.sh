@@ -33,6 +33,8 @@ if ! docker info >/dev/null 2>&1; then
   for _ in $(seq 1 60); do docker info >/dev/null 2>&1 && break; sleep 0.5; done
   docker info >/dev/null 2>&1 || { tail -n 20 /var/log/dockerd.log >&2; exit 1; }
 fi
+# Docker Compose v2 for the deployment tests (tests/deploy): Debian has only v1; pinned, from PyPI.
+deploy/install-compose.sh || log "docker compose (v2) could not be installed: tests/deploy will fail"
 
 # PostgreSQL: Debian's cluster, a role and a database for the tests.
 pgver=$(ls /usr/lib/postgresql | sort -n | tail -n 1)
