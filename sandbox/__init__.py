@@ -1,1 +1,10 @@
-"""Runs untrusted controllers: runner backends, the 2021 wire protocol, the episode harness, the runner image."""
+"""Runs untrusted controllers: runner backends, the 2021 wire protocol, the episode harness, the runner image.
+
+Entry points: :func:`sandbox.evaluate.evaluate_robo` (the worker and ``lbd score robo``),
+:func:`sandbox.submission.inspect_upload` / :func:`sandbox.submission.unpack` (the server at upload
+and the worker), :func:`sandbox.image.build.build_runner_image` (``lbd runner build``).
+Modules: ``protocol`` (bytes of the 2021 protocol), ``channel`` (the non-blocking ZeroMQ transport),
+``harness`` (episodes, budgets applied, parallel jobs), ``jobs`` (worker processes), ``budgets``,
+``submission``, ``images`` (profiles and the image allowlist), ``runners`` (docker, local, reaper),
+``wrapper`` (our controller-side wrapper), ``verdicts``.
+"""

@@ -11,6 +11,7 @@ of the submission as its working directory, capture its stdout/stderr with a cap
 from __future__ import annotations
 
 import dataclasses
+import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from pathlib import Path
@@ -103,8 +104,6 @@ class ControllerHandle(ABC):
 
     def wait_exit(self, timeout: float) -> ExitInfo | None:
         """Wait up to ``timeout`` s for an exit (used after a dropped connection)."""
-        import time
-
         end = time.monotonic() + timeout
         while True:
             info = self.poll_exit()

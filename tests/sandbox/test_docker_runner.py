@@ -170,3 +170,40 @@ def test_auto_prefers_docker_and_maps_the_2021_profile(docker_client: Any) -> No
     fallback = choose_runner("auto", "current", images={"current": "lbd-runner:not-built-here"})
     assert fallback.config.name == "local"
     assert "does NOT isolate" in fallback.warnings[0]
+
+
+def test_a_killed_worker_leaves_nothing_the_reaper_does_not_remove(tmp_path: Path) -> None:
+    """kill -9 of the worker mid-evaluation: its container and tmpfs outlive it until the next
+    reaper pass (any Docker runner's start, its timer, or `lbd runner reap`) removes them."""
+    import signal
+    import subprocess
+    import sys
+
+    repo = Path(__file__).resolve().parents[2]
+    worker = subprocess.Popen(
+        [sys.executable, "-m", "server.cli.main", "score", "robo", str(CORPUS / "sleep_first_answer"),
+         "--runner", "docker", "--jobs", "1", "--phase", "final"],
+        cwd=repo, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    try:
+        deadline = time.time() + 60
+        while time.time() < deadline and not sandbox_containers(owner_pid=worker.pid):
+            time.sleep(0.2)
+        assert sandbox_containers(owner_pid=worker.pid), "the worker never started its controller"
+        workdirs = list(DEFAULT_TMPFS_ROOT.glob(f"{worker.pid}.*"))
+        assert workdirs
+    finally:
+        worker.send_signal(signal.SIGKILL)
+        worker.wait(timeout=10)
+    assert sandbox_containers(owner_pid=worker.pid)  # orphaned, still there
+    code = subprocess.run(
+        [sys.executable, "-m", "server.cli.main", "runner", "reap"],
+        cwd=repo,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert code.returncode == 0, code.stderr
+    assert "removed" in code.stdout
+    assert sandbox_containers(owner_pid=worker.pid) == []
+    assert not any(p.exists() for p in workdirs)
