@@ -13,17 +13,20 @@ changed. Tags: ``lbd-eval/<name>:<hash12>`` (immutable) and ``lbd-eval/<name>:la
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
+import io
 import json
 import os
 import shutil
 import subprocess
 import sys
+import tarfile
 import tempfile
 import time
 import tomllib
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import asdict, dataclass
 from importlib import metadata
 from pathlib import Path
@@ -131,6 +134,37 @@ def checkout_root() -> Path:
             "of lbd-eval (an installed wheel does not carry them)"
         )
     return root
+
+
+@contextlib.contextmanager
+def source_tree(root: Path, revision: str | None) -> Iterator[Path]:
+    """The tree to build from: the working tree as it is, or a commit exported with git archive.
+
+    Building from a commit (``--source HEAD``, a release tag) ignores uncommitted edits: in a
+    working tree shared with others, or for a release, the image is then exactly the commit.
+    """
+    if revision is None:
+        yield root
+        return
+    paths = sorted({*COMMON_INPUTS, *(p for r in RECIPES.values() for p in (r.script, *r.inputs))})
+    with tempfile.TemporaryDirectory(prefix="lbd-source-", dir="/var/tmp") as tmp:
+        listed = subprocess.run(
+            ["git", "-C", str(root), "ls-tree", "-r", "-z", "--name-only", revision, "--", *paths],
+            capture_output=True,
+            check=False,
+        )
+        present = [n for n in listed.stdout.decode().split("\0") if n]
+        archive = subprocess.run(
+            ["git", "-C", str(root), "archive", "--format=tar", revision, "--", *present],
+            capture_output=True,
+            check=False,
+        )
+        if listed.returncode != 0 or archive.returncode != 0:
+            error = (listed.stderr or archive.stderr).decode(errors="replace").strip()
+            raise ImageBuildError(f"cannot export {revision}: {error}")
+        with tarfile.open(fileobj=io.BytesIO(archive.stdout)) as tar:
+            tar.extractall(tmp, filter="tar")
+        yield Path(tmp)
 
 
 def _listed_files(root: Path, paths: Sequence[str]) -> list[str]:
@@ -437,6 +471,14 @@ def _selected(names: Sequence[str]) -> list[Recipe]:
     return [RECIPES[n] for n in (names or STACK_IMAGES)]
 
 
+SOURCE_OPTION = click.option(
+    "--source",
+    metavar="REV",
+    default=None,
+    help="Build from this git commit (e.g. HEAD, a tag) instead of the working tree as it is.",
+)
+
+
 @click.group()
 def images() -> None:
     """Build the compose stack's images (app, postgres, redis) offline."""
@@ -452,36 +494,44 @@ def images() -> None:
     show_default=True,
     help="Hash-tagged images to keep per repository (the newest; older ones are untagged).",
 )
+@SOURCE_OPTION
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object per image.")
-def build_command(names: tuple[str, ...], force: bool, keep: int, as_json: bool) -> None:
+def build_command(
+    names: tuple[str, ...], force: bool, keep: int, source: str | None, as_json: bool
+) -> None:
     """Build the images NAME (default: app, postgres, redis), skipping any whose hash is built.
 
     Needs a Docker engine, mmdebstrap, and the Debian mirror and PyPI (or their local mirrors);
     no container registry. Tags lbd-eval/NAME:HASH12 and lbd-eval/NAME:latest.
     """
-    root = checkout_root()
-    for recipe in _selected(names):
-        if not as_json:
-            click.echo(f"{recipe.repository}: ", nl=False)
-        state = build(root, recipe, force=force)
-        for built in (recipe, *([RECIPES[recipe.base]] if recipe.base else [])):
-            prune(built, keep=keep)
-        if as_json:
-            click.echo(json.dumps(asdict(state)))
-        else:
-            how = f"built in {state.seconds:.0f} s" if state.built else "up to date"
-            click.echo(f"{how}, {state.tag} = {state.latest} ({state.image_id})")
+    with source_tree(checkout_root(), source) as root:
+        for recipe in _selected(names):
+            _build_one(root, recipe, force=force, keep=keep, as_json=as_json)
+
+
+def _build_one(root: Path, recipe: Recipe, *, force: bool, keep: int, as_json: bool) -> None:
+    if not as_json:
+        click.echo(f"{recipe.repository}: ", nl=False)
+    state = build(root, recipe, force=force)
+    for built in (recipe, *([RECIPES[recipe.base]] if recipe.base else [])):
+        prune(built, keep=keep)
+    if as_json:
+        click.echo(json.dumps(asdict(state)))
+    else:
+        how = f"built in {state.seconds:.0f} s" if state.built else "up to date"
+        click.echo(f"{how}, {state.tag} = {state.latest} ({state.image_id})")
 
 
 @images.command("status")
 @click.argument("names", nargs=-1, metavar="[NAME]...")
+@SOURCE_OPTION
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object per image.")
-def status_command(names: tuple[str, ...], as_json: bool) -> None:
+def status_command(names: tuple[str, ...], source: str | None, as_json: bool) -> None:
     """Show each image's content hash and whether an image with that hash exists (exit 1 if not)."""
-    root = checkout_root()
     missing = False
-    for recipe in _selected(names):
-        state = state_of(root, recipe)
+    with source_tree(checkout_root(), source) as root:
+        states = [state_of(root, recipe) for recipe in _selected(names)]
+    for state in states:
         missing |= state.image_id is None
         if as_json:
             click.echo(json.dumps(asdict(state)))

@@ -4,11 +4,15 @@ The images are built by `lbd images build` from here, not by a CI script: the bu
 when images with the same content hash exist (seconds), so the tests that need them own their
 setup and run alone too (`pytest tests/deploy`). Tests with the ``docker`` marker get an engine
 from the root conftest; a missing Compose CLI is a skip outside CI and a failure in it.
+
+``LBD_TEST_IMAGE_SOURCE=HEAD`` builds the images from a commit instead of the working tree (in a
+working tree shared with others, their half-done edits would otherwise go into the image).
 """
 
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 
 import pytest
@@ -29,7 +33,8 @@ def compose() -> list[str]:
 @pytest.fixture(scope="session")
 def deploy_images() -> dict[str, dict[str, object]]:
     """The app, postgres and redis images, built offline unless built already (by hash)."""
-    proc = lbd("images", "build", "--json")
+    source = os.environ.get("LBD_TEST_IMAGE_SOURCE")
+    proc = lbd("images", "build", "--json", *(["--source", source] if source else []))
     if proc.returncode != 0:
         pytest.fail(f"lbd images build failed:\n{proc.stdout}\n{proc.stderr}", pytrace=False)
     states = [json.loads(line) for line in proc.stdout.splitlines() if line.startswith("{")]

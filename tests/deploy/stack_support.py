@@ -27,9 +27,9 @@ from deploy_support import COMPOSE_FILE, REPO
 TERMINAL_STATES = {"done", "cancelled"}
 
 
-def free_port() -> int:
+def free_port(address: str = "127.0.0.1") -> int:
     with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
+        sock.bind((address, 0))
         return int(sock.getsockname()[1])
 
 
@@ -53,21 +53,38 @@ class Stack:
     env_file: Path
     port: int
     work_dir: Path
+    #: docker-compose.yml and the overrides this host runs with
+    files: tuple[Path, ...] = (COMPOSE_FILE,)
     tokens: dict[str, str] = field(default_factory=dict)
     #: host names (= short container ids) of every worker container seen, for the cleanup
     worker_hosts: set[str] = field(default_factory=set)
 
     # -- compose ----------------------------------------------------------------------------
 
+    def _cmd(self, args: tuple[str, ...]) -> list[str]:
+        cmd = [*self.compose, "-p", self.project, "--project-directory", str(REPO)]
+        for file in self.files:
+            cmd += ["-f", str(file)]
+        return [*cmd, "--env-file", str(self.env_file), *args]
+
     def run(
         self, *args: str, check: bool = True, timeout: float = 300
     ) -> subprocess.CompletedProcess[str]:
-        cmd = [*self.compose, "-p", self.project, "--project-directory", str(REPO)]
-        cmd += ["-f", str(COMPOSE_FILE), "--env-file", str(self.env_file), *args]
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=False)
+        proc = subprocess.run(
+            self._cmd(args), capture_output=True, text=True, timeout=timeout, check=False
+        )
         if check and proc.returncode != 0:
             raise AssertionError(f"{' '.join(args)} failed ({proc.returncode}):\n{proc.stderr}")
         return proc
+
+    def run_bytes(self, *args: str, stdin: bytes | None = None, timeout: float = 300) -> bytes:
+        """Like :meth:`run` with binary stdin/stdout (a database dump through `exec -T`)."""
+        proc = subprocess.run(
+            self._cmd(args), input=stdin, capture_output=True, timeout=timeout, check=False
+        )
+        if proc.returncode != 0:
+            raise AssertionError(f"{' '.join(args)} failed ({proc.returncode}):\n{proc.stderr!r}")
+        return proc.stdout
 
     def up(self, *extra: str) -> None:
         self.run("up", "-d", "--wait", "--wait-timeout", "240", *extra, timeout=300)

@@ -41,7 +41,8 @@ def test_stack_has_the_services_of_the_design(spec: dict[str, Any]) -> None:
 
 
 def test_passwords_have_no_defaults() -> None:
-    text = COMPOSE_FILE.read_text()
+    files = [COMPOSE_FILE, *sorted((REPO / "deploy").glob("compose.*.yml"))]
+    text = "\n".join(f.read_text() for f in files)
     uses = re.findall(r"\$\{([A-Z_]*PASSWORD[A-Z_]*)([^}]*)\}", text)
     assert {name for name, _ in uses} == {"POSTGRES_PASSWORD", "REDIS_PASSWORD"}
     for name, rest in uses:

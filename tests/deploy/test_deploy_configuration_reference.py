@@ -44,3 +44,27 @@ def test_compose_interpolations_are_classified() -> None:
 def test_env_example_comments_become_notes() -> None:
     notes = _generator().env_example_notes("# first\n# line\nA=\n\n# other\n#B=1\nC=2\n")
     assert notes == {"A": "first line", "B": "other", "C": ""}
+
+
+def test_operations_guide_explains_every_verdict() -> None:
+    from sandbox.verdicts import Verdict
+
+    guide = (REPO / "docs/operations.md").read_text()
+    table = guide[guide.index("## Verdicts") :]
+    table = table[: table.index("\n## ", 1)]
+    rows = {
+        line.split("|")[1].strip().strip("`")
+        for line in table.splitlines()
+        if line.startswith("| `")
+    }
+    assert rows == {v.value for v in Verdict}
+
+
+def test_operations_guide_names_only_files_that_exist() -> None:
+    import re
+
+    guide = (REPO / "docs/operations.md").read_text()
+    paths = set(re.findall(r"`((?:deploy|scripts|docs|tests)/[\w./-]+?)(?:::\w+)?`", guide))
+    assert paths
+    missing = sorted(p for p in paths if not (REPO / p).exists())
+    assert missing == []

@@ -9,6 +9,7 @@ test_deploy_images_run.py (marker ``docker``).
 from __future__ import annotations
 
 import json
+import os
 import re
 import shutil
 import stat
@@ -80,6 +81,30 @@ def test_missing_recipe_input_is_an_error_naming_it(tmp_path: Path) -> None:
     _tree(tmp_path, {"deploy/offline/common.sh": "", "deploy/offline/x.sh": ""})
     with pytest.raises(images.ImageBuildError, match=r"recipe x: missing inputs nope\.txt"):
         images.recipe_files(tmp_path, recipe)
+
+
+def test_source_tree_exports_a_commit_without_working_tree_edits(tmp_path: Path) -> None:
+    repo = _tree(tmp_path / "repo", {"deploy/offline/common.sh": "v1\n", "server/x.py": "1\n"})
+    git = ["git", "-C", str(repo), "-c", "user.name=t", "-c", "user.email=t@t"]
+    subprocess.run([*git, "init", "-q"], check=True)
+    (repo / "deploy/offline/common.sh").chmod(0o755)
+    subprocess.run([*git, "add", "."], check=True)
+    subprocess.run([*git, "commit", "-qm", "c"], check=True)
+    (repo / "server/x.py").write_text("edited\n")
+    (repo / "server/new.py").write_text("untracked\n")
+    with images.source_tree(repo, "HEAD") as exported:
+        assert (exported / "server/x.py").read_text() == "1\n"
+        assert not (exported / "server/new.py").exists()
+        assert os.access(exported / "deploy/offline/common.sh", os.X_OK)
+        files = images._listed_files(exported, ["server", "deploy"])
+        assert files == ["deploy/offline/common.sh", "server/x.py"]
+    with images.source_tree(repo, None) as same:
+        assert same == repo
+    with (
+        pytest.raises(images.ImageBuildError, match="cannot export nope"),
+        images.source_tree(repo, "nope"),
+    ):
+        pass
 
 
 def _stand_in(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, answer: str) -> Path:

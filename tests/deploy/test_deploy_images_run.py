@@ -7,6 +7,7 @@ hash matches); these checks then start throwaway containers without any network.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 
 import pytest
@@ -28,7 +29,8 @@ def _run(*args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
 def test_a_build_is_rerun_only_when_its_inputs_changed(
     deploy_images: dict[str, dict[str, object]],
 ) -> None:
-    proc = lbd("images", "build", "--json")
+    source = os.environ.get("LBD_TEST_IMAGE_SOURCE")
+    proc = lbd("images", "build", "--json", *(["--source", source] if source else []))
     assert proc.returncode == 0, proc.stderr
     again = {s["name"]: s for s in map(json.loads, proc.stdout.splitlines())}
     assert set(again) == set(deploy_images) == {"app", "postgres", "redis"}

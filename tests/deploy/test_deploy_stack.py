@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from deploy_support import REPO, lbd
+from deploy_support import COMPOSE_FILE, REPO, lbd
 from stack_support import Stack, env_file_text, free_port, zip_dir
 
 from simulators.bundle import default_bundle_path, load_bundle
@@ -33,6 +33,8 @@ pytestmark = [pytest.mark.docker, pytest.mark.slow]
 AJOO = REPO / "bundles/lbd2021/chem/prize_winners/1_Ajoo/submission.csv"
 ZERO_2021 = REPO / "tests/corpus/robo/zero_2021"
 PROBE = Path(__file__).parent / "controllers/probe_network.py"
+CONTROL_HOST = REPO / "deploy/compose.control-host.yml"
+WORKER_HOST = REPO / "deploy/compose.worker-host.yml"
 
 
 @pytest.fixture(scope="module")
@@ -50,6 +52,9 @@ def stack(compose: list[str], deploy_images: dict[str, Any], runner_image: str) 
     assert setup.returncode == 0, setup.stderr
     env_file = work / "stack.env"
     port = free_port()
+    # The stack is also the control host of a multi-host setup: PostgreSQL and Redis are
+    # published on this machine's docker0 address, which a second compose project's workers reach.
+    control = _gateway("bridge")
     env_file.write_text(
         env_file_text(
             project,
@@ -58,9 +63,13 @@ def stack(compose: list[str], deploy_images: dict[str, Any], runner_image: str) 
             LBD_LEASE_SECONDS="8",
             LBD_HEARTBEAT_SECONDS="1",
             LBD_JANITOR_SECONDS="2",
+            LBD_DRAIN_SECONDS="3",
+            LBD_CONTROL_ADDRESS=control,
+            LBD_POSTGRES_PORT=str(free_port(control)),
+            LBD_REDIS_PORT=str(free_port(control)),
         )
     )
-    stack = Stack(compose, project, env_file, port, work)
+    stack = Stack(compose, project, env_file, port, work, files=(COMPOSE_FILE, CONTROL_HOST))
     try:
         stack.up()
         stack.tokens["organizer"] = stack.organizer_token()
@@ -151,7 +160,8 @@ def test_a_killed_worker_s_evaluation_finishes_exactly_once(stack: Stack) -> Non
     official = [e for e in done["evaluations"] if e["official"]]
     assert len(official) == 1
     assert official[0]["attempts"] >= 2
-    assert official[0]["lease_owner"] != owner
+    assert done["provenance"]["attempt"] >= 2
+    assert done["provenance"]["worker_id"] != owner  # recorded by the survivor
     with stack.http(organizer) as client:
         items = client.get(f"/api/v1/submissions/{upload['id']}/items").raise_for_status().json()
     expected = load_bundle(default_bundle_path()).robo.trajectories_for("final")
@@ -181,6 +191,7 @@ def _gateway(network: str) -> str:
 
 def test_controllers_reach_neither_the_stack_nor_any_network(stack: Stack) -> None:
     backend = f"{stack.project}_backend"
+    env = dict(line.split("=", 1) for line in stack.env_file.read_text().splitlines())
     api, postgres, redis = (stack.container_ids(s)[0] for s in ("api", "postgres", "redis"))
     targets: dict[str, list[Any]] = {
         "tcp": [
@@ -190,6 +201,8 @@ def test_controllers_reach_neither_the_stack_nor_any_network(stack: Stack) -> No
             ["backend gateway", _gateway(backend), 80],
             ["docker bridge gateway", _gateway("bridge"), 80],
             ["published api port", "127.0.0.1", stack.port],
+            ["published postgres port", env["LBD_CONTROL_ADDRESS"], int(env["LBD_POSTGRES_PORT"])],
+            ["published redis port", env["LBD_CONTROL_ADDRESS"], int(env["LBD_REDIS_PORT"])],
         ],
         "dns": ["api", "postgres", "redis", "worker", "localhost.localdomain"],
         "unix": ["/var/run/docker.sock", "/run/docker.sock"],
@@ -213,19 +226,75 @@ def test_controllers_reach_neither_the_stack_nor_any_network(stack: Stack) -> No
     assert _scored(done), done
 
 
-def test_down_and_up_keeps_every_submission_and_score(stack: Stack) -> None:
+def test_workers_on_another_host_take_work_and_drain(stack: Stack) -> None:
+    """docs/operations.md "Several worker machines": a second compose project stands for a
+    worker host (deploy/compose.worker-host.yml), reaching the control host's published
+    PostgreSQL and Redis; one of its workers is drained in the middle of an evaluation."""
     organizer = stack.tokens["organizer"]
-    phases = stack.phase_ids(organizer)
+    stack.up("--scale", "worker=0")  # from now on only the "other host" has workers
+    remote = Stack(
+        stack.compose, f"{stack.project}w", stack.env_file, stack.port, stack.work_dir,
+        files=(COMPOSE_FILE, WORKER_HOST),
+    )  # fmt: skip
+    try:
+        remote.run("up", "-d", "--wait", "--no-deps", "--scale", "worker=2", "worker")
+        remote_workers = remote.container_ids("worker")
+        stack.worker_hosts |= remote.worker_hosts
+        assert len(remote_workers) == 2
+        phases = stack.phase_ids(organizer)
+        token = _participant(stack, "epsilon")
+        chem = stack.upload(token, phases["chem", "validation"], AJOO.name, AJOO.read_bytes())
+        chem = stack.wait_done(organizer, chem["id"], timeout=300)
+        assert _scored(chem), chem
+        assert chem["provenance"]["worker_id"].split(":")[0] in remote.worker_hosts
+
+        robo = stack.upload(token, phases["robo", "final"], "zero.zip", zip_dir(ZERO_2021))
+        running = stack.wait_for(
+            organizer,
+            robo["id"],
+            lambda s: s["state"] == "running" and s["progress"]["done"] >= 5,
+            timeout=300,
+            what="running",
+        )
+        owner = running["evaluations"][0]["lease_owner"]
+        holder = [w for w in remote_workers if w.startswith(owner.split(":")[0])]
+        assert len(holder) == 1, (owner, remote_workers)
+        subprocess.run(
+            ["docker", "stop", "--time", "60", holder[0]], check=True, capture_output=True
+        )
+        state = subprocess.run(
+            ["docker", "inspect", "--format", "{{.State.ExitCode}}", holder[0]],
+            capture_output=True, text=True, check=True,
+        ).stdout.strip()  # fmt: skip
+        assert state == "0"  # a drained worker exits cleanly
+        done = stack.wait_done(organizer, robo["id"], timeout=900)
+        assert _scored(done), done
+        finisher = done["provenance"]["worker_id"].split(":")[0]
+        assert finisher in remote.worker_hosts
+        assert not holder[0].startswith(finisher)
+    finally:
+        remote.run("down", "-v", "--timeout", "20", check=False)
+        stack.up("--scale", "worker=1")
+
+
+def _everything(stack: Stack) -> dict[int, tuple[str, str, str | None, float | None]]:
+    """Every submission of every phase with its team, content hash, verdict and score."""
+    organizer = stack.tokens["organizer"]
+    out = {}
+    with stack.http(organizer) as client:
+        for phase_id in stack.phase_ids(organizer).values():
+            listing = client.get(f"/api/v1/phases/{phase_id}/submissions")
+            for item in listing.raise_for_status().json()["items"]:
+                out[item["id"]] = (item["team"], item["sha256"], item["verdict"], item["score"])
+    return out
+
+
+def test_down_and_up_keeps_every_submission_and_score(stack: Stack) -> None:
+    phases = stack.phase_ids(stack.tokens["organizer"])
     boards = [key for key in phases if key[1] == "validation"]  # the public leaderboards
 
     def everything() -> dict[int, tuple[str, str, str | None, float | None]]:
-        out = {}
-        with stack.http(organizer) as client:
-            for phase_id in phases.values():
-                listing = client.get(f"/api/v1/phases/{phase_id}/submissions")
-                for item in listing.raise_for_status().json()["items"]:
-                    out[item["id"]] = (item["team"], item["sha256"], item["verdict"], item["score"])
-        return out
+        return _everything(stack)
 
     def pages() -> dict[tuple[str, str], str]:
         with stack.http() as client:
@@ -248,3 +317,27 @@ def test_down_and_up_keeps_every_submission_and_score(stack: Stack) -> None:
         teams = {team for team, *_ in before.values()}
         shown = {team for team in teams if team in pages_before[key]}
         assert shown == {team for team in teams if team in pages_after[key]}, key
+
+
+def test_backup_and_restore_as_the_operations_guide_says(stack: Stack) -> None:
+    """docs/operations.md "Backup and restore", command for command, into emptied volumes."""
+    before = _everything(stack)
+    assert before
+    dump = stack.run_bytes(
+        "exec", "-T", "postgres", "pg_dump", "-U", "lbd", "-d", "lbd", "--format=custom"
+    )
+    assert dump.startswith(b"PGDMP")
+    stack.run("down", "-v", "--timeout", "20")
+    stack.run("up", "-d", "--wait", "postgres", timeout=300)
+    stack.run_bytes(
+        "exec", "-T", "postgres", "pg_restore", "-U", "lbd", "-d", "lbd", "--clean",
+        "--if-exists", "--no-owner", stdin=dump,
+    )  # fmt: skip
+    stack.up()
+    assert "shown only this once" not in stack.logs("api")  # the organizer came back with it
+    assert _everything(stack) == before
+    # and the restored stack still evaluates: the restored submission bytes are all it needs
+    token = stack.tokens["alpha"]
+    phase = stack.phase_ids(stack.tokens["organizer"])["chem", "final"]
+    again = stack.upload(token, phase, AJOO.name, AJOO.read_bytes())
+    assert _scored(stack.wait_done(stack.tokens["organizer"], again["id"], timeout=300))
