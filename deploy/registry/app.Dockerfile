@@ -17,6 +17,11 @@ ENV LANG=C.UTF-8 \
     HOME=/var/lib/lbd \
     LBD_DATA_DIR=/var/lib/lbd/data
 
+# tzdata: Celery needs the zoneinfo database; util-linux's mount is in the base image already
+RUN apt-get update \
+    && apt-get install -y --no-install-recommends tzdata \
+    && rm -rf /var/lib/apt/lists/*
+
 COPY deploy/offline/requirements-app.txt /tmp/requirements-app.txt
 RUN pip install --no-deps --require-hashes -r /tmp/requirements-app.txt && rm /tmp/requirements-app.txt
 
@@ -38,7 +43,7 @@ RUN pip install --no-deps --target /opt/lbd-eval /src \
     && mkdir -p /var/lib/lbd/data \
     && chown -R 10001:10001 /var/lib/lbd \
     && chmod 0750 /var/lib/lbd/data \
-    && python3 -c "import server.cli.main, simulators.bundle as b; b.load_bundle(b.default_bundle_path())"
+    && python3 -c "import zoneinfo, server.cli.main, simulators.bundle as b; zoneinfo.ZoneInfo('UTC'); b.load_bundle(b.default_bundle_path())"
 
 USER 10001:10001
 WORKDIR /var/lib/lbd
