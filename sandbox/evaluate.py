@@ -30,7 +30,8 @@ from sandbox.runners import RunnerChoice, choose_runner
 from sandbox.runners.base import LaunchSpec, ResourceLimits, RunnerError
 from sandbox.submission import UploadInfo, UploadLimits, unpack_path
 from sandbox.verdicts import Verdict
-from simulators.bundle import Bundle, PhaseName
+from sandbox.wrapper import WRAPPER_SCRIPT
+from simulators.bundle import Bundle, PhaseName, RoboTrack, RoboTrajectory
 from simulators.errors import Location, SubmissionError
 from simulators.robo.loss import TrajectoryResult
 from simulators.robo.scoring import RoboScore, aggregate
@@ -182,7 +183,7 @@ def evaluate_robo(
                 provenance=provenance,
             )
         outcome = _run(
-            choice, info, unpacked.path, selected, track, budgets, limits, jobs,
+            choice, info, unpacked.path, scratch, selected, track, budgets, limits, jobs,
             episode_factory, progress, should_stop, provenance, pin_cpus,
         )  # fmt: skip
         return _result(outcome, choice, info, bundle, phase, selected, provenance, started)
@@ -194,8 +195,9 @@ def _run(
     choice: RunnerChoice,
     info: UploadInfo,
     path: Path,
-    selected: list[Any],
-    track: Any,
+    scratch: Path,
+    selected: list[RoboTrajectory],
+    track: RoboTrack,
     budgets: Budgets,
     limits: ResourceLimits,
     jobs: int,
@@ -207,6 +209,10 @@ def _run(
 ) -> HarnessOutcome:
     run_id = secrets.token_hex(6)
     total = budgets.total_for(len(selected))
+    wrapper_dir = scratch / "wrapper"
+    wrapper_dir.mkdir(mode=0o755)
+    shutil.copyfile(WRAPPER_SCRIPT, wrapper_dir / WRAPPER_SCRIPT.name)
+    (wrapper_dir / WRAPPER_SCRIPT.name).chmod(0o644)
     spec = LaunchSpec(
         submission=path,
         layout=info.layout,
@@ -219,6 +225,7 @@ def _run(
         image=choice.image,
         unpacked_bytes=info.unpacked_bytes,
         files=info.files,
+        wrapper_dir=wrapper_dir,
     )
     runner = choice.config.create(reap=True)
     try:
@@ -255,7 +262,7 @@ def _result(
     info: UploadInfo,
     bundle: Bundle,
     phase: PhaseName,
-    selected: list[Any],
+    selected: list[RoboTrajectory],
     provenance: dict[str, Any],
     started: float,
 ) -> RoboEvaluation:

@@ -13,8 +13,8 @@ trajectory's result depends only on the replies to its own requests, so the scor
 bit-identical whatever the number of jobs; the blocks are fixed, not work-stolen, so a controller
 that keeps state across trajectories sees the same sequence on every run with the same ``jobs``.
 
-Any failure ends the evaluation: the other jobs are stopped, and the reported failure is the one
-at the earliest trajectory (in file order) among those that failed.
+Any failure ends the evaluation: the jobs holding later trajectories are stopped, those holding
+earlier ones run on, so the reported failure is the earliest in file order, as with one job.
 """
 
 from __future__ import annotations
@@ -543,21 +543,25 @@ def _run_parallel(
             job_spec = _job_spec(spec, job, len(blocks), pin_cpus)
             kwargs = {**common, "spec": job_spec, "total_budget_s": share}
             processes.append(JobProcess(job_entry, job, block, **kwargs))
-        stopping = False
+        cancelled = False
+
+        def stop_after(job: int) -> None:
+            # Jobs with earlier trajectories run on: the failure reported is then the earliest
+            # in file order, the one a single job would have met first.
+            for later in processes[job + 1 :]:
+                later.stop()
+
         while len(outcomes) < len(processes):
-            if not stopping and should_stop():
-                stopping = True
-                for proc in processes:
-                    proc.stop()
+            if not cancelled and should_stop():
+                cancelled = True
+                stop_after(-1)
             for job, (kind, payload) in events(processes, timeout=0.1):
                 if kind == "trajectory":
                     tick(payload)
                     continue
                 outcomes[job] = payload
-                if payload.failure is not None and not stopping:
-                    stopping = True
-                    for proc in processes:
-                        proc.stop()
+                if payload.failure is not None:
+                    stop_after(job)
             for job, proc in enumerate(processes):
                 if job not in outcomes and proc.finished:
                     outcomes[job] = JobOutcome(
@@ -569,9 +573,7 @@ def _run_parallel(
                             f"(exit {proc.proc.poll()})",
                         ),
                     )
-                    stopping = True
-                    for other in processes:
-                        other.stop()
+                    stop_after(job)
     finally:
         for proc in processes:
             proc.close()

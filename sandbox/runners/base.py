@@ -68,6 +68,9 @@ class LaunchSpec:
     files: int = 0
     #: CPUs the controller is pinned to (e.g. "1"), next to its harness process; None: any
     cpuset: str | None = None
+    #: a folder holding our wrapper script, on a path the Docker engine can bind-mount (a worker
+    #: that itself runs in a container has its package on no host path); None: the package's
+    wrapper_dir: Path | None = None
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,8 @@ an attach stream ourselves, capped), ``core``/``nofile`` ulimits, and labels for
 
 Mounts: the submission read-only at ``/submission``; the controller's writable working directory
 ``/work`` is a per-controller host tmpfs (see :mod:`sandbox.runners.workdir`) holding a copy of the
-submission and the ipc socket; for bare submissions our wrapper read-only at ``/opt/lbd``. Hidden
+submission and the ipc socket; for bare submissions our wrapper read-only at ``/opt/lbd`` (from
+``spec.wrapper_dir``, a copy beside the unpacked submission, so it is a host path). Hidden
 targets and baselines never enter the container: the simulator runs in the worker.
 
 The exit is learnt from the end of the attach stream (about a millisecond after the process dies)
@@ -165,7 +166,12 @@ class DockerRunner(Runner):
         ]
         if spec.layout == "bare":
             mounts.append(
-                Mount(WRAPPER_IN_CONTAINER, str(WRAPPER_SCRIPT.parent), type="bind", read_only=True)
+                Mount(
+                    WRAPPER_IN_CONTAINER,
+                    str(spec.wrapper_dir or WRAPPER_SCRIPT.parent),
+                    type="bind",
+                    read_only=True,
+                )
             )
         tmpfs_opts = "nosuid,nodev,noexec,mode=1777"
         return {
