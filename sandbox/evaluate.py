@@ -10,6 +10,7 @@ controller's log tail, and provenance (what exactly produced this number).
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import os
 import secrets
@@ -35,6 +36,8 @@ from simulators.bundle import Bundle, PhaseName, RoboTrack, RoboTrajectory
 from simulators.errors import Location, SubmissionError
 from simulators.robo.loss import TrajectoryResult
 from simulators.robo.scoring import RoboScore, aggregate
+
+log = logging.getLogger(__name__)
 
 #: Hard upper bounds whatever a caller asks for (the server's settings may lower them).
 SERVER_CAPS = ResourceLimits(
@@ -182,11 +185,29 @@ def evaluate_robo(
                 reason="runner_unavailable",
                 provenance=provenance,
             )
-        outcome = _run(
-            choice, info, unpacked.path, scratch, selected, track, budgets, limits, jobs,
-            episode_factory, progress, should_stop, provenance, pin_cpus,
-        )  # fmt: skip
-        return _result(outcome, choice, info, bundle, phase, selected, provenance, started)
+        try:
+            outcome = _run(
+                choice, info, unpacked.path, scratch, selected, track, budgets, limits, jobs,
+                episode_factory, progress, should_stop, provenance, pin_cpus,
+            )  # fmt: skip
+            return _result(outcome, choice, info, bundle, phase, selected, provenance, started)
+        except RunnerError as exc:
+            return RoboEvaluation(
+                Verdict.PLATFORM_ERROR,
+                str(exc),
+                phase,
+                reason="runner_failed",
+                provenance=provenance,
+            )
+        except Exception as exc:  # our bug, whatever the controller did: retried, refunded
+            log.exception("ROBO evaluation failed inside the platform")
+            return RoboEvaluation(
+                Verdict.PLATFORM_ERROR,
+                f"internal error: {type(exc).__name__}: {exc}",
+                phase,
+                reason="internal_error",
+                provenance=provenance,
+            )
     finally:
         _tidy(scratch)
 

@@ -94,3 +94,12 @@ class DivergingEpisode:
 
     def result(self) -> TrajectoryResult:
         return self.inner.result()
+
+
+class BrokenEpisode(DivergingEpisode):
+    """A simulator bug (not the controller's doing): raises an unexpected exception at step 2."""
+
+    def advance(self, u: FloatArray) -> None:
+        if self.inner.step == 2:
+            raise RuntimeError("simulator bug")
+        super().advance(u)

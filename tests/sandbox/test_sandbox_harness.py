@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from sandbox_testkit import CORPUS, DivergingEpisode
+from sandbox_testkit import CORPUS, BrokenEpisode, DivergingEpisode
 
 from sandbox.budgets import Budgets
 from sandbox.evaluate import evaluate_robo
@@ -125,6 +125,15 @@ def test_simulation_diverged_is_its_own_verdict(bundle: Bundle, jobs: int) -> No
     assert (ev.verdict, ev.reason) == (Verdict.SIMULATION_DIVERGED, "simulation_diverged")
     assert ev.location is not None
     assert (ev.location.trajectory, ev.location.step) == (first(bundle, 1)[0], 3)
+
+
+@pytest.mark.parametrize(("jobs", "rule"), [(1, "internal_error"), (2, "worker_process_died")])
+def test_a_platform_bug_is_a_platform_error_not_a_crash(
+    bundle: Bundle, jobs: int, rule: str
+) -> None:
+    ev = local(bundle, "zero_bare", n=2, jobs=jobs, episode_factory=BrokenEpisode)
+    assert (ev.verdict, ev.reason) == (Verdict.PLATFORM_ERROR, rule)
+    assert ev.verdict.is_platform_fault
 
 
 def test_progress_and_cancel(bundle: Bundle) -> None:
