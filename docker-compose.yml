@@ -148,9 +148,9 @@ services:
 
   # Scale with `docker compose up -d --scale worker=N`. Root inside the container (it holds the
   # Docker socket, which is root on the host anyway) with CAP_SYS_ADMIN, to mount each controller's
-  # capped nosymfollow tmpfs under LBD_SANDBOX_DIR; rshared propagation makes those mounts visible
+  # capped nosymfollow tmpfs under /run/lbd-sandbox; rshared propagation makes those mounts visible
   # to the host's engine. Workers share the host's pid namespace: the sandbox names the working
-  # directories in the shared LBD_SANDBOX_DIR by owner pid and reaps those whose owner is gone,
+  # directories in the shared /run/lbd-sandbox by owner pid and reaps those whose owner is gone,
   # which is only sound when every worker sees the same pids. The host's cgroup tree (read-only)
   # gives the controllers' CPU time.
   worker:
@@ -178,9 +178,10 @@ services:
       - type: bind
         source: /var/run/docker.sock
         target: /var/run/docker.sock
+      # the sandbox's fixed root of controller working directories (DEFAULT_TMPFS_ROOT)
       - type: bind
-        source: ${LBD_SANDBOX_DIR:-/run/lbd-sandbox}
-        target: ${LBD_SANDBOX_DIR:-/run/lbd-sandbox}
+        source: /run/lbd-sandbox
+        target: /run/lbd-sandbox
         bind:
           propagation: rshared
           create_host_path: false

@@ -4,7 +4,7 @@
 # The worker starts controller containers through the host's Docker engine, and the engine
 # bind-mounts host paths into them. So the directories the worker works in must exist on the
 # host, at the same paths inside the worker:
-#   LBD_SANDBOX_DIR (default /run/lbd-sandbox): each controller's working directory is a small
+#   /run/lbd-sandbox (the sandbox's fixed root): each controller's working directory is a small
 #     tmpfs (nosymfollow,nosuid,nodev,noexec) the worker mounts here. For the engine to see a mount
 #     made inside the worker container, this directory must be a *shared* mount on the host: we
 #     bind it onto itself (keeping whatever is mounted in it) and mark it rshared. (systemd
@@ -13,7 +13,7 @@
 #     (TMPDIR); they are mounted read-only into the controllers.
 # Mounts vanish at reboot: run this from boot (a systemd unit, rc.local; docs/operations.md).
 set -euo pipefail
-SANDBOX_DIR=${LBD_SANDBOX_DIR:-/run/lbd-sandbox}
+SANDBOX_DIR=/run/lbd-sandbox
 WORKER_TMP=${LBD_WORKER_TMP:-/var/lib/lbd-eval/worker-tmp}
 log() { printf '[host-setup] %s\n' "$*" >&2; }
 [ "$(id -u)" = 0 ] || { log "run as root"; exit 1; }

@@ -92,7 +92,9 @@ def test_worker_is_scalable_and_unreachable_from_outside(spec: dict[str, Any]) -
 def test_worker_shares_host_directories_at_the_same_paths(spec: dict[str, Any]) -> None:
     binds = [v for v in spec["services"]["worker"]["volumes"] if isinstance(v, dict)]
     by_source = {v["source"]: v for v in binds}
-    sandbox = by_source["${LBD_SANDBOX_DIR:-/run/lbd-sandbox}"]
+    from sandbox.runners.workdir import DEFAULT_TMPFS_ROOT
+
+    sandbox = by_source[str(DEFAULT_TMPFS_ROOT)]  # where the sandbox mounts workdirs
     assert sandbox["target"] == sandbox["source"]
     assert sandbox["bind"]["propagation"] == "rshared"
     tmp = by_source["${LBD_WORKER_TMP:-/var/lib/lbd-eval/worker-tmp}"]
