@@ -1,4 +1,5 @@
-"""What a running service holds: settings, database, blob store, dispatcher, bundles.
+"""What a running service holds: settings, database, blob store, dispatcher, bundles, and the
+process's leaderboard cache.
 
 Built once by the entry point and handed to :func:`server.app.create_app`; request handlers get it
 from ``request.app.state.ctx``.
@@ -12,6 +13,7 @@ from pathlib import Path
 from server.db.engine import Database
 from server.evaluation.bundles import cached_bundle
 from server.queue.dispatch import Dispatcher, NullDispatcher
+from server.services.board_cache import BoardCache
 from server.settings import Settings
 from server.storage.blobs import BlobStore
 from simulators.bundle import Bundle
@@ -23,6 +25,7 @@ class ServiceContext:
     db: Database
     blobs: BlobStore
     dispatcher: Dispatcher = field(default_factory=NullDispatcher)
+    boards: BoardCache = field(default_factory=BoardCache)
 
     @classmethod
     def build(
@@ -33,6 +36,7 @@ class ServiceContext:
             db=db or Database(settings.resolved_database_url()),
             blobs=BlobStore(settings.data_dir / "blobs"),
             dispatcher=dispatcher or NullDispatcher(),
+            boards=BoardCache(enabled=settings.leaderboard_cache),
         )
 
     def bundle(self, path: str, checksum: str | None = None) -> Bundle:

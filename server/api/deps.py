@@ -21,7 +21,7 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from server.api.problems import ApiProblemError
 from server.context import ServiceContext
-from server.db.models import Role, Team, User
+from server.db.models import Role
 from server.services import accounts
 from server.services.audit import Actor
 
@@ -62,17 +62,13 @@ def _principal(
     if credentials is None:
         return None
     with ctx.db.read() as session:
-        user: User | None = accounts.authenticate(session, credentials.credentials)
-        if user is None:
-            raise ApiProblemError(401, "invalid_token", "the token is unknown or revoked")
-        team: Team | None = user.team
-        return Principal(
-            user_id=user.id,
-            name=user.name,
-            role=user.role,
-            team_id=user.team_id,
-            team=team.name if team else None,
-        )
+        found = accounts.identify(session, credentials.credentials)
+    if found is None:
+        raise ApiProblemError(401, "invalid_token", "the token is unknown or revoked")
+    return Principal(
+        user_id=found.user_id, name=found.name, role=found.role, team_id=found.team_id,
+        team=found.team,
+    )  # fmt: skip
 
 
 def _required(principal: Annotated[Principal | None, Depends(_principal)]) -> Principal:

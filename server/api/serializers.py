@@ -31,6 +31,7 @@ from server.db.models import (
 )
 from server.services import phases as phase_service
 from server.services import quota, reruns
+from server.services.submissions import Accepted, PreparedUpload
 from server.services.visibility import scores_visible
 
 
@@ -230,3 +231,72 @@ def submissions_out(
             )
         )
     return out
+
+
+def accepted_out(
+    phase: Phase,
+    upload: PreparedUpload,
+    accepted: Accepted,
+    viewer: Principal,
+) -> SubmissionOut:
+    """The answer to an upload, from what the accept transaction created (no re-reading): a
+    queued evaluation has no results yet, so only the visibility flag needs the rules."""
+    official = ResultSet(
+        id=accepted.result_set_id,
+        phase_id=phase.id,
+        official=True,
+        published=accepted.result_set_published,
+    )
+    visible = scores_visible(phase, official, organizer=viewer.is_organizer)
+    evaluation = EvaluationOut(
+        id=accepted.evaluation_id,
+        result_set_id=accepted.result_set_id,
+        result_set=accepted.result_set_name,
+        official=True,
+        evaluator_version=accepted.evaluator_version,
+        rerun=False,
+        state=EvaluationState.QUEUED.value,
+        attempts=0,
+        progress=Progress(done=0, total=0),
+        verdict=None,
+        score=None,
+        message=None,
+        queued_at=accepted.created_at,
+        started_at=None,
+        finished_at=None,
+        lease_owner=None,
+        lease_expires_at=None,
+        deadline_at=accepted.deadline_at,
+    )
+    return SubmissionOut(
+        id=accepted.submission_id,
+        competition=phase.track.competition.slug,
+        track=phase.track.name,
+        phase=phase.name,
+        phase_id=phase.id,
+        team=viewer.team or "",
+        user=viewer.name,
+        filename=upload.filename,
+        sha256=upload.sha256,
+        size=len(upload.data),
+        created_at=accepted.created_at,
+        selected=False,
+        charged=True,
+        cancelled=False,
+        disqualified=False,
+        upload_warnings=list(upload.warnings),
+        state=EvaluationState.QUEUED.value,
+        progress=Progress(done=0, total=0),
+        verdict=None,
+        score=None,
+        scores_hidden=not visible,
+        systems=[],
+        summary={},
+        warnings=[],
+        message=None,
+        location={},
+        log_tail=None,
+        provenance=None,
+        notices=list(upload.notices),
+        evaluations=[evaluation] if viewer.is_organizer else None,
+    )

@@ -3,15 +3,31 @@
 Before serving it migrates the database, loads the bundled competition, creates the first
 organizer (printing its token once), and says how ROBO controllers will run here: in Docker, or,
 without a Docker engine, not at all unless the organizer allowed the local runner.
+
+With ``--api-processes N`` (N > 1) uvicorn runs N HTTP processes (:mod:`server.api_process`)
+while this process supervises them and keeps what must exist once: the embedded executor, the
+janitor, and the wake-up listener that carries the API processes' dispatches to the executor.
 """
 
 from __future__ import annotations
 
 import logging
+import os
 from pathlib import Path
 from typing import Any
 
 import click
+
+#: command-line option -> the LBD_* variable API processes read it from
+_ENV = {
+    "host": "LBD_HOST",
+    "port": "LBD_PORT",
+    "workers": "LBD_WORKERS",
+    "database_url": "LBD_DATABASE_URL",
+    "data_dir": "LBD_DATA_DIR",
+    "allow_local_runner": "LBD_ALLOW_LOCAL_RUNNER",
+    "api_processes": "LBD_API_PROCESSES",
+}
 
 
 @click.command()
@@ -19,6 +35,12 @@ import click
 @click.option("--port", type=int, default=None, help="port [LBD_PORT, 8000]")
 @click.option(
     "--workers", type=int, default=None, help="embedded worker processes [LBD_WORKERS, 1]"
+)
+@click.option(
+    "--api-processes",
+    type=int,
+    default=None,
+    help="HTTP processes; the executor and janitor stay in this one [LBD_API_PROCESSES, 1]",
 )
 @click.option("--database-url", default=None, help="SQLAlchemy URL [LBD_DATABASE_URL, SQLite]")
 @click.option("--data-dir", type=click.Path(path_type=Path), default=None, help="[LBD_DATA_DIR]")
@@ -33,6 +55,7 @@ def serve(
     host: str | None,
     port: int | None,
     workers: int | None,
+    api_processes: int | None,
     database_url: str | None,
     data_dir: Path | None,
     allow_local_runner: bool | None,
@@ -45,9 +68,10 @@ def serve(
     from server.bootstrap import first_organizer, load_competition, open_database
     from server.queue.capabilities import detect
     from server.queue.celery_dispatch import CeleryDispatcher
-    from server.queue.dispatch import Dispatcher
+    from server.queue.dispatch import Dispatcher, NullDispatcher
     from server.queue.embedded import EmbeddedExecutor
     from server.queue.janitor_loop import JanitorLoop
+    from server.queue.wakeup import WakeupListener, socket_address
     from server.settings import QueueMode, Settings
 
     logging.basicConfig(
@@ -57,8 +81,9 @@ def serve(
         "host": host,
         "port": port,
         "workers": workers,
+        "api_processes": api_processes,
         "database_url": database_url,
-        "data_dir": data_dir,
+        "data_dir": data_dir.resolve() if data_dir is not None else None,
         "allow_local_runner": allow_local_runner,
     }
     settings = Settings(**{k: v for k, v in overrides.items() if v is not None})
@@ -88,7 +113,7 @@ def serve(
     if settings.queue is QueueMode.EMBEDDED:
         executor = EmbeddedExecutor(settings, db, caps)
         executor.start()
-        dispatcher = executor
+        dispatcher = executor if executor.n_workers else NullDispatcher()
         click.echo(f"{executor.n_workers} embedded worker process(es) started", err=True)
     else:
         celery = CeleryDispatcher(settings, db).start()
@@ -96,13 +121,41 @@ def serve(
         click.echo("queue mode celery: evaluations go to `lbd worker` processes", err=True)
     janitor = JanitorLoop(settings, db, dispatcher)
     janitor.start()
-    app = create_app(settings, database=db, dispatcher=dispatcher)
-    click.echo(f"serving on http://{settings.host}:{settings.port}", err=True)
+    wakeups = None
     try:
-        uvicorn.run(
-            app, host=settings.host, port=settings.port, log_level=log_level, access_log=False
-        )
+        if settings.api_processes > 1:
+            if executor is not None:
+                wakeups = WakeupListener(socket_address(settings.data_dir), dispatcher).start()
+            for name, variable in _ENV.items():  # what the API processes read their settings from
+                value = overrides.get(name)
+                if value is not None:
+                    os.environ[variable] = (
+                        str(value).lower() if isinstance(value, bool) else str(value)
+                    )
+            os.environ["LBD_DATA_DIR"] = str(settings.data_dir.resolve())
+            click.echo(
+                f"serving on http://{settings.host}:{settings.port} "
+                f"with {settings.api_processes} API processes",
+                err=True,
+            )
+            uvicorn.run(
+                "server.api_process:create_app_from_env",
+                factory=True,
+                host=settings.host,
+                port=settings.port,
+                workers=settings.api_processes,
+                log_level=log_level,
+                access_log=False,
+            )
+        else:
+            app = create_app(settings, database=db, dispatcher=dispatcher)
+            click.echo(f"serving on http://{settings.host}:{settings.port}", err=True)
+            uvicorn.run(
+                app, host=settings.host, port=settings.port, log_level=log_level, access_log=False
+            )
     finally:
+        if wakeups is not None:
+            wakeups.stop()
         janitor.stop()
         if executor is not None:
             executor.stop()

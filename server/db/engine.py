@@ -7,10 +7,19 @@
   check-then-write (the quota) is serialised. Reads use plain ``BEGIN`` and, with WAL, never wait.
 * pysqlite's own transaction handling is switched off (it would not emit BEGIN before SELECTs),
   following SQLAlchemy's documented recipe for SQLite transactions.
+* On SQLite, writers also take a lock before ``BEGIN IMMEDIATE``: a thread lock within the
+  process and an ``flock`` on ``<database>-writelock`` across processes (API processes, worker
+  processes, ``lbd admin``). SQLite's own busy handler sleeps in growing steps (up to 100 ms)
+  and would leave the database idle while dozens of waiting writers sleep; blocked on these
+  locks instead, the next writer starts the moment the previous one commits. (A writer that does
+  not take them, e.g. the ``sqlite3`` shell, still just meets the busy timeout.)
 """
 
 from __future__ import annotations
 
+import fcntl
+import os
+import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -69,8 +78,50 @@ def make_engine(url: str, **kwargs: Any) -> Engine:
     return create_engine(url, pool_pre_ping=True, **{**POOL, **kwargs})
 
 
+class WriterLock:
+    """Serialises a process's SQLite writers, and (with a lock file) all processes' writers."""
+
+    def __init__(self, lock_file: Path | None) -> None:
+        self._thread_lock = threading.RLock()
+        self._depth = 0
+        self._fd = -1
+        if lock_file is not None:
+            self._fd = os.open(lock_file, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o600)
+
+    def __enter__(self) -> None:
+        self._thread_lock.acquire()
+        if self._depth == 0 and self._fd >= 0:
+            try:
+                fcntl.flock(self._fd, fcntl.LOCK_EX)
+            except BaseException:
+                self._thread_lock.release()
+                raise
+        self._depth += 1
+
+    def __exit__(self, *_: object) -> None:
+        self._depth -= 1
+        if self._depth == 0 and self._fd >= 0:
+            fcntl.flock(self._fd, fcntl.LOCK_UN)
+        self._thread_lock.release()
+
+    def close(self) -> None:
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1
+
+
+def _lock_file(url: str) -> Path | None:
+    parsed = make_url(url)
+    if parsed.get_backend_name() != "sqlite" or not parsed.database:
+        return None
+    if parsed.database == ":memory:" or parsed.database.startswith("file:"):
+        return None
+    return Path(f"{parsed.database}-writelock")
+
+
 class Database:
-    """The engine plus read and write session factories; one per process."""
+    """The engine plus read and write session factories; one per process (never shared across
+    fork: the writer lock file descriptor would be shared with it)."""
 
     def __init__(self, url: str, **engine_kwargs: Any) -> None:
         self.url = url
@@ -81,11 +132,16 @@ class Database:
             self.engine.execution_options(**{WRITE_OPTION: True}), expire_on_commit=False
         )
         hooks.install(self.write_sessions)
+        self._write_lock = WriterLock(_lock_file(url)) if self.dialect == "sqlite" else None
 
     @contextmanager
     def write(self) -> Iterator[Session]:
         """A write transaction: committed when the block ends, rolled back on an exception."""
-        with self.write_sessions() as session, session.begin():
+        if self._write_lock is None:
+            with self.write_sessions() as session, session.begin():
+                yield session
+            return
+        with self._write_lock, self.write_sessions() as session, session.begin():
             yield session
 
     @contextmanager
@@ -96,3 +152,5 @@ class Database:
 
     def dispose(self) -> None:
         self.engine.dispose()
+        if self._write_lock is not None:
+            self._write_lock.close()

@@ -1,7 +1,8 @@
 """Cheap, synchronous upload checks run by the API before anything is stored.
 
 CHEM: the CSV is parsed completely (header, IDs, numbers; SPEC.md Part 1) -- it is data, and
-parsing is fast. ROBO: the zip is inspected without extracting or running anything (layout, entry
+parsing is fast; a plain file is recognised even faster by :mod:`server.evaluation.chem_precheck`
+(which can only say "accepted, no warnings" or "ask the parser"). ROBO: the zip is inspected without extracting or running anything (layout, entry
 point, zip hazards, image name). A violation raises :class:`simulators.errors.SubmissionError`.
 """
 
@@ -11,6 +12,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from sandbox.submission import UploadLimits, inspect_upload
+from server.evaluation.chem_precheck import is_clean
 from simulators.bundle import Bundle
 from simulators.chem.submission import parse_submission
 from simulators.errors import SubmissionWarning
@@ -37,6 +39,8 @@ def _warning_dicts(warnings: Any) -> list[dict[str, Any]]:
 
 
 def check_chem(bundle: Bundle, data: bytes, *, filename: str, max_bytes: int) -> UploadCheck:
+    if is_clean(data, bundle.chem, max_bytes=max_bytes):
+        return UploadCheck(info={"kind": "chem_csv"}, warnings=[])
     parsed = parse_submission(data, bundle.chem, filename=filename, max_bytes=max_bytes)
     return UploadCheck(
         info={"kind": "chem_csv"}, warnings=_warning_dicts(getattr(parsed, "warnings", ()))

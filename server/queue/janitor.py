@@ -29,7 +29,7 @@ from server.db.models import Evaluation, EvaluationState
 from server.queue.deadlines import dispatch_deadline
 from server.queue.dispatch import Dispatcher
 from server.queue.recording import refund_if_charged
-from server.services import audit
+from server.services import audit, board_cache
 from server.services.audit import SYSTEM
 from server.settings import Settings
 
@@ -55,6 +55,7 @@ def _fail(session: Session, evaluation: Evaluation, code: str, message: str, now
     evaluation.lease_expires_at = None
     evaluation.deadline_at = None
     refunded = refund_if_charged(session, evaluation)
+    board_cache.bump(session, evaluation.phase_id)
     audit.record(
         session,
         SYSTEM,

@@ -20,7 +20,7 @@ from server.db.engine import rowcount
 from server.db.models import Evaluation, EvaluationState, ItemResult, Submission, SystemResult
 from server.queue.deadlines import dispatch_deadline
 from server.queue.leases import Claim
-from server.services import audit, quota
+from server.services import audit, board_cache, quota
 from server.services.audit import Actor
 from server.services.jsonsafe import json_safe
 from server.settings import Settings
@@ -97,7 +97,7 @@ def record(
         return Recorded.REQUEUED
 
     provenance = {**outcome.provenance, "worker_id": lease.worker_id, "attempt": lease.attempt}
-    result = session.execute(
+    phase_id = session.execute(
         update(Evaluation)
         .where(*owned)
         .values(
@@ -120,10 +120,12 @@ def record(
                 else {"progress_done": Evaluation.progress_total}
             ),
         )
-    )
-    if rowcount(result) != 1:
+        .returning(Evaluation.phase_id)
+    ).scalar_one_or_none()
+    if phase_id is None:
         audit.record(session, actor, "evaluation.late_result_discarded", subject)
         return Recorded.DISCARDED
+    board_cache.bump(session, phase_id)
     session.add_all(
         SystemResult(
             evaluation_id=lease.evaluation_id,

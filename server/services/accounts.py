@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
@@ -88,6 +90,35 @@ def authenticate(session: Session, token: str) -> User | None:
     if api_token.revoked_at is not None or not user.active:
         return None
     return user
+
+
+@dataclass(frozen=True)
+class Identity:
+    """Who a token belongs to, read in one query (what every authenticated request needs)."""
+
+    user_id: int
+    name: str
+    role: Role
+    team_id: int | None
+    team: str | None
+
+
+def identify(session: Session, token: str) -> Identity | None:
+    """The active user owning an unrevoked ``token`` (with its team's name), else None."""
+    row = session.execute(
+        select(User.id, User.name, User.role, User.team_id, Team.name)
+        .select_from(ApiToken)
+        .join(User, ApiToken.user_id == User.id)
+        .outerjoin(Team, User.team_id == Team.id)
+        .where(
+            ApiToken.token_hash == hash_token(token),
+            ApiToken.revoked_at.is_(None),
+            User.active.is_(True),
+        )
+    ).first()
+    if row is None:
+        return None
+    return Identity(user_id=row[0], name=row[1], role=row[2], team_id=row[3], team=row[4])
 
 
 def has_organizer(session: Session) -> bool:

@@ -1,10 +1,15 @@
-"""Append events to the audit log: who did what to which subject, with details."""
+"""Append events to the audit log: who did what to which subject, with details.
+
+An event is inserted at once, on the session's connection, in the session's transaction (one
+prepared Core statement: the hot paths -- every upload, claim and result -- append one each).
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from typing import Any
 
+from sqlalchemy import insert
 from sqlalchemy.orm import Session
 
 from server.db.base import utcnow
@@ -31,14 +36,18 @@ class Actor:
 SYSTEM = Actor(label="system")
 
 
+_INSERT = insert(AuditEvent)
+
+
 def record(session: Session, actor: Actor, action: str, subject: str, **details: Any) -> None:
-    session.add(
-        AuditEvent(
-            at=utcnow(),
-            actor=actor.label,
-            actor_user_id=actor.user_id,
-            action=action,
-            subject=subject,
-            details=json_safe(details),
-        )
+    session.connection().execute(
+        _INSERT,
+        {
+            "at": utcnow(),
+            "actor": actor.label,
+            "actor_user_id": actor.user_id,
+            "action": action,
+            "subject": subject,
+            "details": json_safe(details),
+        },
     )

@@ -10,7 +10,7 @@ from sqlalchemy.orm import Session, joinedload
 
 from sandbox.budgets import Budgets
 from server.db.models import Competition, Phase, Track
-from server.services import audit
+from server.services import audit, board_cache
 from server.services.audit import Actor
 from server.services.errors import ConflictError, NotFoundError
 from server.services.jsonsafe import json_safe
@@ -110,4 +110,5 @@ def update_phase(session: Session, phase: Phase, changes: dict[str, Any], actor:
         before=json_safe(before),
         after=json_safe(changes),
     )
+    board_cache.bump(session, phase.id)
     return phase

@@ -32,7 +32,7 @@ from server.db.models import (
 from server.evaluation.versions import evaluator_version
 from server.queue.deadlines import dispatch_deadline
 from server.queue.dispatch import Dispatcher
-from server.services import audit, leaderboards
+from server.services import audit, board_cache, leaderboards
 from server.services.audit import Actor
 from server.services.errors import ConflictError, NotFoundError
 from server.services.visibility import official_result_set
@@ -182,6 +182,7 @@ def create_rerun(
         copied=copied,
         submissions=None if submission_ids is None else [s.id for s in chosen],
     )
+    board_cache.bump(session, phase.id)
     track = phase.track.name
     after_commit(session, lambda: dispatcher.dispatch(queued, track))
     return result_set, queued
@@ -222,6 +223,7 @@ def promote(session: Session, result_set: ResultSet, actor: Actor) -> ResultSet:
         phase_id=result_set.phase_id,
         previous=previous.id,
     )
+    board_cache.bump(session, result_set.phase_id)
     session.flush()
     return result_set
 
@@ -237,6 +239,7 @@ def publish(session: Session, phase: Phase, actor: Actor, *, published: bool = T
         f"phase:{phase.id}",
         result_set=result_set.id,
     )
+    board_cache.bump(session, phase.id)
     return result_set
 
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from datetime import datetime, timedelta
 from typing import Any
 
-from sqlalchemy import select, update
+from sqlalchemy import bindparam, insert, select, update
 from sqlalchemy.orm import Session
 
 from server.context import ServiceContext
@@ -30,13 +30,14 @@ from server.db.models import (
     Evaluation,
     EvaluationState,
     Phase,
+    ResultSet,
     Submission,
     WorkerRecord,
 )
 from server.evaluation.validate import check_upload
 from server.evaluation.versions import evaluator_version
 from server.queue.deadlines import dispatch_deadline
-from server.services import audit, quota
+from server.services import audit, board_cache, quota
 from server.services.audit import Actor
 from server.services.errors import (
     ConflictError,
@@ -47,7 +48,6 @@ from server.services.errors import (
     QuotaExceededError,
 )
 from server.services.phases import check_open
-from server.services.visibility import official_result_set
 from server.storage import db_blobs
 from simulators.errors import SubmissionError
 
@@ -153,58 +153,106 @@ def prepare(
     )
 
 
-def accept(
-    session: Session, ctx: ServiceContext, upload: PreparedUpload, actor: Actor
-) -> Submission:
-    """Reserve quota and create the submission and its queued evaluation (one transaction)."""
+@dataclass(frozen=True)
+class Accepted:
+    """What the accept transaction created (enough to answer the upload without re-reading)."""
+
+    submission_id: int
+    evaluation_id: int
+    result_set_id: int
+    result_set_name: str
+    result_set_published: bool
+    evaluator_version: str
+    created_at: datetime
+    deadline_at: datetime
+    quota_used: int
+
+
+_PHASE_QUOTA = select(Phase.quota).where(Phase.id == bindparam("phase_id"))
+_OFFICIAL = select(ResultSet.id, ResultSet.name, ResultSet.published).where(
+    ResultSet.phase_id == bindparam("phase_id"), ResultSet.official.is_(True)
+)
+_INSERT_SUBMISSION = insert(Submission).returning(Submission.id)
+_INSERT_EVALUATION = insert(Evaluation).returning(Evaluation.id)
+
+
+def accept(session: Session, ctx: ServiceContext, upload: PreparedUpload, actor: Actor) -> Accepted:
+    """Reserve quota, store the bytes, create the submission and its queued evaluation.
+
+    One write transaction of a few single-row statements (SQLite holds its write lock for this
+    long only); the caller's ``with db.write()`` commits, and dispatching follows the commit.
+    """
     now = utcnow()
-    phase = session.get(Phase, upload.phase_id)
-    if phase is None:
+    conn = session.connection()
+    phase_row = conn.execute(_PHASE_QUOTA, {"phase_id": upload.phase_id}).first()
+    if phase_row is None:
         raise NotFoundError(f"no phase {upload.phase_id}", code="phase_not_found")
-    charged = quota.reserve(session, phase, upload.team_id)
-    sha256 = upload.sha256
-    db_blobs.store(session, sha256, upload.data)
-    submission = Submission(
-        phase_id=phase.id,
-        team_id=upload.team_id,
-        user_id=upload.user_id,
-        filename=upload.filename,
-        sha256=sha256,
-        size=len(upload.data),
-        created_at=now,
-        charged=True,
-        upload_info={**upload.info, "warnings": upload.warnings, "notices": upload.notices},
-    )
-    session.add(submission)
-    session.flush()
-    result_set = official_result_set(session, phase.id)
-    evaluation = Evaluation(
-        submission_id=submission.id,
-        phase_id=phase.id,
-        result_set_id=result_set.id,
-        evaluator_version=evaluator_version(upload.track),
-        track=upload.track,
-        state=EvaluationState.QUEUED,
-        queued_at=now,
-        deadline_at=dispatch_deadline(ctx.settings, now),
-    )
-    session.add(evaluation)
-    session.flush()
+    charged = quota.reserve(session, upload.phase_id, phase_row[0], upload.team_id)
+    db_blobs.store(session, upload.sha256, upload.data)
+    submission_id = conn.execute(
+        _INSERT_SUBMISSION,
+        {
+            "phase_id": upload.phase_id,
+            "team_id": upload.team_id,
+            "user_id": upload.user_id,
+            "filename": upload.filename,
+            "sha256": upload.sha256,
+            "size": len(upload.data),
+            "created_at": now,
+            "charged": True,
+            "selected": False,
+            "upload_info": {
+                **upload.info,
+                "warnings": upload.warnings,
+                "notices": upload.notices,
+            },
+        },
+    ).scalar_one()
+    official = conn.execute(_OFFICIAL, {"phase_id": upload.phase_id}).first()
+    if official is None:
+        raise NotFoundError(
+            f"phase {upload.phase_id} has no official result set", code="no_result_set"
+        )
+    version = evaluator_version(upload.track)
+    deadline = dispatch_deadline(ctx.settings, now)
+    evaluation_id = conn.execute(
+        _INSERT_EVALUATION,
+        {
+            "submission_id": submission_id,
+            "phase_id": upload.phase_id,
+            "result_set_id": official[0],
+            "evaluator_version": version,
+            "track": upload.track,
+            "state": EvaluationState.QUEUED,
+            "queued_at": now,
+            "deadline_at": deadline,
+        },
+    ).scalar_one()
     audit.record(
         session,
         actor,
         "submission.accepted",
-        f"submission:{submission.id}",
-        phase_id=phase.id,
-        sha256=sha256,
-        size=submission.size,
-        evaluation_id=evaluation.id,
+        f"submission:{submission_id}",
+        phase_id=upload.phase_id,
+        sha256=upload.sha256,
+        size=len(upload.data),
+        evaluation_id=evaluation_id,
         quota_used=charged.used,
     )
-    eid = evaluation.id
+    board_cache.bump(session, upload.phase_id)  # submission counts, pending evaluations
     track = upload.track
-    after_commit(session, lambda: ctx.dispatcher.dispatch([eid], track))
-    return submission
+    after_commit(session, lambda: ctx.dispatcher.dispatch([evaluation_id], track))
+    return Accepted(
+        submission_id=submission_id,
+        evaluation_id=evaluation_id,
+        result_set_id=official[0],
+        result_set_name=official[1],
+        result_set_published=bool(official[2]),
+        evaluator_version=version,
+        created_at=now,
+        deadline_at=deadline,
+        quota_used=charged.used,
+    )
 
 
 def get_submission(session: Session, submission_id: int) -> Submission:
@@ -245,6 +293,7 @@ def cancel(session: Session, submission: Submission, *, refund: bool, actor: Act
         evaluations_cancelled=cancelled,
         refunded=refunded,
     )
+    board_cache.bump(session, submission.phase_id)
     return cancelled
 
 
@@ -256,6 +305,7 @@ def disqualify(session: Session, submission: Submission, reason: str, actor: Act
     audit.record(
         session, actor, "submission.disqualified", f"submission:{submission.id}", reason=reason
     )
+    board_cache.bump(session, submission.phase_id)
 
 
 def select_for_ranking(session: Session, submission: Submission, actor: Actor) -> None:
@@ -275,3 +325,4 @@ def select_for_ranking(session: Session, submission: Submission, actor: Actor) -
     )
     submission.selected = True
     audit.record(session, actor, "submission.selected", f"submission:{submission.id}")
+    board_cache.bump(session, submission.phase_id)

@@ -7,12 +7,15 @@ keep a local file copy (:class:`server.storage.blobs.BlobStore`) as a cache.
 
 from __future__ import annotations
 
+import functools
 import hashlib
+from typing import Any
 
 from sqlalchemy import select
 from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
+from server.db.base import utcnow
 from server.db.models import StoredBlob
 
 
@@ -20,12 +23,18 @@ def digest(data: bytes) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
+@functools.cache
+def _insert(dialect: str) -> Any:
+    insert = postgresql.insert if dialect == "postgresql" else sqlite.insert
+    return insert(StoredBlob).on_conflict_do_nothing()
+
+
 def store(session: Session, sha256: str, data: bytes) -> None:
     """Insert the bytes unless the same content is already stored (content addressing)."""
-    values = {"sha256": sha256, "size": len(data), "data": data}
-    dialect = session.get_bind().dialect.name
-    insert = postgresql.insert if dialect == "postgresql" else sqlite.insert
-    session.execute(insert(StoredBlob).values(**values).on_conflict_do_nothing())
+    statement = _insert(session.get_bind().dialect.name)
+    session.connection().execute(
+        statement, {"sha256": sha256, "size": len(data), "data": data, "created_at": utcnow()}
+    )
 
 
 def load(session: Session, sha256: str) -> bytes | None:

@@ -412,9 +412,9 @@ def upload(
                 now=utcnow(),
             )
         with ctx.db.write() as write:
-            submission = submission_service.accept(write, ctx, prepared, user.actor)
-            write.flush()
-            submission_id = submission.id
+            submission_id = submission_service.accept(
+                write, ctx, prepared, user.actor
+            ).submission_id
     except ServiceError as error:
         problem = participant_view.problem_of(error, track, phase)
         return _me_response(request, web, status=error.status, problem=problem)

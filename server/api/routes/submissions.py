@@ -18,7 +18,7 @@ from server.api.schemas.submissions import (
     SubmissionList,
     SubmissionOut,
 )
-from server.api.serializers import submissions_out
+from server.api.serializers import accepted_out, submissions_out
 from server.db.base import utcnow
 from server.db.models import Evaluation, ItemResult, Submission, Team
 from server.evaluation import series
@@ -76,11 +76,8 @@ def upload(
             now=utcnow(),
         )
     with ctx.db.write() as session:  # quota, bytes, rows and audit: one transaction
-        submission = submission_service.accept(session, ctx, prepared, user.actor)
-        session.flush()
-        return submissions_out(
-            session, [submission], user, notices={submission.id: prepared.notices}
-        )[0]
+        accepted = submission_service.accept(session, ctx, prepared, user.actor)
+    return accepted_out(phase, prepared, accepted, user)
 
 
 @router.get("/phases/{phase_id}/submissions", response_model=SubmissionList)
