@@ -140,7 +140,7 @@ def evaluate_robo(
             raise ValueError(f"not trajectories of phase {phase!r}: {sorted(unknown)[:5]}")
     budgets = budgets or Budgets.from_track(track)
     limits = (limits or ResourceLimits()).capped(caps)
-    jobs = max(1, min(jobs or os.cpu_count() or 1, len(selected) or 1))
+    jobs = max(1, min(jobs or len(os.sched_getaffinity(0)), len(selected) or 1))
     provenance: dict[str, Any] = {
         "evaluator": _evaluator_version(),
         "bundle": bundle.name,
