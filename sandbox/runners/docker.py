@@ -36,7 +36,7 @@ from sandbox.runners.base import (
     Runner,
     RunnerError,
 )
-from sandbox.runners.labels import container_labels
+from sandbox.runners.labels import container_labels, owner_container_label
 from sandbox.runners.logs import LogBuffer
 from sandbox.runners.reaper import Reaper
 from sandbox.runners.workdir import DEFAULT_TMPFS_ROOT, Workdir, create_workdir
@@ -105,6 +105,7 @@ class DockerRunner(Runner):
         self.client = client or docker_client()
         self.tmpfs_root = tmpfs_root
         self._warnings: list[str] = []
+        self._owner_container = owner_container_label(self.client)
         if os.geteuid() != 0:
             self._warnings.append(
                 "the worker is not root: the controller's working directory is an ordinary "
@@ -204,7 +205,7 @@ class DockerRunner(Runner):
                 Ulimit(name="nofile", soft=limits.open_files, hard=limits.open_files),
             ],
             "mounts": mounts,
-            "labels": container_labels(spec),
+            "labels": container_labels(spec, self._owner_container),
             "stdin_open": False,
             "tty": False,
             "auto_remove": False,

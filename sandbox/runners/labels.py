@@ -2,14 +2,18 @@
 
 ``lbd.sandbox=1`` marks ours; ``lbd.run`` groups one evaluation's containers; ``lbd.host`` and
 ``lbd.owner`` (``pid:start-time`` of the process that started it, robust to pid reuse) tell whether
-the owner still lives; ``lbd.deadline`` (epoch seconds) is when anyone may remove it regardless.
+the owner still lives; ``lbd.deadline`` (epoch seconds) is when anyone may remove it regardless. When the worker itself runs
+in a container of the same engine (the compose ``worker`` service), ``lbd.owner-container``
+(``<container id>@<StartedAt>``) lets a reaper in any other container judge the owner too: the
+owner is gone when that container is gone, stopped, or was restarted since.
 """
 
 from __future__ import annotations
 
 import os
+import re
 import socket
-from typing import Final
+from typing import Any, Final
 
 from sandbox.runners.base import LaunchSpec
 
@@ -19,6 +23,7 @@ LABEL_JOB: Final = "lbd.job"
 LABEL_HOST: Final = "lbd.host"
 LABEL_OWNER: Final = "lbd.owner"
 LABEL_DEADLINE: Final = "lbd.deadline"
+LABEL_OWNER_CONTAINER: Final = "lbd.owner-container"
 SANDBOX_FILTER: Final = {"label": f"{LABEL_SANDBOX}=1"}
 
 
@@ -45,7 +50,55 @@ def owner_alive(token: str) -> bool:
     return process_start_time(int(pid_text)) == start
 
 
-def container_labels(spec: LaunchSpec) -> dict[str, str]:
+_CONTAINER_ID = re.compile(r"/containers/([0-9a-f]{64})/")
+
+
+def own_container_id(mountinfo: str | None = None) -> str | None:
+    """The id of the Docker container this process runs in, or None on a plain host.
+
+    Docker bind-mounts the container's own ``hostname``/``hosts``/``resolv.conf`` from
+    ``.../containers/<id>/``, which shows in ``/proc/self/mountinfo``.
+    """
+    if mountinfo is None:
+        try:
+            with open("/proc/self/mountinfo", encoding="utf-8", errors="replace") as fh:
+                mountinfo = fh.read()
+        except OSError:
+            return None
+    match = _CONTAINER_ID.search(mountinfo)
+    return match.group(1) if match else None
+
+
+def container_incarnation(client: Any, container_id: str) -> str | None:
+    """``<id>@<StartedAt>`` of a running container, or None if it is missing or not running.
+
+    Raises when the engine cannot tell (a transient API error must not look like a dead owner).
+    """
+    import docker.errors
+
+    try:
+        container = client.containers.get(container_id)
+    except docker.errors.NotFound:
+        return None
+    state = container.attrs.get("State", {})
+    if not state.get("Running"):
+        return None
+    return f"{container.id}@{state.get('StartedAt', '')}"
+
+
+def owner_container_label(client: Any) -> dict[str, str]:
+    """The ``lbd.owner-container`` label when this worker runs in a container of ``client``'s engine."""
+    cid = own_container_id()
+    try:
+        incarnation = container_incarnation(client, cid) if cid else None
+    except Exception:
+        incarnation = None  # cannot see ourselves on this engine: host and pid labels still apply
+    return {LABEL_OWNER_CONTAINER: incarnation} if incarnation else {}
+
+
+def container_labels(
+    spec: LaunchSpec, owner_container: dict[str, str] | None = None
+) -> dict[str, str]:
     return {
         LABEL_SANDBOX: "1",
         LABEL_RUN: spec.run_id,
@@ -53,4 +106,5 @@ def container_labels(spec: LaunchSpec) -> dict[str, str]:
         LABEL_HOST: socket.gethostname(),
         LABEL_OWNER: owner_token(),
         LABEL_DEADLINE: f"{spec.deadline:.0f}",
+        **(owner_container or {}),
     }

@@ -1,8 +1,9 @@
 """Removes controller containers (and their tmpfs working directories) that nobody owns any more.
 
 If a worker dies, its containers keep running: Docker does not know they belonged to it. A
-container is an orphan when its owner process (label ``lbd.owner``) on this host is gone, or when
-its ``lbd.deadline`` has passed, whoever owns it. The reaper runs when a Docker runner starts, when
+container is an orphan when its owner process (label ``lbd.owner``) on this host is gone, when the
+worker container that owned it (``lbd.owner-container``, any host sharing the engine) is gone,
+stopped or restarted, or when its ``lbd.deadline`` has passed, whoever owns it. The reaper runs when a Docker runner starts, when
 it closes and every ``interval`` seconds in between; :func:`remove_run` removes one evaluation's
 containers outright (its owner does that when the evaluation ends, however it ends).
 """
@@ -13,6 +14,7 @@ import logging
 import socket
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -20,9 +22,11 @@ from sandbox.runners.labels import (
     LABEL_DEADLINE,
     LABEL_HOST,
     LABEL_OWNER,
+    LABEL_OWNER_CONTAINER,
     LABEL_RUN,
     LABEL_SANDBOX,
     SANDBOX_FILTER,
+    container_incarnation,
     owner_alive,
 )
 from sandbox.runners.workdir import remove_stale_workdirs
@@ -30,12 +34,24 @@ from sandbox.runners.workdir import remove_stale_workdirs
 log = logging.getLogger(__name__)
 
 
-def is_orphan(labels: dict[str, str], *, now: float, host: str) -> bool:
+def is_orphan(
+    labels: dict[str, str],
+    *,
+    now: float,
+    host: str,
+    incarnation: Callable[[str], str | None] | None = None,
+) -> bool:
+    """Whether a controller container may be removed; ``incarnation`` looks up a worker container."""
     try:
         if float(labels.get(LABEL_DEADLINE, "inf")) < now:
             return True
     except ValueError:
         return True
+    owner_container = labels.get(LABEL_OWNER_CONTAINER)
+    if owner_container and incarnation is not None:
+        container_id = owner_container.partition("@")[0]
+        if incarnation(container_id) != owner_container:
+            return True  # the worker container is gone, stopped or restarted
     if labels.get(LABEL_HOST) != host:
         return False  # another machine's worker: only its deadline can tell
     return not owner_alive(labels.get(LABEL_OWNER, ""))
@@ -77,8 +93,22 @@ class Reaper:
         except Exception as exc:
             log.warning("reaper: cannot list containers: %s", exc)
             return 0
+        owners: dict[str, str | None] = {}
+
+        def incarnation(container_id: str) -> str | None:
+            if container_id not in owners:
+                owners[container_id] = container_incarnation(self.client, container_id)
+            return owners[container_id]
+
         for container in containers:
-            if is_orphan(dict(container.labels), now=now, host=host):
+            try:
+                orphan = is_orphan(
+                    dict(container.labels), now=now, host=host, incarnation=incarnation
+                )
+            except Exception as exc:  # the engine could not tell: keep it, judge it next time
+                log.warning("reaper: cannot judge %s: %s", container.id[:12], exc)
+                continue
+            if orphan:
                 try:
                     container.remove(force=True)
                     removed += 1
