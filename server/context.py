@@ -7,13 +7,14 @@ from ``request.app.state.ctx``.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from server.db.engine import Database
 from server.evaluation.bundles import cached_bundle
 from server.queue.dispatch import Dispatcher, NullDispatcher
-from server.services.board_cache import BoardCache
+from server.services.board_cache import BoardCache, GenerationReader
 from server.settings import Settings
 from server.storage.blobs import BlobStore
 from simulators.bundle import Bundle
@@ -38,6 +39,11 @@ class ServiceContext:
             dispatcher=dispatcher or NullDispatcher(),
             boards=BoardCache(enabled=settings.leaderboard_cache),
         )
+
+    @functools.cached_property
+    def generations(self) -> GenerationReader:
+        """The leaderboard route's generation reader (the event loop's own connection)."""
+        return GenerationReader(self.db.engine)
 
     def bundle(self, path: str, checksum: str | None = None) -> Bundle:
         return cached_bundle(path, checksum)

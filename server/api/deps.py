@@ -18,6 +18,7 @@ from typing import Annotated
 
 from fastapi import Depends, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from starlette.concurrency import run_in_threadpool
 
 from server.api.problems import ApiProblemError
 from server.context import ServiceContext
@@ -26,7 +27,7 @@ from server.services import accounts
 from server.services.audit import Actor
 
 
-def get_ctx(request: Request) -> ServiceContext:
+async def get_ctx(request: Request) -> ServiceContext:
     ctx: ServiceContext = request.app.state.ctx
     return ctx
 
@@ -56,13 +57,19 @@ class Principal:
         return Actor(label=f"user:{self.user_id}:{self.name}", user_id=self.user_id)
 
 
-def _principal(
+def _identify(ctx: ServiceContext, token: str) -> accounts.Identity | None:
+    with ctx.db.read() as session:
+        return accounts.identify(session, token)
+
+
+async def _principal(
     ctx: Ctx, credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]
 ) -> Principal | None:
+    # async, so that an anonymous request (a public leaderboard) never waits for a pool thread;
+    # the token lookup itself runs in the thread pool like every other database access
     if credentials is None:
         return None
-    with ctx.db.read() as session:
-        found = accounts.identify(session, credentials.credentials)
+    found = await run_in_threadpool(_identify, ctx, credentials.credentials)
     if found is None:
         raise ApiProblemError(401, "invalid_token", "the token is unknown or revoked")
     return Principal(
@@ -71,13 +78,13 @@ def _principal(
     )  # fmt: skip
 
 
-def _required(principal: Annotated[Principal | None, Depends(_principal)]) -> Principal:
+async def _required(principal: Annotated[Principal | None, Depends(_principal)]) -> Principal:
     if principal is None:
         raise ApiProblemError(401, "unauthenticated", "this endpoint needs an API token")
     return principal
 
 
-def _organizer(principal: Annotated[Principal, Depends(_required)]) -> Principal:
+async def _organizer(principal: Annotated[Principal, Depends(_required)]) -> Principal:
     if not principal.is_organizer:
         raise ApiProblemError(403, "organizer_only", "only organizers may do this")
     return principal

@@ -66,6 +66,7 @@ def serve(
 
     from server.app import create_app
     from server.bootstrap import first_organizer, load_competition, open_database
+    from server.db.engine import Checkpointer
     from server.queue.capabilities import detect
     from server.queue.celery_dispatch import CeleryDispatcher
     from server.queue.dispatch import Dispatcher, NullDispatcher
@@ -121,6 +122,7 @@ def serve(
         click.echo("queue mode celery: evaluations go to `lbd worker` processes", err=True)
     janitor = JanitorLoop(settings, db, dispatcher)
     janitor.start()
+    checkpointer = Checkpointer(db).start()
     wakeups = None
     try:
         if settings.api_processes > 1:
@@ -157,6 +159,7 @@ def serve(
         if wakeups is not None:
             wakeups.stop()
         janitor.stop()
+        checkpointer.stop()
         if executor is not None:
             executor.stop()
         if celery is not None:

@@ -13,11 +13,17 @@
   and would leave the database idle while dozens of waiting writers sleep; blocked on these
   locks instead, the next writer starts the moment the previous one commits. (A writer that does
   not take them, e.g. the ``sqlite3`` shell, still just meets the busy timeout.)
+* SQLite's automatic WAL checkpoint runs inside the commit that crosses its threshold -- while
+  that writer still holds the locks above, and including an fsync of the database file. So the
+  threshold is raised to a safety net (``WAL_AUTOCHECKPOINT_PAGES``) and ``lbd serve`` runs
+  :meth:`Database.checkpoint` (PASSIVE: it never blocks readers or writers) every second from
+  a background thread of its supervising process (:class:`Checkpointer`).
 """
 
 from __future__ import annotations
 
 import fcntl
+import logging
 import os
 import threading
 from collections.abc import Iterator
@@ -31,9 +37,19 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from server.db import hooks
 
+log = logging.getLogger(__name__)
+
 WRITE_OPTION = "lbd_write"
-#: enough connections for the API's thread pool (40) so that requests rarely wait for one
-POOL = {"pool_size": 10, "max_overflow": 30, "pool_timeout": 30}
+#: enough connections for the API's thread pool (40) so that requests rarely wait for one and
+#: connections are kept, not opened and closed per request (an overflow connection is closed
+#: when returned). PostgreSQL keeps fewer idle (several processes share its max_connections).
+POOL = {"pool_size": 40, "max_overflow": 10, "pool_timeout": 30}
+POSTGRES_POOL = {"pool_size": 10, "max_overflow": 30, "pool_timeout": 30}
+#: a commit checkpoints by itself only past this many WAL pages (about 256 MB): the safety net
+#: when no Checkpointer runs (``lbd worker`` or ``lbd admin`` alone on a SQLite file)
+WAL_AUTOCHECKPOINT_PAGES = 65536
+#: after a checkpoint the WAL file is truncated to at most this size
+WAL_SIZE_LIMIT_BYTES = 64 * 1024 * 1024
 
 
 def _install_sqlite_rules(engine: Engine) -> None:
@@ -46,6 +62,8 @@ def _install_sqlite_rules(engine: Engine) -> None:
             "PRAGMA synchronous=NORMAL",
             "PRAGMA foreign_keys=ON",
             "PRAGMA busy_timeout=30000",
+            f"PRAGMA wal_autocheckpoint={WAL_AUTOCHECKPOINT_PAGES}",
+            f"PRAGMA journal_size_limit={WAL_SIZE_LIMIT_BYTES}",
         ):
             cursor.execute(pragma)
         cursor.close()
@@ -75,7 +93,7 @@ def make_engine(url: str, **kwargs: Any) -> Engine:
         )
         _install_sqlite_rules(engine)
         return engine
-    return create_engine(url, pool_pre_ping=True, **{**POOL, **kwargs})
+    return create_engine(url, pool_pre_ping=True, **{**POSTGRES_POOL, **kwargs})
 
 
 class WriterLock:
@@ -150,7 +168,42 @@ class Database:
         with self.read_sessions() as session:
             yield session
 
+    def checkpoint(self) -> None:
+        """Copy the SQLite WAL into the database file as far as readers allow (no-op elsewhere)."""
+        if self.dialect != "sqlite":
+            return
+        with self.engine.connect() as conn:
+            conn.exec_driver_sql("PRAGMA wal_checkpoint(PASSIVE)")
+
     def dispose(self) -> None:
         self.engine.dispose()
         if self._write_lock is not None:
             self._write_lock.close()
+
+
+class Checkpointer:
+    """Runs :meth:`Database.checkpoint` every ``interval`` seconds in a daemon thread (SQLite)."""
+
+    def __init__(self, db: Database, interval: float = 1.0) -> None:
+        self.db = db
+        self.interval = interval
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def start(self) -> Checkpointer:
+        if self.db.dialect == "sqlite":
+            self._thread = threading.Thread(target=self._run, name="lbd-checkpoint", daemon=True)
+            self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.interval):
+            try:
+                self.db.checkpoint()
+            except Exception:  # the next round, or SQLite's own safety net, will do it
+                log.warning("WAL checkpoint failed", exc_info=True)
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=10)

@@ -11,12 +11,17 @@ cached board is never stale: it reflects at least every change committed before 
 started.
 
 Concurrent requests for the same missing board wait for one computation instead of all
-computing it.
+computing it. Each entry also keeps its gzip encoding (made once, on first demand) and an ETag
+(a digest of the body), so a large board is neither recompressed per request nor re-sent to a
+client that already has it.
 """
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import gzip
+import hashlib
 import threading
 from collections import OrderedDict
 from collections.abc import Callable, Hashable
@@ -56,10 +61,69 @@ def generation(session: Session, phase_id: int) -> int:
     return int(found or 0)
 
 
+class GenerationReader:
+    """Reads phase generations on one dedicated autocommit connection (no session, no pool).
+
+    Used by the event-loop side of the leaderboard route: one single-row primary-key read per
+    request, tens of microseconds on SQLite, instead of a session's checkout, BEGIN and
+    ROLLBACK. Not thread-safe: one per event loop. A broken connection is replaced on the next
+    read (and the failing read raises).
+    """
+
+    SQL = "SELECT generation FROM board_generations WHERE phase_id = {mark}"
+
+    def __init__(self, engine: Any) -> None:
+        self.engine = engine
+        self._conn: Any = None
+        mark = "%s" if engine.dialect.paramstyle in ("format", "pyformat") else "?"
+        self.sql = self.SQL.format(mark=mark)
+
+    def _connection(self) -> Any:
+        if self._conn is None:
+            raw = self.engine.raw_connection()
+            driver = raw.driver_connection
+            if self.engine.dialect.name == "postgresql":
+                driver.autocommit = True
+            self._conn = raw
+        return self._conn
+
+    def read(self, phase_id: int) -> int:
+        try:
+            cursor = self._connection().driver_connection.cursor()
+            try:
+                cursor.execute(self.sql, (phase_id,))
+                row = cursor.fetchone()
+            finally:
+                cursor.close()
+        except Exception:
+            self.close()
+            raise
+        return int(row[0]) if row else 0
+
+    def close(self) -> None:
+        if self._conn is not None:
+            with contextlib.suppress(Exception):
+                self._conn.invalidate()
+            self._conn = None
+
+
 @dataclass
-class _Entry:
+class CachedBody:
+    """A board's JSON, its gzip form (made on demand) and its ETag."""
+
     generation: int
     body: bytes
+    etag: str
+    _gzipped: bytes | None = None
+
+    @classmethod
+    def of(cls, generation: int, body: bytes) -> CachedBody:
+        return cls(generation, body, '"' + hashlib.sha256(body).hexdigest()[:32] + '"')
+
+    def gzipped(self) -> bytes:
+        if self._gzipped is None:  # a benign race: two threads may both compress once
+            self._gzipped = gzip.compress(self.body, compresslevel=6, mtime=0)
+        return self._gzipped
 
 
 class BoardCache:
@@ -68,42 +132,46 @@ class BoardCache:
     def __init__(self, max_entries: int = 256, *, enabled: bool = True) -> None:
         self.max_entries = max_entries
         self.enabled = enabled
-        self._entries: OrderedDict[Hashable, _Entry] = OrderedDict()
+        self._entries: OrderedDict[Hashable, CachedBody] = OrderedDict()
         self._locks: dict[Hashable, threading.Lock] = {}
         self._guard = threading.Lock()
         self.hits = 0
         self.misses = 0
 
-    def _fresh(self, key: Hashable, at_least: int) -> bytes | None:
+    def _fresh(self, key: Hashable, at_least: int) -> CachedBody | None:
         with self._guard:
             entry = self._entries.get(key)
             if entry is None or entry.generation < at_least:
                 return None
             self._entries.move_to_end(key)
             self.hits += 1
-            return entry.body
+            return entry
 
-    def get(self, key: Hashable, current: int, build: Callable[[], bytes]) -> bytes:
-        """The body for ``key`` at generation ``current`` or later; ``build`` computes it."""
+    def cached(self, key: Hashable, current: int) -> CachedBody | None:
+        """The cached board for ``key`` if computed at generation ``current`` or later."""
+        return self._fresh(key, current) if self.enabled else None
+
+    def get(self, key: Hashable, current: int, build: Callable[[], bytes]) -> CachedBody:
+        """The board for ``key`` at generation ``current`` or later; ``build`` computes it."""
         if not self.enabled:
-            return build()
-        body = self._fresh(key, current)
-        if body is not None:
-            return body
+            return CachedBody.of(current, build())
+        entry = self._fresh(key, current)
+        if entry is not None:
+            return entry
         with self._guard:
             lock = self._locks.setdefault(key, threading.Lock())
         with lock:
-            body = self._fresh(key, current)  # computed meanwhile by a concurrent request?
-            if body is not None:
-                return body
-            body = build()
+            entry = self._fresh(key, current)  # computed meanwhile by a concurrent request?
+            if entry is not None:
+                return entry
+            entry = CachedBody.of(current, build())
             with self._guard:
                 self.misses += 1
                 existing = self._entries.get(key)
                 if existing is None or existing.generation <= current:
-                    self._entries[key] = _Entry(current, body)
+                    self._entries[key] = entry
                 self._entries.move_to_end(key)
                 while len(self._entries) > self.max_entries:
                     old, _ = self._entries.popitem(last=False)
                     self._locks.pop(old, None)
-        return body
+        return entry

@@ -4,14 +4,16 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Query
+from fastapi import APIRouter, Query, Request
 from fastapi.responses import Response
 from sqlalchemy.orm import Session
+from starlette.concurrency import run_in_threadpool
 
 from server.api.deps import Ctx, Viewer
 from server.api.problems import ApiProblemError, responses
 from server.api.schemas.leaderboards import Leaderboard, LeaderboardRow
-from server.services import board_cache, leaderboards
+from server.context import ServiceContext
+from server.services import leaderboards
 from server.services import phases as phase_service
 from server.services.reruns import get_result_set
 from server.services.visibility import official_result_set, scores_visible
@@ -59,9 +61,15 @@ def _board(session: Session, phase_id: int, result_set: int | None, organizer: b
     return board.model_dump_json().encode()
 
 
+def _build(ctx: ServiceContext, phase_id: int, result_set: int | None, organizer: bool) -> bytes:
+    with ctx.db.read() as session:
+        return _board(session, phase_id, result_set, organizer)
+
+
 @router.get("/phases/{phase_id}/leaderboard", response_model=Leaderboard, responses=responses(403))
-def get_leaderboard(
+async def get_leaderboard(
     phase_id: int,
+    request: Request,
     ctx: Ctx,
     viewer: Viewer,
     result_set: Annotated[int | None, Query(description="organizers: another result set")] = None,
@@ -70,15 +78,25 @@ def get_leaderboard(
     time of the counting submission, from the phase's official result set.
 
     Served from a per-process cache keyed by the phase's board generation, which every change
-    to the board bumps in its own transaction: never stale."""
+    to the board bumps in its own transaction: never stale. gzip when accepted; an ETag for
+    conditional requests (``If-None-Match`` -> 304).
+
+    The route is async: a cached board costs one primary-key read on the event loop's own
+    connection (cheaper than a hop to the thread pool); computing a board runs in the pool."""
     organizer = viewer is not None and viewer.is_organizer
     if result_set is not None and not organizer:
         raise ApiProblemError(403, "organizer_only", "only organizers may view other result sets")
-    with ctx.db.read() as session:
-        current = board_cache.generation(session, phase_id)  # first: the board is at least this
-        body = ctx.boards.get(
-            (phase_id, result_set, organizer),
-            current,
-            lambda: _board(session, phase_id, result_set, organizer),
+    key = (phase_id, result_set, organizer)
+    current = ctx.generations.read(phase_id)  # first: what is served reflects at least this
+    entry = ctx.boards.cached(key, current)
+    if entry is None:
+        entry = await run_in_threadpool(
+            ctx.boards.get, key, current, lambda: _build(ctx, phase_id, result_set, organizer)
         )
-    return Response(body, media_type="application/json")
+    headers = {"ETag": entry.etag, "Vary": "Accept-Encoding, Authorization"}
+    if request.headers.get("if-none-match") == entry.etag:
+        return Response(status_code=304, headers=headers)
+    if "gzip" in request.headers.get("accept-encoding", "") and len(entry.body) > 1024:
+        headers["Content-Encoding"] = "gzip"
+        return Response(entry.gzipped(), media_type="application/json", headers=headers)
+    return Response(entry.body, media_type="application/json", headers=headers)

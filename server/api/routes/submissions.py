@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, File, Query, UploadFile, status
+from fastapi import APIRouter, File, Query, Response, UploadFile, status
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
@@ -51,7 +51,7 @@ def upload(
     file: Annotated[UploadFile, File(description="a CHEM CSV or a ROBO zip / controller.py")],
     ctx: Ctx,
     user: CurrentUser,
-) -> SubmissionOut:
+) -> Response:
     """Validate, reserve quota and queue an evaluation, in one transaction.
 
     A file that breaks a rule is rejected with a problem whose ``code`` is the rule and whose
@@ -77,7 +77,8 @@ def upload(
         )
     with ctx.db.write() as session:  # quota, bytes, rows and audit: one transaction
         accepted = submission_service.accept(session, ctx, prepared, user.actor)
-    return accepted_out(phase, prepared, accepted, user)
+    out = accepted_out(phase, prepared, accepted, user)  # a SubmissionOut, built and checked
+    return Response(out.model_dump_json(), status_code=201, media_type="application/json")
 
 
 @router.get("/phases/{phase_id}/submissions", response_model=SubmissionList)
