@@ -125,13 +125,13 @@ class Stack:
     workers: list[subprocess.Popen[str]] = field(default_factory=list)
     logs: list[Path] = field(default_factory=list)
 
-    def start_serve(self) -> None:
+    def start_serve(self, *args: str) -> None:
         port = free_port()
         log = self.data_dir / "serve.log"
         self.logs.append(log)
         with log.open("w") as err:
             self.serve = subprocess.Popen(
-                [str(LBD), "serve", "--port", str(port)],
+                [str(LBD), "serve", "--port", str(port), *args],
                 env=self.env, stdout=subprocess.PIPE, stderr=err, text=True,
             )  # fmt: skip
         assert self.serve.stdout is not None
