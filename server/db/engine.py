@@ -44,7 +44,10 @@ WRITE_OPTION = "lbd_write"
 #: connections are kept, not opened and closed per request (an overflow connection is closed
 #: when returned). PostgreSQL keeps fewer idle (several processes share its max_connections).
 POOL = {"pool_size": 40, "max_overflow": 10, "pool_timeout": 30}
-POSTGRES_POOL = {"pool_size": 10, "max_overflow": 30, "pool_timeout": 30}
+#: No pre-ping (a round trip per checkout, three per upload): a connection broken by a server
+#: restart fails its one transaction, which rolls back cleanly, and SQLAlchemy then replaces
+#: every pooled connection; ``pool_recycle`` retires connections before idle timeouts do.
+POSTGRES_POOL = {"pool_size": 10, "max_overflow": 30, "pool_timeout": 30, "pool_recycle": 1800}
 #: a commit checkpoints by itself only past this many WAL pages (about 256 MB): the safety net
 #: when no Checkpointer runs (``lbd worker`` or ``lbd admin`` alone on a SQLite file)
 WAL_AUTOCHECKPOINT_PAGES = 65536
@@ -93,7 +96,7 @@ def make_engine(url: str, **kwargs: Any) -> Engine:
         )
         _install_sqlite_rules(engine)
         return engine
-    return create_engine(url, pool_pre_ping=True, **{**POSTGRES_POOL, **kwargs})
+    return create_engine(url, **{**POSTGRES_POOL, **kwargs})
 
 
 class WriterLock:
