@@ -14,6 +14,8 @@ once.
 
 from __future__ import annotations
 
+import gc
+
 from fastapi import FastAPI
 
 from server.app import create_app
@@ -33,4 +35,6 @@ def create_app_from_env() -> FastAPI:
         dispatcher = CeleryDispatcher(settings, db).start()
     else:
         dispatcher = WakeupDispatcher(socket_address(settings.data_dir))
-    return create_app(settings, database=db, dispatcher=dispatcher)
+    app = create_app(settings, database=db, dispatcher=dispatcher)
+    gc.freeze()  # start-up objects (bundle, models, routes) leave the collector's generations
+    return app

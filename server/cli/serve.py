@@ -11,6 +11,7 @@ janitor, and the wake-up listener that carries the API processes' dispatches to 
 
 from __future__ import annotations
 
+import gc
 import logging
 import os
 from pathlib import Path
@@ -151,6 +152,7 @@ def serve(
             )
         else:
             app = create_app(settings, database=db, dispatcher=dispatcher)
+            gc.freeze()  # start-up objects leave the collector's generations (cheaper GC passes)
             click.echo(f"serving on http://{settings.host}:{settings.port}", err=True)
             uvicorn.run(
                 app, host=settings.host, port=settings.port, log_level=log_level, access_log=False
