@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from server.db.engine import Database
-from server.evaluation.bundles import cached_bundle
+from server.evaluation.bundles import cached_bundle, local_bundle_path
 from server.queue.dispatch import Dispatcher, NullDispatcher
 from server.services.board_cache import BoardCache, GenerationReader
 from server.settings import Settings
@@ -46,6 +46,9 @@ class ServiceContext:
         return GenerationReader(self.db.engine)
 
     def bundle(self, path: str, checksum: str | None = None) -> Bundle:
+        """The competition's bundle: at its recorded path, or (same checksum) at ours."""
+        if checksum is not None:
+            path = str(local_bundle_path(path, checksum, self.settings.resolved_bundle_path()))
         return cached_bundle(path, checksum)
 
     @property

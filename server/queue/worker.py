@@ -33,6 +33,7 @@ from server.db.base import utcnow
 from server.db.engine import Database
 from server.db.hooks import after_commit
 from server.db.models import Competition, Evaluation, Phase, Submission, Track, WorkerRecord
+from server.evaluation.bundles import local_bundle_path
 from server.evaluation.job import EvaluationJob
 from server.evaluation.outcome import Outcome
 from server.queue import leases, recording
@@ -203,7 +204,11 @@ class Worker:
                 filename=submission.filename,
                 sha256=submission.sha256,
                 blob_path=self._blob(session, submission.sha256),
-                bundle_path=Path(competition.bundle_path),
+                bundle_path=local_bundle_path(
+                    competition.bundle_path,
+                    competition.bundle_checksum,
+                    self.settings.resolved_bundle_path(),
+                ),
                 bundle_checksum=competition.bundle_checksum,
                 evaluator_version=evaluation.evaluator_version,
                 budgets=dict(phase.budgets),
