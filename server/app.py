@@ -6,6 +6,10 @@ tests build apps around their own database and dispatcher.
 
 from __future__ import annotations
 
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
+import anyio.to_thread
 from fastapi import FastAPI
 
 import server.web.routes
@@ -33,11 +37,19 @@ def create_app(
     context: ServiceContext | None = None,
 ) -> FastAPI:
     ctx = context or ServiceContext.build(settings, db=database, dispatcher=dispatcher)
+
+    @asynccontextmanager
+    async def lifespan(_: FastAPI) -> AsyncIterator[None]:
+        # the thread pool that runs sync routes and dependencies (anyio's default limiter)
+        anyio.to_thread.current_default_thread_limiter().total_tokens = settings.api_threads
+        yield
+
     app = FastAPI(
         title="lbd-eval",
         version=package_version(),
         description=DESCRIPTION,
         openapi_url="/openapi.json",
+        lifespan=lifespan,
     )
     app.state.ctx = ctx
     problems.install(app)

@@ -1,8 +1,22 @@
 """The service's settings: environment variables with the prefix ``LBD_`` (pydantic-settings).
 
-Read once by an entry point (``lbd serve``, ``lbd admin``, a worker) and passed down; nothing reads
-the environment at import time. Every field below is ``LBD_<NAME>`` in the environment, e.g.
+Read once by an entry point (``lbd serve``, ``lbd worker``, ``lbd admin``) and passed down; nothing
+reads the environment at import time. Every field below is ``LBD_<NAME>`` in the environment, e.g.
 ``LBD_DATABASE_URL``, ``LBD_QUEUE``, ``LBD_WORKERS``, ``LBD_ALLOW_LOCAL_RUNNER``.
+
+Queue modes. ``LBD_QUEUE=embedded`` (default): ``lbd serve`` runs ``LBD_WORKERS`` evaluation
+processes itself. ``LBD_QUEUE=celery``: ``lbd serve`` dispatches to Redis (``LBD_REDIS_URL``) and
+``lbd worker`` processes evaluate, each one at a time, on any machine that reaches the database,
+Redis and (for ROBO) a Docker engine; the submission bytes come from the database, the bundle is
+found by checksum. In both modes the database is the source of truth: leases
+(``LBD_LEASE_SECONDS``, renewed every ``LBD_HEARTBEAT_SECONDS``), the janitor of ``lbd serve``
+(every ``LBD_JANITOR_SECONDS``: requeues lapsed leases up to ``LBD_MAX_ATTEMPTS``, re-dispatches
+rows not claimed within ``LBD_DISPATCH_TIMEOUT_SECONDS`` -- doubling up to 8x -- and every queued
+row at once after a Redis restart), deadlines on every state.
+
+Draining a Celery worker: SIGTERM (what ``docker stop`` sends) lets the current evaluation run up
+to ``LBD_DRAIN_SECONDS`` more, then hands it back to the queue (the attempt is not counted) and
+exits 0; SIGQUIT hands it back at once. Give ``docker stop`` a grace period above the drain time.
 """
 
 from __future__ import annotations
@@ -27,15 +41,17 @@ class Settings(BaseSettings):
 
     # storage
     data_dir: Path = Field(
-        default=Path("var/lbd"), description="blobs, download caches, the SQLite file"
+        default=Path("var/lbd"),
+        description="the SQLite file (default database), download caches, and a local cache of "
+        "submission files (their bytes live in the database)",
     )
     database_url: str | None = Field(
         default=None, description="SQLAlchemy URL; default: a SQLite file in data_dir"
     )
 
     # HTTP
-    host: str = "127.0.0.1"
-    port: int = 8000
+    host: str = Field(default="127.0.0.1", description="lbd serve: interface to listen on")
+    port: int = Field(default=8000, description="lbd serve: TCP port")
     max_upload_bytes: int = Field(
         default=64 * 1024 * 1024, description="hard cap on any upload body"
     )
@@ -87,6 +103,13 @@ class Settings(BaseSettings):
         description="lbd serve: HTTP worker processes (uvicorn); the embedded executor and the "
         "janitor always run once, in the supervising process",
     )
+    api_threads: int = Field(
+        default=8,
+        ge=1,
+        description="threads per API process for blocking work (database, validation); the "
+        "work is mostly CPU under one interpreter lock, so more threads only add contention "
+        "(measured: 8 beat 40 by 15-40% in uploads per second)",
+    )
     leaderboard_cache: bool = Field(
         default=True,
         description="cache leaderboards per phase, keyed by a generation counter that every "
@@ -106,7 +129,9 @@ class Settings(BaseSettings):
         description="auto: docker when an engine answers, else local only if allowed",
     )
     lease_seconds: float = Field(default=30.0, gt=0, description="a claim lapses without heartbeat")
-    heartbeat_seconds: float = Field(default=5.0, gt=0)
+    heartbeat_seconds: float = Field(
+        default=5.0, gt=0, description="workers renew their lease and record progress this often"
+    )
     max_attempts: int = Field(
         default=3, ge=1, description="claims of one evaluation before worker_lost"
     )
@@ -116,7 +141,9 @@ class Settings(BaseSettings):
     queue_timeout_seconds: float = Field(
         default=7 * 24 * 3600.0, gt=0, description="a row queued this long fails: no_worker"
     )
-    chem_run_timeout_seconds: float = Field(default=900.0, gt=0)
+    chem_run_timeout_seconds: float = Field(
+        default=900.0, gt=0, description="a CHEM evaluation still running after this is taken back"
+    )
     robo_run_slack_seconds: float = Field(
         default=1800.0,
         gt=0,
@@ -127,7 +154,9 @@ class Settings(BaseSettings):
     keep_curves: bool = Field(
         default=True, description="store CHEM Y(t) and ROBO paths for the pages"
     )
-    log_tail_bytes: int = Field(default=8192, ge=0)
+    log_tail_bytes: int = Field(
+        default=8192, ge=0, description="ROBO controller output kept with a result (the tail)"
+    )
 
     def resolved_database_url(self) -> str:
         if self.database_url:
