@@ -34,14 +34,13 @@ import random
 import shutil
 import signal
 import socket
-import statistics
 import subprocess
 import sys
 import tempfile
 import time
 import uuid
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
@@ -94,16 +93,16 @@ class Connection:
     async def close(self) -> None:
         if self.writer is not None:
             self.writer.close()
-            try:
+            with suppress(OSError):
                 await self.writer.wait_closed()
-            except OSError:
-                pass
         self.reader = self.writer = None
 
 
-def get_request(path: str, token: str | None = None) -> bytes:
+def get_request(path: str, token: str | None = None, *, gzip: bool = True) -> bytes:
+    """A GET as browsers and HTTP libraries send it (gzip accepted)."""
     auth = f"Authorization: Bearer {token}\r\n" if token else ""
-    return f"GET {path} HTTP/1.1\r\nHost: bench\r\n{auth}\r\n".encode()
+    encoding = "Accept-Encoding: gzip\r\n" if gzip else ""
+    return f"GET {path} HTTP/1.1\r\nHost: bench\r\n{auth}{encoding}\r\n".encode()
 
 
 def upload_request(path: str, token: str, filename: str, data: bytes) -> bytes:
@@ -255,8 +254,8 @@ def check_no_loss(database_url: str, accepted: list[int], data_dir: Path) -> int
     engine = create_engine(database_url)
     with engine.connect() as conn:
         rows = {
-            sid: sha
-            for sid, sha in conn.execute(
+            row[0]: row[1]
+            for row in conn.execute(
                 select(Submission.id, Submission.sha256).where(Submission.id.in_(accepted))
             )
         }
@@ -309,8 +308,8 @@ def seed_board(database_url: str, phase_id: int, submissions: int, teams: int) -
         names = [f"board-team-{i:05d}" for i in range(teams)]
         conn.execute(insert(Team), [{"name": n, "created_at": start} for n in names])
         team_ids = {
-            name: tid
-            for name, tid in conn.execute(select(Team.name, Team.id).where(Team.name.in_(names)))
+            row[0]: row[1]
+            for row in conn.execute(select(Team.name, Team.id).where(Team.name.in_(names)))
         }
         conn.execute(
             insert(User),
@@ -321,8 +320,8 @@ def seed_board(database_url: str, phase_id: int, submissions: int, teams: int) -
             ],
         )  # fmt: skip
         user_ids = {
-            tid: uid
-            for tid, uid in conn.execute(
+            row[0]: row[1]
+            for row in conn.execute(
                 select(User.team_id, User.id).where(User.team_id.in_(list(team_ids.values())))
             )
         }
@@ -403,6 +402,7 @@ class Figures:
     p99_ms: float
     board_rows: int
     board_bytes: int
+    board_wire_bytes: int
 
 
 def setup_users(server: Server, phase_id: int, clients: int) -> list[str]:
@@ -445,7 +445,8 @@ def measure(
             path = f"/api/v1/phases/{board_phase['id']}/leaderboard"
             asyncio.run(run_gets(server, path, args.clients, min(100, gets)))  # warm-up
             latencies = asyncio.run(run_gets(server, path, args.clients, gets))
-            body = asyncio.run(_one(server, path))
+            body = asyncio.run(_one(server, path, gzip=False))
+            wire = asyncio.run(_one(server, path, gzip=True))
             rows = len(json.loads(body)["rows"])
         return Figures(
             uploads_per_second=n_ok / wall,
@@ -456,14 +457,15 @@ def measure(
             p99_ms=percentile(latencies, 99) * 1000,
             board_rows=rows,
             board_bytes=len(body),
+            board_wire_bytes=len(wire),
         )
     finally:
         shutil.rmtree(data_dir, ignore_errors=True)
 
 
-async def _one(server: Server, path: str) -> bytes:
+async def _one(server: Server, path: str, *, gzip: bool) -> bytes:
     conn = Connection(server.host, server.port)
-    reply = await conn.request(get_request(path))
+    reply = await conn.request(get_request(path, gzip=gzip))
     await conn.close()
     return reply.body
 
@@ -529,6 +531,7 @@ def main() -> int:
     print(f"clients: {args.clients}")
     print(f"board_rows: {fast.board_rows}")
     print(f"board_bytes: {fast.board_bytes}")
+    print(f"board_gzip_bytes: {fast.board_wire_bytes}")
     print(f"load_average_1min_before: {load_before:.2f}")
     print(f"load_average_1min_after: {os.getloadavg()[0]:.2f}")
     print(f"accepted: {fast.accepted}")
