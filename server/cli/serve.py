@@ -105,7 +105,13 @@ def serve(
                 f"created organizer 'organizer'; its API token, shown only this once: {token}"
             )
     caps = detect(settings)
-    if caps.robo_runner == "docker":
+    if settings.queue is QueueMode.CELERY:
+        click.echo(
+            "ROBO isolation is the workers' (lbd worker): each says at start whether it takes "
+            "ROBO, and every ROBO upload is told when no worker with Docker is alive",
+            err=True,
+        )
+    elif caps.robo_runner == "docker":
         click.echo("ROBO controllers run in Docker containers (isolated)", err=True)
     else:
         click.echo(f"WARNING: {caps.robo_problem}", err=True)
