@@ -21,6 +21,7 @@ COMMANDS: dict[str, str] = {
     "status": "server.cli.submissions:status",
     "leaderboard": "server.cli.leaderboard:leaderboard",
     "rerun": "server.cli.results:rerun",
+    "promote": "server.cli.results:promote",
     "publish": "server.cli.results:publish",
     "images": "server.cli.images:images",
     "runner": "server.cli.runner:runner",

@@ -1,4 +1,4 @@
-"""``lbd rerun`` and ``lbd publish``: the organizer's result-set commands, over the API.
+"""``lbd rerun``, ``lbd promote`` and ``lbd publish``: the organizer's result-set commands.
 
 A rerun evaluates a phase's submissions (or chosen ones) again into a NEW result set; the official
 one is untouched. ``lbd rerun`` follows it with a progress bar, then prints the diff against the
@@ -124,7 +124,7 @@ def rerun(
         click.echo(f"result set {rs['id']} ({rs['name']}): {done}/{total} evaluations finished")
         if diff is not None:
             click.echo(describe_diff(diff))
-            click.echo(f"promote it with: POST /api/v1/result-sets/{rs['id']}/promote")
+            click.echo(f"promote it with: lbd promote {rs['id']}")
     finally:
         api.close()
 
@@ -157,5 +157,28 @@ def publish(
         else:
             verb = "withdrawn" if withdraw else "published"
             click.echo(f"{track}/{phase}: result set {rs['id']} ({rs['name']}) {verb}")
+    finally:
+        api.close()
+
+
+@click.command(epilog=EXIT_CODES_HELP)
+@click.argument("result_set_id", type=int)
+@client_options
+@api_command
+def promote(
+    result_set_id: int,
+    url: str | None,
+    token: str | None,
+    competition: str | None,
+    as_json: bool,
+) -> None:
+    """Make a finished result set its phase's official one (organizers): the leaderboard shows it."""
+    api = make_api(url, token, competition)
+    try:
+        rs = api.post(f"/api/v1/result-sets/{result_set_id}/promote")
+        if as_json:
+            emit_json(rs)
+        else:
+            click.echo(f"result set {rs['id']} ({rs['name']}) is now official")
     finally:
         api.close()

@@ -230,6 +230,16 @@ def test_leaderboard_rerun_and_publish(
                      "--interval", "0.2")  # fmt: skip
     assert human.exit_code == 0, human.output
     assert "no rank or score changed" in human.stdout
+    assert "lbd promote " in human.stdout
+    promoted = live.run(live.organizer, "promote", str(body["result_set"]["id"]), "--json")
+    assert promoted.exit_code == 0, promoted.output
+    assert as_json(promoted)["official"] is True
+    board = as_json(live.run(live.organizer, "leaderboard", "--track", "chem", "--phase", "final",
+                             "--json"))  # fmt: skip
+    assert board["result_set_id"] == body["result_set"]["id"]
+    busy = live.run(live.organizer, "promote", "999999")
+    assert busy.exit_code == 3
+    assert "[result_set_not_found]" in busy.stderr
 
     published = live.run(live.organizer, "publish", "--track", "chem", "--phase", "final")
     assert published.exit_code == 0, published.output
