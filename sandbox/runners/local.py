@@ -54,6 +54,8 @@ BASE_ENV = {
     "MKL_NUM_THREADS": "1",
 }
 Sandboxing = Literal["auto", "bwrap", "none"]
+#: directories bwrap replaces with empty tmpfs mounts inside the sandbox
+SCRATCH_DIRS: tuple[Path, ...] = (Path("/tmp"), Path("/var/tmp"), Path("/run"))
 
 
 class LocalRunner(Runner):
@@ -145,10 +147,13 @@ class LocalRunner(Runner):
             "--ro-bind", "/", "/",
             "--dev", "/dev",
             "--proc", "/proc",
-            "--tmpfs", "/tmp",
-            "--tmpfs", "/var/tmp",
-            "--tmpfs", "/run",
         ]  # fmt: skip
+        for scratch in SCRATCH_DIRS:
+            prefix += ["--tmpfs", str(scratch)]
+        # What the controller runs with must stay visible even when it lives in a scratch
+        # directory (a checkout and its .venv under /tmp, as in a CI clone).
+        for path in self._runtime_paths():
+            prefix += ["--ro-bind", str(path), str(path)]
         for path in self.hide:
             if path.exists():
                 prefix += ["--tmpfs", str(path)]
@@ -156,6 +161,21 @@ class LocalRunner(Runner):
         if os.geteuid() == 0:
             prefix += ["--cap-drop", "ALL"]
         return prefix
+
+    def _runtime_paths(self) -> list[Path]:
+        """Interpreter prefixes and our wrapper that lie under a scratch dir bwrap empties."""
+        wanted = {
+            Path(sys.prefix),
+            Path(sys.base_prefix),
+            Path(self.python).parent.parent,
+            Path(self.python).resolve().parent.parent,
+            WRAPPER_SCRIPT.resolve().parent,
+        }
+        out = []
+        for path in sorted(wanted):
+            if path.exists() and any(path.is_relative_to(s) for s in SCRATCH_DIRS):
+                out.append(path)
+        return out
 
 
 _warned: list[bool] = []
