@@ -134,7 +134,12 @@ def serve(
     try:
         if settings.api_processes > 1:
             if executor is not None:
-                wakeups = WakeupListener(socket_address(settings.data_dir), dispatcher).start()
+                try:
+                    wakeups = WakeupListener(socket_address(settings.data_dir), dispatcher).start()
+                except OSError as exc:
+                    raise click.ClickException(
+                        f"another lbd serve already runs on {settings.data_dir} ({exc})"
+                    ) from None
             for name, variable in _ENV.items():  # what the API processes read their settings from
                 value = overrides.get(name)
                 if value is not None:
