@@ -70,7 +70,7 @@ def result_set_version(session: Session, result_set_id: int) -> tuple[int, str]:
             func.count(Evaluation.id),
         ).where(Evaluation.result_set_id == result_set_id)
     ).one()
-    active, done, last, total = row.tuple()
+    active, done, last, total = row
     last_text = last.isoformat() if last is not None else "-"
     return int(active or 0), _digest(f"{result_set_id}:{total}:{done}:{last_text}")
 
@@ -225,7 +225,7 @@ def status_version(session: Session) -> str:
             func.count(Evaluation.id).filter(Evaluation.state.in_(ACTIVE_STATES)),
         )
     ).one()
-    return _digest(":".join("-" if v is None else str(v) for v in row.tuple()))
+    return _digest(":".join("-" if v is None else str(v) for v in row))
 
 
 @dataclass(frozen=True)

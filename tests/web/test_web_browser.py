@@ -26,6 +26,7 @@ import pytest
 from _repo_on_path import REPO
 from conftest import AJOO
 from playwright.sync_api import Browser, FilePayload, Page
+from playwright.sync_api import Error as PlaywrightError
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
@@ -395,14 +396,26 @@ def test_robo_progress_advances_and_plots_render(server: Server, browser: Browse
     page.wait_for_url(re.compile(r".*/submissions/\d+$"))
     done: list[int] = []
     deadline = time.monotonic() + 300
-    while time.monotonic() < deadline and not page.locator("#verdict").count():
-        if page.locator("#progress-bar").count():
-            value, maximum = page.eval_on_selector("#progress-bar", "b => [b.value, b.max]")
+    read_bar = """() => {
+        if (document.querySelector('#verdict')) return 'done';
+        const b = document.querySelector('#progress-bar');
+        return b ? [b.value, b.max] : null;
+    }"""
+    while time.monotonic() < deadline:
+        try:
+            bar = page.evaluate(read_bar)
+        except PlaywrightError:  # the live update replaced the page while we read it
+            bar = None
+        if bar == "done":
+            break
+        if bar is not None:
+            value, maximum = bar
             if maximum == 240 and (not done or value != done[-1]):
                 done.append(int(value))
                 if len(done) == 3:
                     shot(page, "submission-robo-running")
         time.sleep(0.2)
+    page.wait_for_selector("#verdict")
     assert page.locator("#verdict").inner_text() == "scored"
     assert done == sorted(done), f"progress went backwards: {done}"
     assert len(done) >= 4, f"the bar did not advance in steps: {done}"
