@@ -197,6 +197,7 @@ def test_sigterm_drains_a_worker_and_its_evaluation_is_finished_elsewhere(
 
         def under_way() -> bool:
             progress = http.get(f"/api/v1/submissions/{sub['id']}", headers=auth(token)).json()
+            assert progress["state"] != "done", f"finished before the drain: {progress}"
             return bool(progress["progress"]["done"] >= 5)
 
         wait_for(under_way, 300, "the ROBO evaluation to be under way")
