@@ -15,4 +15,4 @@ echo "== mypy";          mypy simulators sandbox leaderboard server
 echo "== import-linter"; lint-imports
 # ROBO runner images for the docker-marked tests (skipped when the same pins/recipe are built).
 echo "== runner images"; ! docker info >/dev/null 2>&1 || lbd runner build --profile all --if-missing
-echo "== pytest";        pytest "$@"
+echo "== pytest";        pytest --durations=25 "$@"
