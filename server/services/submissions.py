@@ -14,9 +14,10 @@ back everything, bytes included.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from datetime import datetime, timedelta
-from typing import Any
+from typing import Any, BinaryIO
 
 from sqlalchemy import bindparam, insert, select, update
 from sqlalchemy.orm import Session
@@ -92,6 +93,19 @@ def robo_notices(session: Session, ctx: ServiceContext, now: datetime) -> list[s
     ]
 
 
+def upload_limit(ctx: ServiceContext, phase: Phase) -> int:
+    """The most bytes an upload to ``phase`` may have: the phase's cap, never above the server's."""
+    server_cap = ctx.settings.max_upload_bytes
+    return min(int(phase.limits.get("max_upload_bytes", server_cap)), server_cap)
+
+
+def upload_filename(client_name: str | None) -> str:
+    """The name an upload is stored under: the client's file name without any directory part
+    (``/`` or ``\\``), at most 255 characters, ``upload`` when there is none."""
+    name = (client_name or "upload").replace("\\", "/").rsplit("/", 1)[-1][:255]
+    return name or "upload"
+
+
 def prepare(
     session: Session,
     ctx: ServiceContext,
@@ -107,10 +121,7 @@ def prepare(
     if team_id is None:
         raise ForbiddenError("only members of a team can submit", code="no_team")
     check_open(phase, now)
-    limit = min(
-        int(phase.limits.get("max_upload_bytes", ctx.settings.max_upload_bytes)),
-        ctx.settings.max_upload_bytes,
-    )
+    limit = upload_limit(ctx, phase)
     if len(data) > limit:
         raise PayloadTooLargeError(
             f"the upload has {len(data)} bytes; this phase accepts at most {limit}",
@@ -253,6 +264,52 @@ def accept(session: Session, ctx: ServiceContext, upload: PreparedUpload, actor:
         deadline_at=deadline,
         quota_used=charged.used,
     )
+
+
+@dataclass(frozen=True)
+class Uploaded:
+    """An accepted upload: the phase it went to, what was checked and what was created."""
+
+    phase: Phase
+    prepared: PreparedUpload
+    accepted: Accepted
+
+
+def upload(
+    ctx: ServiceContext,
+    find_phase: Callable[[Session], Phase | None],
+    stream: BinaryIO,
+    client_filename: str | None,
+    *,
+    user_id: int,
+    team_id: int | None,
+    actor: Actor,
+) -> Uploaded | None:
+    """The one upload path of the API and the upload form: read the stream (never more than one
+    byte over the cap), :func:`prepare` in a read transaction (no lock held), :func:`accept` in
+    one write transaction. ``None`` when ``find_phase`` finds no phase; a rule broken raises the
+    ServiceError that names it (nothing stored, no quota spent)."""
+    with ctx.db.read() as session:
+        phase = find_phase(session)
+        if phase is None:
+            return None
+        cap = upload_limit(ctx, phase)
+        data = stream.read(cap + 1)
+        if len(data) > cap:
+            raise PayloadTooLargeError(f"the upload exceeds {cap} bytes", max_bytes=cap)
+        prepared = prepare(
+            session,
+            ctx,
+            phase,
+            user_id=user_id,
+            team_id=team_id,
+            filename=upload_filename(client_filename),
+            data=data,
+            now=utcnow(),
+        )
+    with ctx.db.write() as session:  # quota, bytes, rows and audit: one transaction
+        accepted = accept(session, ctx, prepared, actor)
+    return Uploaded(phase=phase, prepared=prepared, accepted=accepted)
 
 
 def get_submission(session: Session, submission_id: int) -> Submission:

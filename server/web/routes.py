@@ -27,7 +27,7 @@ from server.db.models import EvaluationState, Phase
 from server.services import phases as phase_service
 from server.services import reruns
 from server.services import submissions as submission_service
-from server.services.errors import PayloadTooLargeError, ServiceError
+from server.services.errors import ServiceError
 from server.web import (
     board_view,
     organizer_view,
@@ -389,36 +389,22 @@ def upload(
             return _message(session, web, 403, "Form expired", "Reload the page and try again.")
     user = web.principal
     try:
-        with ctx.db.read() as read:
-            found = _phase(read, track, phase)
-            if found is None:
-                return _not_found(read, web, "such phase")
-            cap = min(
-                int(found.limits.get("max_upload_bytes", ctx.settings.max_upload_bytes)),
-                ctx.settings.max_upload_bytes,
-            )
-            data = file.file.read(cap + 1)
-            if len(data) > cap:
-                raise PayloadTooLargeError(f"the upload exceeds {cap} bytes", max_bytes=cap)
-            name = (file.filename or "upload").replace("\\", "/").rsplit("/", 1)[-1][:255]
-            prepared = submission_service.prepare(
-                read,
-                ctx,
-                found,
-                user_id=user.user_id,
-                team_id=user.team_id,
-                filename=name or "upload",
-                data=data,
-                now=utcnow(),
-            )
-        with ctx.db.write() as write:
-            submission_id = submission_service.accept(
-                write, ctx, prepared, user.actor
-            ).submission_id
+        uploaded = submission_service.upload(
+            ctx,
+            lambda session: _phase(session, track, phase),
+            file.file,
+            file.filename,
+            user_id=user.user_id,
+            team_id=user.team_id,
+            actor=user.actor,
+        )
     except ServiceError as error:
         problem = participant_view.problem_of(error, track, phase)
         return _me_response(request, web, status=error.status, problem=problem)
-    return RedirectResponse(urls.submission(submission_id), status_code=303)
+    if uploaded is None:
+        with ctx.db.read() as session:
+            return _not_found(session, web, "such phase")
+    return RedirectResponse(urls.submission(uploaded.accepted.submission_id), status_code=303)
 
 
 # ------------------------------------------------------------------------------------ organizer

@@ -267,6 +267,29 @@ def test_size_window_and_team_rules(
     assert (bad_window.status_code, bad_window.json()["code"]) == (409, "phase_window_invalid")
 
 
+@pytest.mark.parametrize(
+    ("sent", "stored"),
+    [
+        ("C:\\Users\\ajoo\\submission.csv", "submission.csv"),
+        ("../../etc/submission.csv", "submission.csv"),
+        ("dir/", "upload"),
+        ("x" * 300 + ".csv", "x" * 255),
+    ],
+)
+def test_upload_is_stored_under_the_client_file_name_without_its_directories(
+    client: TestClient,
+    competition: dict[tuple[str, str], int],
+    make_user: Callable[..., str],
+    chem_files: ChemFiles,
+    sent: str,
+    stored: str,
+) -> None:
+    token = make_user("n", "N")
+    created = upload(client, token, competition[("chem", "validation")], chem_files.ajoo, sent)
+    assert created.status_code == 201, created.text
+    assert created.json()["filename"] == stored
+
+
 def test_cancel_refunds_and_is_never_evaluated(
     client: TestClient,
     db: Database,

@@ -198,6 +198,14 @@ def test_bad_upload_shows_the_api_problem_and_costs_nothing(site: Site) -> None:
     assert "100 of 100 uploads left" in html
 
 
+def test_upload_to_an_unknown_phase_is_not_found_and_stores_nothing(site: Site) -> None:
+    response = upload(site.client("alice"), "chem", "no-such-phase", AJOO.read_bytes())
+    assert response.status_code == 404
+    assert "There is no such phase here." in valid_page(response)
+    with site.ctx.db.read() as session:
+        assert session.query(Evaluation).count() == 0
+
+
 def test_sessions_and_csrf(site: Site) -> None:
     anon = site.client()
     assert anon.get("/me").status_code == 303

@@ -19,12 +19,10 @@ from server.api.schemas.submissions import (
     SubmissionOut,
 )
 from server.api.serializers import accepted_out, submissions_out
-from server.db.base import utcnow
 from server.db.models import Evaluation, ItemResult, Submission, Team
 from server.evaluation import series
 from server.services import phases as phase_service
 from server.services import submissions as submission_service
-from server.services.errors import PayloadTooLargeError
 from server.services.visibility import can_see_submission, official_result_set, scores_visible
 
 router = APIRouter(prefix="/api/v1", tags=["submissions"], responses=responses(401, 403, 404))
@@ -57,27 +55,18 @@ def upload(
     A file that breaks a rule is rejected with a problem whose ``code`` is the rule and whose
     ``location`` says where (file, row, column); it costs no quota and nothing is stored.
     """
-    cap = ctx.settings.max_upload_bytes
-    with ctx.db.read() as session:  # every check that needs no write: no lock is held
-        phase = phase_service.get_phase(session, phase_id)
-        cap = min(int(phase.limits.get("max_upload_bytes", cap)), cap)
-        data = file.file.read(cap + 1)
-        if len(data) > cap:
-            raise PayloadTooLargeError(f"the upload exceeds {cap} bytes", max_bytes=cap)
-        filename = (file.filename or "upload").replace("\\", "/").rsplit("/", 1)[-1][:255]
-        prepared = submission_service.prepare(
-            session,
-            ctx,
-            phase,
-            user_id=user.user_id,
-            team_id=user.team_id,
-            filename=filename or "upload",
-            data=data,
-            now=utcnow(),
-        )
-    with ctx.db.write() as session:  # quota, bytes, rows and audit: one transaction
-        accepted = submission_service.accept(session, ctx, prepared, user.actor)
-    out = accepted_out(phase, prepared, accepted, user)  # a SubmissionOut, built and checked
+    uploaded = submission_service.upload(
+        ctx,
+        lambda session: phase_service.get_phase(session, phase_id),
+        file.file,
+        file.filename,
+        user_id=user.user_id,
+        team_id=user.team_id,
+        actor=user.actor,
+    )
+    assert uploaded is not None  # get_phase raises phase_not_found instead
+    # a SubmissionOut, built and checked from what was created (no re-reading)
+    out = accepted_out(uploaded.phase, uploaded.prepared, uploaded.accepted, user)
     return Response(out.model_dump_json(), status_code=201, media_type="application/json")
 
 
