@@ -109,6 +109,12 @@ class Api:
     def close(self) -> None:
         self.http.close()
 
+    def __enter__(self) -> Api:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
     def request(self, method: str, path: str, **kwargs: Any) -> Any:
         try:
             response = self.http.request(method, path, **kwargs)
@@ -160,6 +166,7 @@ def _problem_of(response: httpx.Response) -> dict[str, Any]:
 # ------------------------------------------------------------------------------ command plumbing
 
 F = TypeVar("F", bound=Callable[..., Any])
+T = TypeVar("T")
 
 
 def client_options(fn: F) -> F:
@@ -186,6 +193,14 @@ def make_api(url: str | None, token: str | None, competition: str | None) -> Api
 
 def emit_json(value: Any) -> None:
     click.echo(json.dumps(value, indent=None, sort_keys=False, default=str))
+
+
+def emit(value: T, as_json: bool, describe: Callable[[T], str]) -> None:
+    """A command's result on stdout: one JSON object with ``--json``, else lines for people."""
+    if as_json:
+        emit_json(value)
+    else:
+        click.echo(describe(value))
 
 
 def fail(as_json: bool, exit_code: int, message: str, body: dict[str, Any]) -> NoReturn:

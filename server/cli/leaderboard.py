@@ -6,7 +6,7 @@ from typing import Any
 
 import click
 
-from server.cli.api_client import EXIT_CODES_HELP, api_command, client_options, emit_json, make_api
+from server.cli.api_client import EXIT_CODES_HELP, api_command, client_options, emit, make_api
 
 
 def describe_board(board: dict[str, Any], limit: int | None) -> str:
@@ -58,14 +58,8 @@ def leaderboard(
     as_json: bool,
 ) -> None:
     """Show a phase's leaderboard: rank, team, score (full precision), submission count."""
-    api = make_api(url, token, competition)
-    try:
+    with make_api(url, token, competition) as api:
         found = api.phase(track, phase)
         params = {"result_set": result_set} if result_set is not None else None
         board = api.get(f"/api/v1/phases/{found['id']}/leaderboard", params=params)
-        if as_json:
-            emit_json(board)
-        else:
-            click.echo(describe_board(board, limit))
-    finally:
-        api.close()
+        emit(board, as_json, lambda board: describe_board(board, limit))

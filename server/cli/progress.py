@@ -1,4 +1,5 @@
-"""A progress line on stderr for commands that wait (``lbd status --watch``, ``lbd rerun``).
+"""A progress line on stderr for commands that wait (``lbd status --watch``, ``lbd rerun``), and
+the polling loop that draws it.
 
 On a terminal the line is redrawn in place; otherwise (a log, a pipe) a line is printed only when
 the figures change, so waiting never floods a log. stdout stays free for the result (``--json``).
@@ -7,7 +8,13 @@ the figures change, so waiting never floods a log. stdout stays free for the res
 from __future__ import annotations
 
 import sys
-from typing import TextIO
+import time
+from collections.abc import Callable
+from typing import NamedTuple, TextIO, TypeVar
+
+from server.cli.api_client import GaveUp
+
+T = TypeVar("T")
 
 
 class ProgressLine:
@@ -41,3 +48,38 @@ class ProgressLine:
             self.stream.write("\n")
             self.stream.flush()
         self._last = None
+
+
+class Reading(NamedTuple):
+    """How far a polled thing is: drawn as the progress line; ``finished`` ends the polling."""
+
+    done: int
+    total: int
+    label: str
+    finished: bool
+
+
+def poll(
+    fetch: Callable[[], T],
+    read: Callable[[T], Reading],
+    gave_up: Callable[[T], str],
+    interval: float,
+    timeout: float | None,
+) -> T:
+    """Fetch every ``interval`` seconds, drawing a progress line on stderr, until the reading is
+    finished (returns the last fetch); after ``timeout`` seconds raise :class:`GaveUp` with
+    ``gave_up(last fetch)``."""
+    bar = ProgressLine()
+    started = time.monotonic()
+    try:
+        while True:
+            value = fetch()
+            reading = read(value)
+            bar.update(reading.done, reading.total, reading.label)
+            if reading.finished:
+                return value
+            if timeout is not None and time.monotonic() - started > timeout:
+                raise GaveUp(gave_up(value))
+            time.sleep(interval)
+    finally:
+        bar.close()

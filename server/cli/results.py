@@ -7,7 +7,6 @@ official set (ranks and scores that changed; an empty diff means the rerun repro
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 import click
@@ -15,13 +14,13 @@ import click
 from server.cli.api_client import (
     EXIT_CODES_HELP,
     Api,
-    GaveUp,
     api_command,
     client_options,
+    emit,
     emit_json,
     make_api,
 )
-from server.cli.progress import ProgressLine
+from server.cli.progress import Reading, poll
 
 
 def _finished(rs: dict[str, Any]) -> tuple[int, int]:
@@ -33,21 +32,18 @@ def _finished(rs: dict[str, Any]) -> tuple[int, int]:
 def follow_result_set(
     api: Api, result_set_id: int, interval: float, timeout: float | None
 ) -> dict[str, Any]:
-    bar = ProgressLine()
-    started = time.monotonic()
-    try:
-        while True:
-            rs: dict[str, Any] = api.get(f"/api/v1/result-sets/{result_set_id}")
-            done, total = _finished(rs)
-            states = ", ".join(f"{k} {v}" for k, v in sorted(rs["counts"].items()) if v)
-            bar.update(done, total, states or "empty")
-            if done >= total:
-                return rs
-            if timeout is not None and time.monotonic() - started > timeout:
-                raise GaveUp(f"result set {result_set_id}: {done}/{total} after {timeout:.0f} s")
-            time.sleep(interval)
-    finally:
-        bar.close()
+    def read(rs: dict[str, Any]) -> Reading:
+        done, total = _finished(rs)
+        states = ", ".join(f"{k} {v}" for k, v in sorted(rs["counts"].items()) if v)
+        return Reading(done, total, states or "empty", done >= total)
+
+    def gave_up(rs: dict[str, Any]) -> str:
+        done, total = _finished(rs)
+        return f"result set {result_set_id}: {done}/{total} after {timeout:.0f} s"
+
+    return poll(
+        lambda: api.get(f"/api/v1/result-sets/{result_set_id}"), read, gave_up, interval, timeout
+    )
 
 
 def describe_diff(diff: dict[str, Any]) -> str:
@@ -106,8 +102,7 @@ def rerun(
     as_json: bool,
 ) -> None:
     """Rerun a phase into a new result set, follow it, and print the diff (organizers)."""
-    api = make_api(url, token, competition)
-    try:
+    with make_api(url, token, competition) as api:
         found = api.phase(track, phase)
         body = {"submissions": list(submissions) or None, "name": name, "note": note}
         rs: dict[str, Any] = api.post(f"/api/v1/phases/{found['id']}/reruns", json=body)
@@ -125,8 +120,6 @@ def rerun(
         if diff is not None:
             click.echo(describe_diff(diff))
             click.echo(f"promote it with: lbd promote {rs['id']}")
-    finally:
-        api.close()
 
 
 @click.command(epilog=EXIT_CODES_HELP)
@@ -145,20 +138,16 @@ def publish(
     as_json: bool,
 ) -> None:
     """Publish a phase's official results to participants (organizers)."""
-    api = make_api(url, token, competition)
-    try:
+    verb = "withdrawn" if withdraw else "published"
+    with make_api(url, token, competition) as api:
         found = api.phase(track, phase)
         rs = api.post(
             f"/api/v1/phases/{found['id']}/publish",
             params={"published": "false" if withdraw else "true"},
         )
-        if as_json:
-            emit_json(rs)
-        else:
-            verb = "withdrawn" if withdraw else "published"
-            click.echo(f"{track}/{phase}: result set {rs['id']} ({rs['name']}) {verb}")
-    finally:
-        api.close()
+        emit(
+            rs, as_json, lambda rs: f"{track}/{phase}: result set {rs['id']} ({rs['name']}) {verb}"
+        )
 
 
 @click.command(epilog=EXIT_CODES_HELP)
@@ -173,12 +162,6 @@ def promote(
     as_json: bool,
 ) -> None:
     """Make a finished result set its phase's official one (organizers): the leaderboard shows it."""
-    api = make_api(url, token, competition)
-    try:
+    with make_api(url, token, competition) as api:
         rs = api.post(f"/api/v1/result-sets/{result_set_id}/promote")
-        if as_json:
-            emit_json(rs)
-        else:
-            click.echo(f"result set {rs['id']} ({rs['name']}) is now official")
-    finally:
-        api.close()
+        emit(rs, as_json, lambda rs: f"result set {rs['id']} ({rs['name']}) is now official")

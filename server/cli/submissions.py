@@ -7,7 +7,6 @@ API returns it (at least ``id``, ``state``, ``verdict``, ``score``) as one JSON 
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -17,13 +16,12 @@ from server.cli.api_client import (
     EXIT_CODES_HELP,
     EXIT_VERDICT,
     Api,
-    GaveUp,
     api_command,
     client_options,
-    emit_json,
+    emit,
     make_api,
 )
-from server.cli.progress import ProgressLine
+from server.cli.progress import Reading, poll
 
 FINAL_STATES = ("done", "cancelled")
 
@@ -67,29 +65,22 @@ def describe_submission(sub: dict[str, Any]) -> str:
 
 def watch(api: Api, submission_id: int, interval: float, timeout: float | None) -> dict[str, Any]:
     """Poll the submission until it is done or cancelled, drawing its progress on stderr."""
-    bar = ProgressLine()
-    started = time.monotonic()
-    try:
-        while True:
-            sub: dict[str, Any] = api.get(f"/api/v1/submissions/{submission_id}")
-            progress = sub.get("progress") or {}
-            bar.update(int(progress.get("done", 0)), int(progress.get("total", 0)), sub["state"])
-            if sub["state"] in FINAL_STATES:
-                return sub
-            if timeout is not None and time.monotonic() - started > timeout:
-                raise GaveUp(
-                    f"submission {submission_id} still {sub['state']} after {timeout:.0f} s"
-                )
-            time.sleep(interval)
-    finally:
-        bar.close()
+
+    def read(sub: dict[str, Any]) -> Reading:
+        progress = sub.get("progress") or {}
+        done, total = int(progress.get("done", 0)), int(progress.get("total", 0))
+        return Reading(done, total, sub["state"], sub["state"] in FINAL_STATES)
+
+    def gave_up(sub: dict[str, Any]) -> str:
+        return f"submission {submission_id} still {sub['state']} after {timeout:.0f} s"
+
+    return poll(
+        lambda: api.get(f"/api/v1/submissions/{submission_id}"), read, gave_up, interval, timeout
+    )
 
 
 def _finish(sub: dict[str, Any], as_json: bool, waited: bool) -> None:
-    if as_json:
-        emit_json(sub)
-    else:
-        click.echo(describe_submission(sub))
+    emit(sub, as_json, describe_submission)
     if waited and (sub["state"] != "done" or sub.get("verdict") != "scored"):
         sys.exit(EXIT_VERDICT)
 
@@ -119,8 +110,7 @@ def submit(
 ) -> None:
     """Upload FILE (a CHEM CSV, a ROBO zip or controller.py) to a phase; it is validated at once
     and queued for evaluation."""
-    api = make_api(url, token, competition)
-    try:
+    with make_api(url, token, competition) as api:
         found = api.phase(track, phase)
         with file.open("rb") as fh:
             sub: dict[str, Any] = api.post(
@@ -131,8 +121,6 @@ def submit(
                 click.echo(f"submission {sub['id']} accepted; waiting for its evaluation", err=True)
             sub = watch(api, int(sub["id"]), interval, timeout)
         _finish(sub, as_json, wait)
-    finally:
-        api.close()
 
 
 @click.command(epilog=EXIT_CODES_HELP)
@@ -155,12 +143,9 @@ def status(
     as_json: bool,
 ) -> None:
     """Show a submission: state, progress, verdict, score, per-system results, log tail."""
-    api = make_api(url, token, competition)
-    try:
+    with make_api(url, token, competition) as api:
         if follow:
             sub = watch(api, submission_id, interval, timeout)
         else:
             sub = api.get(f"/api/v1/submissions/{submission_id}")
         _finish(sub, as_json, follow)
-    finally:
-        api.close()
