@@ -3,13 +3,15 @@ finished, gives up after ``--timeout`` with the caller's message, and never floo
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import pytest
 
 from server.cli.api_client import GaveUp
 from server.cli.progress import Reading, poll
 
 
-def _reader(total: int):
+def _reader(total: int) -> Callable[[int], Reading]:
     def read(done: int) -> Reading:
         return Reading(done, total, "running", done >= total)
 
