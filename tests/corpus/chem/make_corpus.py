@@ -177,6 +177,24 @@ text = write_csv(h, r, quoting=csv.QUOTE_ALL, lineterminator="\r\n")
 case("ajoo_reordered_quoted_bom_crlf.csv", b"\xef\xbb\xbf" + text.encode(), ok([], "ajoo"),
      "Ajoo's values: unnamed index column, reversed U columns, ID in the middle, every field quoted, "
      "UTF-8 BOM, CRLF line ends")
+# one accepted variation each, on Ajoo's file (ID first, so that a BOM left in place would hide it)
+case("bom.csv", b"\xef\xbb\xbf" + AJOO.encode(), ok([], "ajoo"),
+     "Ajoo's file with a UTF-8 byte-order mark (Excel 'CSV UTF-8'); its first column is ID")
+case("crlf.csv", write_csv(A_HEADER, A_ROWS, lineterminator="\r\n").encode(), ok([], "ajoo"),
+     "Ajoo's file with Windows (CRLF) line ends")
+h = [*A_HEADER, "note"]
+r = [[*x, f'{x[1]}, rep {i % 50}: "tuned"'] for i, x in enumerate(A_ROWS)]
+case("quoted_fields.csv", write_csv(h, r, quoting=csv.QUOTE_ALL).encode(), ok([], "ajoo"),
+     "Ajoo's file with every field quoted and an extra text column holding commas and quotes")
+h = ["", *A_HEADER]
+r = [[str(i), *x] for i, x in enumerate(A_ROWS)]
+case("index_column.csv", write_csv(h, r).encode(), ok([], "ajoo"),
+     "Ajoo's file as pandas' to_csv() writes it: an unnamed leading index column")
+order = sorted(range(len(A_HEADER)), key=lambda i: (A_HEADER[i] == "ID", A_HEADER[i][::-1]))
+h = [A_HEADER[i] for i in order]
+r = [[x[i] for i in order] for x in sorted(A_ROWS, key=lambda x: x[0])]
+case("reordered.csv", write_csv(h, r).encode(), ok([], "ajoo"),
+     "Ajoo's file with its columns shuffled (ID last, U columns apart) and its rows sorted by ID")
 h, r = compact()
 body = write_csv(h, r).splitlines(keepends=True)
 spaced = ["  " + line.replace(",", " , ") for line in body]
