@@ -25,7 +25,11 @@ from server.cli.score import EXIT_INTERNAL, EXIT_INVALID, EXIT_SCORED
 from simulators.bundle import BundleError, PhaseName, default_bundle_path, load_bundle
 from simulators.chem.model import SimulationError
 from simulators.chem.scoring import METHODS, ChemScore, Method, score_controls
-from simulators.chem.submission import find_submission_file, parse_submission
+from simulators.chem.submission import (
+    find_submission_file,
+    parse_submission,
+    read_submission_file,
+)
 from simulators.errors import SubmissionError, SubmissionWarning
 
 PRINTED_DECIMALS = 4
@@ -96,7 +100,7 @@ def chem(file: Path, phase: PhaseName, as_json: bool, bundle_dir: Path | None, m
     try:
         path = find_submission_file(file) if file.is_dir() else file
         payload["file"] = str(path)
-        submission = parse_submission(path.read_bytes(), track, filename=path.name)
+        submission = parse_submission(read_submission_file(path), track, filename=path.name)
     except SubmissionError as exc:
         click.echo(f"invalid submission: {exc}", err=True)
         _emit(

@@ -279,6 +279,35 @@ class _Cells:
         ]
 
 
+def _too_large(filename: str, size: int | None, max_bytes: int) -> SubmissionError:
+    shown = f"{size} bytes" if size is not None else f"more than {max_bytes} bytes"
+    return SubmissionError(
+        "chem.too_large",
+        f"the file has {shown}, more than the limit of {max_bytes}",
+        Location(file=filename),
+        size=size,
+        limit=max_bytes,
+    )
+
+
+def read_submission_file(path: Path, *, max_bytes: int = DEFAULT_MAX_BYTES) -> bytes:
+    """The bytes of the CSV at ``path``, never more than ``max_bytes + 1`` read into memory.
+
+    A file over the cap is rejected as ``chem.too_large`` before it is read, whatever it is (a
+    huge file, a device such as ``/dev/zero``, a pipe), so a local ``lbd score chem`` is bounded
+    like an upload. The result still goes through :func:`parse_submission`, which checks the cap
+    again for callers that hold bytes.
+    """
+    with path.open("rb") as fh:
+        size = path.stat().st_size if path.is_file() else None
+        if size is not None and size > max_bytes:
+            raise _too_large(path.name, size, max_bytes)
+        data = fh.read(max_bytes + 1)
+    if len(data) > max_bytes:
+        raise _too_large(path.name, size, max_bytes)
+    return data
+
+
 def parse_submission(
     data: bytes,
     track: ChemTrack,
@@ -289,13 +318,7 @@ def parse_submission(
 ) -> ChemSubmission:
     """Parse the bytes of a CHEM CSV for ``track``; raises :class:`SubmissionError` on bad input."""
     if len(data) > max_bytes:
-        raise SubmissionError(
-            "chem.too_large",
-            f"the file has {len(data)} bytes, more than the limit of {max_bytes}",
-            Location(file=filename),
-            size=len(data),
-            limit=max_bytes,
-        )
+        raise _too_large(filename, len(data), max_bytes)
     text = _decode(data, filename)
     records = _records(text, filename, max_lines)
     header_record = next(records, None)

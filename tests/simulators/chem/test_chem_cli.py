@@ -80,6 +80,19 @@ def test_invalid_submission_exits_2_with_the_reason(tmp_path: Path) -> None:
     assert "chem.unknown_ids" in err
 
 
+def test_oversized_file_is_invalid_without_being_read(tmp_path: Path) -> None:
+    huge = tmp_path / "huge.csv"
+    with huge.open("wb") as fh:
+        fh.truncate(10**12)  # sparse: the CLI must refuse it from its size
+    code, out, err = _run(str(huge), "--json")
+    assert code == EXIT_INVALID
+    payload = json.loads(out)
+    assert payload["verdict"] == "invalid_submission"
+    assert payload["error"]["rule"] == "chem.too_large"
+    assert payload["error"]["details"]["size"] == 10**12
+    assert "chem.too_large" in err
+
+
 def test_directory_submission_like_2021(tmp_path: Path) -> None:
     (tmp_path / "sub").mkdir()
     shutil.copy(AJOO, tmp_path / "sub" / "submission.csv")

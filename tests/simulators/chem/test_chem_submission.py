@@ -13,10 +13,12 @@ from hypothesis import strategies as st
 from simulators.bundle import ChemTrack
 from simulators.chem.scoring import score_controls, simulate_y
 from simulators.chem.submission import (
+    DEFAULT_MAX_BYTES,
     MAX_REPORTED,
     RULES,
     find_submission_file,
     parse_submission,
+    read_submission_file,
 )
 from simulators.errors import SubmissionError
 
@@ -115,6 +117,27 @@ def test_submission_directory_uses_the_first_csv(tmp_path: Path) -> None:
     with pytest.raises(SubmissionError) as caught:
         find_submission_file(empty)
     assert caught.value.rule == "chem.no_csv_file"
+
+
+def test_reading_a_file_stops_at_the_cap(tmp_path: Path) -> None:
+    """A file over the cap is refused from its size; a device or pipe after cap + 1 bytes."""
+    sparse = tmp_path / "huge.csv"
+    with sparse.open("wb") as fh:
+        fh.truncate(10**12)  # 1 TB, sparse: reading it would exhaust memory
+    with pytest.raises(SubmissionError) as caught:
+        read_submission_file(sparse)
+    assert caught.value.rule == "chem.too_large"
+    assert caught.value.details == {"size": 10**12, "limit": DEFAULT_MAX_BYTES}
+    assert caught.value.location.file == "huge.csv"
+    with pytest.raises(SubmissionError) as caught:
+        read_submission_file(Path("/dev/zero"), max_bytes=1000)  # endless: no size to look at
+    assert caught.value.rule == "chem.too_large"
+    assert caught.value.details == {"size": None, "limit": 1000}
+    assert "more than 1000 bytes" in caught.value.message
+    assert read_submission_file(AJOO) == AJOO.read_bytes()
+    exact = tmp_path / "exact.csv"
+    exact.write_bytes(b"x" * 1000)
+    assert read_submission_file(exact, max_bytes=1000) == b"x" * 1000
 
 
 _SEED_LINES = AJOO.read_bytes().splitlines(keepends=True)[:8]
