@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -94,3 +95,46 @@ def test_truncated_trajectory_is_rejected_even_with_a_fresh_manifest(broken_copy
 def test_missing_manifest(tmp_path: Path) -> None:
     with pytest.raises(BundleError, match="manifest is missing"):
         load_bundle(tmp_path)
+
+
+def test_chem_matrix_of_the_wrong_shape_is_rejected_even_with_a_fresh_manifest(
+    broken_copy: Path,
+) -> None:
+    path = broken_copy / "chem" / "systems.json"
+    spec = json.loads(path.read_text())
+    spec["control_matrix_B"] = spec["control_matrix_B"][:7]
+    path.write_text(json.dumps(spec))
+    write_manifest(broken_copy)
+    with pytest.raises(BundleError, match=r"control_matrix_B: expected a finite \(8, 8\) matrix"):
+        _ = load_bundle(broken_copy).chem
+
+
+def test_chem_instance_count_is_checked_even_with_a_fresh_manifest(broken_copy: Path) -> None:
+    path = broken_copy / "chem" / "test_instances.csv"
+    lines = path.read_text().splitlines(keepends=True)
+    path.write_text("".join(lines[:-1]))  # the last instance of system_12 dropped
+    write_manifest(broken_copy)
+    with pytest.raises(BundleError, match=r"uneven instances .*'system_12': 49"):
+        _ = load_bundle(broken_copy).chem
+
+
+def test_a_file_the_manifest_does_not_list_is_rejected(broken_copy: Path) -> None:
+    manifest = broken_copy / "MANIFEST.sha256"
+    kept = [ln for ln in manifest.read_text().splitlines() if not ln.endswith("chem/phases.json")]
+    manifest.write_text("\n".join(kept) + "\n")
+    with pytest.raises(BundleError, match=r"phases\.json: file is not listed in MANIFEST\.sha256"):
+        _ = load_bundle(broken_copy).chem
+
+
+def test_verify_catches_an_edited_unscored_file_and_a_stray_one(broken_copy: Path) -> None:
+    """verify() covers what the loaders never read (starter kit, training data)."""
+    load_bundle(broken_copy).verify()
+    template = broken_copy / "chem" / "starter_kit" / "submission_template.csv"
+    original = template.read_bytes()
+    template.write_bytes(original + b"\n")
+    with pytest.raises(BundleError, match=r"submission_template\.csv: sha256 does not match"):
+        load_bundle(broken_copy).verify()
+    template.write_bytes(original)
+    (broken_copy / "chem" / "stray.csv").write_text("x\n")
+    with pytest.raises(BundleError, match=r"files not in the manifest: \['chem/stray\.csv'\]"):
+        load_bundle(broken_copy).verify()
