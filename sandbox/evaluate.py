@@ -25,7 +25,13 @@ from pathlib import Path
 from typing import Any
 
 from sandbox.budgets import Budgets
-from sandbox.harness import EpisodeFactory, HarnessOutcome, TrajectoryRun, run_trajectories
+from sandbox.harness import (
+    EpisodeFactory,
+    HarnessOutcome,
+    LateStep,
+    TrajectoryRun,
+    run_trajectories,
+)
 from sandbox.images import ImageAllowlist, ProfileName
 from sandbox.runners import RunnerChoice, choose_runner
 from sandbox.runners.base import LaunchSpec, ResourceLimits, RunnerError
@@ -68,6 +74,8 @@ class RoboEvaluation:
     robo_score: RoboScore | None = None
     trajectories: list[TrajectoryResult] = field(default_factory=list)
     runs: list[TrajectoryRun] = field(default_factory=list)  # timings, late steps
+    #: late steps of the trajectory in progress when the evaluation failed (a timeout's evidence)
+    failure_late_steps: list[LateStep] = field(default_factory=list)
     log_tail: str = ""
     controller_seconds: float = 0.0  # time spent waiting for answers (2021's Controller-Runtime)
     controller_cpu_seconds: float | None = None
@@ -76,7 +84,8 @@ class RoboEvaluation:
 
     @property
     def late_steps(self) -> int:
-        return sum(len(run.late_steps) for run in self.runs)
+        """Answers that missed their budget: in finished trajectories and the failing one."""
+        return sum(len(run.late_steps) for run in self.runs) + len(self.failure_late_steps)
 
     def as_dict(self) -> dict[str, Any]:
         score = self.robo_score
@@ -289,11 +298,12 @@ def _result(
 ) -> RoboEvaluation:
     warnings = [*info.warnings, *provenance.get("runner_warnings", [])]
     runs = outcome.runs
-    late = outcome.late_steps
-    if late:
+    failed_late = list(outcome.failure.late_steps) if outcome.failure is not None else []
+    late = outcome.late_steps + len(failed_late)
+    if outcome.late_steps:
         first = next(r for r in runs if r.late_steps)
         warnings.append(
-            f"{late} answers came too late and were replaced by zero control "
+            f"{outcome.late_steps} answers came too late and were replaced by zero control "
             f"(first: trajectory {first.file}, step {first.late_steps[0].step})"
         )
     for job in outcome.jobs:
@@ -304,6 +314,11 @@ def _result(
         {
             "late_steps": late,
             "trajectory_timings": [run.timings() for run in runs],
+            "failure_late_steps": [
+                {"trajectory": outcome.failure.trajectory, **x.as_dict()} for x in failed_late
+            ]
+            if outcome.failure is not None
+            else [],
             "controller_startup_seconds": [j.startup_seconds for j in outcome.jobs],
             "controller_exit": [
                 dataclasses.asdict(j.exit) if j.exit is not None else None for j in outcome.jobs
@@ -319,6 +334,7 @@ def _result(
         phase,
         trajectories=[run.result for run in runs],
         runs=runs,
+        failure_late_steps=failed_late,
         log_tail=_join_logs(outcome),
         controller_seconds=math.fsum(run.answer_seconds for run in runs),
         controller_cpu_seconds=math.fsum(cpu_values) if cpu_values else None,

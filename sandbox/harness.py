@@ -129,13 +129,18 @@ class TrajectoryRun:
 
 @dataclass(frozen=True)
 class HarnessFailure:
-    """Why an evaluation ended without a score, and where."""
+    """Why an evaluation ended without a score, and where.
+
+    ``late_steps``: the missed answers of the trajectory in progress (a timeout's evidence, with
+    the controller's CPU time during each wait, so that a stalled machine can be told from a
+    controller that was computing)."""
 
     verdict: Verdict
     rule: str
     message: str
     trajectory: str | None = None
     step: int | None = None
+    late_steps: tuple[LateStep, ...] = ()
 
     def describe(self) -> str:
         where = []
@@ -283,40 +288,41 @@ class _Driver:
             self.total_left -= answer.waited_s
             wait_s[k] = answer.waited_s
             if answer.reply is None:
+                cpu_now = self.handle.cpu_seconds() if per_step_cpu else None
+                used = None if cpu_now is None or cpu_at_send is None else cpu_now - cpu_at_send
+                late.append((k, min(allowed, limit), answer.request_id, used))
                 if limit < allowed:
                     which = "trajectory" if trajectory_left <= self.total_left else "total"
                     budget = budgets.per_trajectory_s if which == "trajectory" else None
-                    raise self._fail(
-                        Verdict.TIMEOUT,
+                    raise self._timeout(
                         f"{which}_budget",
                         f"the controller used up the {which} budget"
                         + (f" of {budget:g} s" if budget else "")
                         + " waiting for answers",
                         trajectory.file,
                         k,
+                        self._late_steps(late),
                     )
                 if budgets.strict_2021:
-                    raise self._fail(
-                        Verdict.TIMEOUT,
+                    raise self._timeout(
                         "late_answer",
                         f"no answer within {allowed:.3f} s (strict 2021 rules abort on the "
                         "first late answer)",
                         trajectory.file,
                         k,
+                        self._late_steps(late[-1:]),
                     )
                 consecutive += 1
-                cpu_now = self.handle.cpu_seconds() if per_step_cpu else None
-                used = None if cpu_now is None or cpu_at_send is None else cpu_now - cpu_at_send
-                late.append((k, allowed, answer.request_id, used))
                 if consecutive >= budgets.max_consecutive_late:
-                    raise self._fail(
-                        Verdict.TIMEOUT,
+                    raise self._timeout(
                         "too_many_late_answers",
                         f"{consecutive} answers in a row missed their budget "
                         f"(first answer {budgets.first_answer_s:g} s, later ones "
                         f"{budgets.step_answer_s * 1000:g} ms)",
                         trajectory.file,
                         k,
+                        self._late_steps(late),
+                        last=consecutive,
                     )
                 u = np.zeros(p)
             else:
@@ -328,16 +334,47 @@ class _Driver:
         result = episode.result()
         cpu_after = self.handle.cpu_seconds()
         cpu = None if cpu_before is None or cpu_after is None else max(0.0, cpu_after - cpu_before)
-        stale = self.channel.stale
         return TrajectoryRun(
             result=result,
             job=self.job,
             answer_seconds=spent,
             wall_seconds=time.perf_counter() - started,
-            late_steps=[LateStep(k, budget, stale.get(rid), cpu) for k, budget, rid, cpu in late],
+            late_steps=self._late_steps(late),
             wait_s=wait_s,
             step_s=step_s,
             cpu_seconds=cpu,
+        )
+
+    def _late_steps(self, late: list[tuple[int, float, int, float | None]]) -> list[LateStep]:
+        """``(step, budget, request id, cpu)`` records as :class:`LateStep` (with arrival times
+        of the discarded answers that came in the meantime)."""
+        stale = self.channel.stale
+        return [LateStep(k, budget, stale.get(rid), cpu) for k, budget, rid, cpu in late]
+
+    def _timeout(
+        self,
+        rule: str,
+        message: str,
+        trajectory: str,
+        step: int,
+        late: list[LateStep],
+        *,
+        last: int | None = None,
+    ) -> HarnessError:
+        """A ``timeout`` failure whose message says how much CPU the controller used while we
+        waited for the last ``last`` (default: all) of ``late``: about the time waited means it
+        was computing; about zero that it slept, hung, or the machine did not run it."""
+        recent = late[-last:] if last else late
+        cpus = [x.controller_cpu_s for x in recent]
+        if recent and all(c is not None for c in cpus):
+            waited = sum(x.budget_s for x in recent)
+            used = sum(c for c in cpus if c is not None)
+            message += (
+                f"; while waiting for {'that answer' if len(recent) == 1 else 'those answers'} "
+                f"({waited:.3f} s) the controller used {used:.3f} s of CPU"
+            )
+        return HarnessError(
+            HarnessFailure(Verdict.TIMEOUT, rule, message, trajectory, step, tuple(late))
         )
 
     def _exited(

@@ -64,7 +64,7 @@ def test_corpus_is_big_enough_and_every_case_exists() -> None:
         "thread_bomb", "network", "dns", "read_bundle", "read_host_files", "huge_file",
         "stdout_flood", "socket_symlink", "socket_swap", "die_mid_trajectory", "never_bind",
         "exit_at_once", "ignore_sigterm", "background_process", "garbage_json", "wrong_shape",
-        "nan_reply", "huge_reply",
+        "nan_reply", "huge_reply", "memory_hog_child",
     }  # fmt: skip
     assert wanted <= set(names)
 
@@ -108,6 +108,28 @@ def check_case(
         assert ev.provenance["log_bytes"] > 4 * limits.log_tail_bytes  # it did flood
     elif check == "late_resync":
         check_resync(ev)
+    if "exit_code" in case:
+        assert [e["exit_code"] for e in ev.provenance["controller_exit"]] == [case["exit_code"]]
+
+
+def check_late_cpu(ev: RoboEvaluation, expected: str) -> None:
+    """The cgroup's CPU time tells a computing controller from one that was not running: the
+    failing trajectory's late steps are in the provenance, each with its CPU time, and the
+    ``timeout`` message says how much CPU the controller used while we waited."""
+    late = ev.provenance["failure_late_steps"]
+    assert late, ev.message
+    assert all(x["trajectory"] == ev.location.trajectory for x in late)  # type: ignore[union-attr]
+    cpu = [x["controller_cpu_s"] for x in late]
+    waited = [x["budget_s"] for x in late]
+    assert None not in cpu, late
+    # Spinning, it gets its core's share of the waits: all of it on a quiet machine, a quarter
+    # when 8 runnable threads share the 2 cores; asleep, a few hundred microseconds at most.
+    if expected == "busy":
+        assert sum(cpu) > 0.1 * sum(waited), late
+    else:
+        assert max(cpu) < 0.01, late
+    assert "of CPU" in ev.message
+    assert ev.late_steps >= len(late)
 
 
 def check_writes(ev: RoboEvaluation, limits: ResourceLimits) -> None:
@@ -160,6 +182,8 @@ def test_case_in_docker(
         assert ev.provenance["runner"]["runner"] == "docker"
         assert ev.provenance["runner"]["image_digest"].startswith("sha256:")
     check_case(ev, case, files, limits, trap)
+    if "late_cpu" in case:
+        check_late_cpu(ev, case["late_cpu"])
     assert_no_leftovers(ev)
 
 

@@ -117,6 +117,11 @@ def test_more_late_answers_allowed_in_a_row(bundle: Bundle) -> None:
     assert (ev.verdict, ev.reason) == (Verdict.TIMEOUT, "too_many_late_answers")
     assert ev.location is not None
     assert ev.location.step == 3 + 8 - 1
+    # the missed answers of the failing trajectory are the timeout's evidence, and are counted
+    late = ev.provenance["failure_late_steps"]
+    assert {x["step"] for x in late} >= set(range(3, 11))
+    assert {x["trajectory"] for x in late} == {ev.location.trajectory}
+    assert ev.late_steps == ev.provenance["late_steps"] >= 8
 
 
 @pytest.mark.parametrize("jobs", [1, 2])
@@ -167,13 +172,15 @@ def test_replies_reach_the_simulator_unchanged(bundle: Bundle) -> None:
     finally:
         sys.path.pop(0)
     files = first(bundle, 2, "final")
+    # A generous step budget: on a shared machine a descheduled step would (rightly) become zero
+    # control and change the path; the 80 ms rule itself is tested with the corpus.
+    budgets = Budgets.from_track(bundle.robo, step_answer_s=2.0)
     ev = evaluate_robo(
-        bundle, CORPUS / "tracking", "final", runner="local", jobs=1, trajectories=files
-    )
+        bundle, CORPUS / "tracking", "final", runner="local", jobs=1, trajectories=files,
+        budgets=budgets,
+    )  # fmt: skip
     assert ev.verdict is Verdict.SCORED, ev.message
-    for run in ev.runs:
-        if run.late_steps:
-            pytest.skip(f"a late step on a busy machine changes the path: {run.late_steps}")
+    assert ev.late_steps == 0
     track = bundle.robo
     for traj, result in zip((track.trajectories_for("final")[:2]), ev.trajectories, strict=True):
         system = track.system(traj.system)
