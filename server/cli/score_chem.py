@@ -16,7 +16,7 @@ import sys
 import time
 import traceback
 from pathlib import Path
-from typing import Any, cast
+from typing import Any, NoReturn, cast
 
 import click
 
@@ -62,6 +62,29 @@ def _emit(as_json: bool, payload: dict[str, Any]) -> None:
         click.echo(json.dumps(payload))
 
 
+def _fail(
+    as_json: bool,
+    payload: dict[str, Any],
+    verdict: Verdict,
+    error: object,
+    code: int,
+    warnings: list[dict[str, Any]] | None = None,
+) -> NoReturn:
+    """End without a score: the JSON keeps every contract key (score null, no systems)."""
+    _emit(
+        as_json,
+        {
+            **payload,
+            "verdict": verdict.value,
+            "score": None,
+            "systems": [],
+            "warnings": warnings or [],
+            "error": error,
+        },
+    )
+    sys.exit(code)
+
+
 @click.command("chem")
 @click.argument("file", type=click.Path(exists=True, path_type=Path))
 @click.option(
@@ -90,12 +113,26 @@ def chem(file: Path, phase: PhaseName, as_json: bool, bundle_dir: Path | None, m
     """Score the CHEM submission FILE (a CSV, or a directory holding one)."""
     payload: dict[str, Any] = {"track": "chem", "phase": phase, "file": str(file)}
     try:
+        _score(file, phase, as_json, bundle_dir, cast(Method, method), payload)
+    except Exception as exc:  # an internal failure: report it, never a traceback-less crash
+        traceback.print_exc()
+        _fail(as_json, payload, Verdict.PLATFORM_ERROR, repr(exc), EXIT_INTERNAL)
+
+
+def _score(
+    file: Path,
+    phase: PhaseName,
+    as_json: bool,
+    bundle_dir: Path | None,
+    method: Method,
+    payload: dict[str, Any],
+) -> NoReturn:
+    try:
         bundle = load_bundle(bundle_dir or default_bundle_path())
         track = bundle.chem
     except BundleError as exc:
         click.echo(f"error: {exc}", err=True)
-        _emit(as_json, {**payload, "verdict": Verdict.PLATFORM_ERROR.value, "error": str(exc)})
-        sys.exit(EXIT_INTERNAL)
+        _fail(as_json, payload, Verdict.PLATFORM_ERROR, str(exc), EXIT_INTERNAL)
     payload["bundle"] = {"name": bundle.name, "checksum": bundle.checksum}
     try:
         path = find_submission_file(file) if file.is_dir() else file
@@ -103,40 +140,14 @@ def chem(file: Path, phase: PhaseName, as_json: bool, bundle_dir: Path | None, m
         submission = parse_submission(read_submission_file(path), track, filename=path.name)
     except SubmissionError as exc:
         click.echo(f"invalid submission: {exc}", err=True)
-        _emit(
-            as_json,
-            {
-                **payload,
-                "verdict": Verdict.INVALID_SUBMISSION.value,
-                "score": None,
-                "systems": [],
-                "warnings": [],
-                "error": exc.as_dict(),
-            },
-        )
-        sys.exit(EXIT_INVALID)
+        _fail(as_json, payload, Verdict.INVALID_SUBMISSION, exc.as_dict(), EXIT_INVALID)
     warnings = [w.as_dict() for w in submission.warnings]
     started = time.perf_counter()
     try:
-        score = score_controls(track, submission.controls, phase, method=cast(Method, method))
+        score = score_controls(track, submission.controls, phase, method=method)
     except SimulationError as exc:
         click.echo(f"simulation failed: {exc}", err=True)
-        _emit(
-            as_json,
-            {
-                **payload,
-                "verdict": Verdict.SIMULATION_DIVERGED.value,
-                "score": None,
-                "systems": [],
-                "warnings": warnings,
-                "error": str(exc),
-            },
-        )
-        sys.exit(EXIT_INTERNAL)
-    except Exception as exc:  # an internal failure: report it, never a traceback-less crash
-        traceback.print_exc()
-        _emit(as_json, {**payload, "verdict": Verdict.PLATFORM_ERROR.value, "error": repr(exc)})
-        sys.exit(EXIT_INTERNAL)
+        _fail(as_json, payload, Verdict.SIMULATION_DIVERGED, str(exc), EXIT_INTERNAL, warnings)
     seconds = time.perf_counter() - started
     if as_json:
         result = score.as_dict(instances=False)

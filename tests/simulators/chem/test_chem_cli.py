@@ -15,6 +15,9 @@ from server.cli.main import cli
 from server.cli.score import EXIT_INTERNAL, EXIT_INVALID, EXIT_SCORED
 from simulators.chem.model import SimulationError
 
+#: what the issue's JSON contract promises in every outcome
+CONTRACT_KEYS = ("track", "phase", "score", "systems", "warnings", "verdict")
+
 
 def _run(*args: str) -> tuple[int, str, str]:
     result = CliRunner().invoke(cli, ["score", "chem", *args])
@@ -115,7 +118,16 @@ def test_broken_bundle_is_an_internal_failure(tmp_path: Path) -> None:
     code, out, err = _run(str(AJOO), "--bundle", str(broken), "--json")
     assert code == EXIT_INTERNAL
     assert "sha256" in err
-    assert json.loads(out)["verdict"] == "platform_error"
+    payload = json.loads(out)
+    assert payload["verdict"] == "platform_error"
+    assert {k: payload[k] for k in CONTRACT_KEYS} == {
+        "track": "chem",
+        "phase": "final",
+        "score": None,
+        "systems": [],
+        "warnings": [],
+        "verdict": "platform_error",
+    }
 
 
 def test_solver_failure_is_reported_as_diverged(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -127,5 +139,24 @@ def test_solver_failure_is_reported_as_diverged(monkeypatch: pytest.MonkeyPatch)
     assert code == EXIT_INTERNAL
     payload = json.loads(out)
     assert payload["verdict"] == "simulation_diverged"
+    assert set(CONTRACT_KEYS) <= set(payload)
     assert "instance 7, interval 2" in payload["error"]
     assert "simulation failed" in err
+
+
+def test_unexpected_failure_is_internal_with_the_json_contract(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A bug anywhere (here in the parser) exits 1 with the traceback and a platform_error JSON."""
+
+    def broken(*args: object, **kwargs: object) -> None:
+        raise RuntimeError("parser bug")
+
+    monkeypatch.setattr(score_chem, "parse_submission", broken)
+    code, out, err = _run(str(AJOO), "--json")
+    assert code == EXIT_INTERNAL
+    assert "RuntimeError: parser bug" in err  # the traceback, for the bug report
+    payload = json.loads(out)
+    assert set(CONTRACT_KEYS) <= set(payload)
+    assert (payload["verdict"], payload["score"]) == ("platform_error", None)
+    assert "parser bug" in payload["error"]
