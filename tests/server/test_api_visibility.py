@@ -39,6 +39,8 @@ def test_final_scores_hidden_everywhere_until_published(
     phase = competition[("chem", "final")]
     sid = upload(client, token, phase, chem_files.ajoo).json()["id"]
     run_queue(db, settings)
+    items = client.get(f"/api/v1/submissions/{sid}/items", headers=auth(organizer)).json()
+    item = items[0]["item"]
 
     def views(who: str | None) -> dict[str, Any]:
         headers = auth(who) if who else {}
@@ -46,6 +48,7 @@ def test_final_scores_hidden_everywhere_until_published(
             "one": client.get(f"/api/v1/submissions/{sid}", headers=headers),
             "list": client.get(f"/api/v1/phases/{phase}/submissions", headers=headers),
             "items": client.get(f"/api/v1/submissions/{sid}/items", headers=headers),
+            "series": client.get(f"/api/v1/submissions/{sid}/items/{item}/series", headers=headers),
             "board": client.get(f"/api/v1/phases/{phase}/leaderboard", headers=headers),
             "phase": client.get(f"/api/v1/phases/{phase}", headers=headers),
         }
@@ -56,6 +59,7 @@ def test_final_scores_hidden_everywhere_until_published(
     assert (one["state"], one["verdict"]) == ("done", "scored")  # what happened is not secret
     assert _hidden(hidden["list"].json()["items"][0])
     assert (hidden["items"].status_code, hidden["items"].json()["code"]) == (403, "scores_hidden")
+    assert (hidden["series"].status_code, hidden["series"].json()["code"]) == (403, "scores_hidden")
     board = hidden["board"].json()
     assert (board["hidden"], board["rows"]) == (True, [])
     assert hidden["phase"].json()["published"] is False
@@ -67,6 +71,7 @@ def test_final_scores_hidden_everywhere_until_published(
     assert seen["one"].json()["score"] is not None
     assert seen["board"].json()["rows"][0]["team"] == "P"
     assert seen["items"].status_code == 200
+    assert len(seen["series"].json()["arrays"]["y"]) > 0
 
     assert client.post(f"/api/v1/phases/{phase}/publish", headers=auth(token)).status_code == 403
     published = client.post(f"/api/v1/phases/{phase}/publish", headers=auth(organizer))
@@ -75,13 +80,16 @@ def test_final_scores_hidden_everywhere_until_published(
     assert shown["one"].json()["score"] == seen["one"].json()["score"]
     assert shown["board"].json()["rows"][0]["score"] == seen["one"].json()["score"]
     assert shown["items"].status_code == 200
+    assert shown["series"].json() == seen["series"].json()
     assert views(None)["board"].json()["hidden"] is False
 
     withdrawn = client.post(
         f"/api/v1/phases/{phase}/publish", params={"published": "false"}, headers=auth(organizer)
     )
     assert withdrawn.json()["published"] is False
-    assert _hidden(views(token)["one"].json())
+    withdrawn_views = views(token)
+    assert _hidden(withdrawn_views["one"].json())
+    assert withdrawn_views["series"].status_code == 403
 
 
 def test_validation_scores_are_public_at_once(
