@@ -137,7 +137,9 @@ def prepare(
     try:
         check = check_upload(phase.track.name, bundle, data, filename=filename, max_bytes=limit)
     except SubmissionError as exc:
-        extra = {"rule": exc.rule, "location": exc.location.as_dict()}
+        # a rule about the whole upload (no entry point, too many files) names the upload itself
+        location = {"file": filename} | exc.location.as_dict()
+        extra = {"rule": exc.rule, "location": location}
         if exc.details:
             extra["details"] = exc.details
         raise InvalidUploadError(exc.message, code=exc.rule, **extra) from exc

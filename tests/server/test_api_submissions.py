@@ -5,6 +5,9 @@ Scores are computed by a real worker (the CHEM evaluator) and compared with ACCE
 
 from __future__ import annotations
 
+import io
+import stat
+import zipfile
 from collections.abc import Callable
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
@@ -142,6 +145,68 @@ def test_bad_upload_is_a_problem_and_costs_nothing(
     assert listed["total"] == 0
     assert stored_blobs(db) == []
     assert blobs(settings) == []
+    assert dispatcher.dispatched == []
+
+
+def _zip(entries: list[tuple[zipfile.ZipInfo | str, bytes]]) -> bytes:
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w") as zf:
+        for info, data in entries:
+            zf.writestr(info, data)
+    return buffer.getvalue()
+
+
+def _symlink(name: str) -> zipfile.ZipInfo:
+    info = zipfile.ZipInfo(name)
+    info.create_system = 3
+    info.external_attr = (stat.S_IFLNK | 0o777) << 16
+    return info
+
+
+CONTROLLER = b"class controller:\n    pass\n"
+
+
+@pytest.mark.parametrize(
+    ("data", "rule", "place"),
+    [
+        (
+            _zip([("controller.py", CONTROLLER), ("../evil.py", b"x")]),
+            "path_traversal",
+            "../evil.py",
+        ),
+        (_zip([("controller.py", CONTROLLER), ("/etc/evil", b"x")]), "absolute_path", "/etc/evil"),
+        (
+            _zip([("controller.py", CONTROLLER), (_symlink("link"), b"/etc/passwd")]),
+            "symlink",
+            "link",
+        ),
+        (_zip([("notes.txt", b"hello")]), "no_entry_point", "robo.zip"),
+        (b"PK\x03\x04 this is not really a zip", "not_a_zip", "robo.zip"),
+    ],
+    ids=["dotdot", "absolute", "symlink", "no-entry-point", "not-a-zip"],
+)
+def test_a_hostile_robo_zip_is_a_problem_naming_rule_and_file_and_costs_nothing(
+    client: TestClient,
+    db: Database,
+    competition: dict[tuple[str, str], int],
+    make_user: Callable[..., str],
+    dispatcher: RecordingDispatcher,
+    data: bytes,
+    rule: str,
+    place: str,
+) -> None:
+    token = make_user("rob", "Robots")
+    phase = competition[("robo", "validation")]
+    response = upload(client, token, phase, data, "robo.zip")
+    assert (response.status_code, response.headers["content-type"]) == (422, PROBLEM)
+    problem = response.json()
+    assert (problem["code"], problem["location"].get("file")) == (rule, place), problem
+    assert problem["detail"]
+    assert client.get(f"/api/v1/phases/{phase}", headers=auth(token)).json()["quota_used"] == 0
+    assert (
+        client.get(f"/api/v1/phases/{phase}/submissions", headers=auth(token)).json()["total"] == 0
+    )
+    assert stored_blobs(db) == []
     assert dispatcher.dispatched == []
 
 
