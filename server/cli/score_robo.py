@@ -9,6 +9,11 @@ means per robot kind and per system (loss, deviation, scaled deviation, control,
 the Controller-Runtime and any warnings. ``--json`` prints one JSON object on stdout instead
 (full precision, with provenance).
 
+Budgets are the phase's 2021 defaults (first answer 16 s, later answers 80 ms, 32 s per
+trajectory); ``--budget NAME=VALUE`` overrides one field of :class:`sandbox.budgets.Budgets`
+(repeatable, e.g. ``--budget step_answer_s=0.2 --budget max_consecutive_late=20``), as a phase's
+budgets do on the server.
+
 Exit codes (:mod:`server.cli.score`): 0 scored; 2 the submission is invalid or its controller
 failed (crash, timeout, bad reply: the verdict and where on stderr); 1 internal failure
 (platform error, broken bundle).
@@ -16,6 +21,7 @@ failed (crash, timeout, bad reply: the verdict and where on stderr); 1 internal 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 import traceback
@@ -61,6 +67,31 @@ def _human(evaluation: RoboEvaluation) -> None:
         click.echo(f"warning: {warning}")
 
 
+def _budget_override(text: str) -> tuple[str, Any]:
+    """``NAME=VALUE`` -> ``(name, value)`` typed like the field's default (``none`` for total_s)."""
+    defaults = {f.name: f.default for f in dataclasses.fields(Budgets)}
+    name, sep, raw = text.partition("=")
+    name, raw = name.strip(), raw.strip()
+    if not sep or name not in defaults:
+        raise click.BadParameter(
+            f"{text!r}: expected NAME=VALUE with NAME one of {', '.join(defaults)}",
+            param_hint="--budget",
+        )
+    default = defaults[name]
+    try:
+        if isinstance(default, bool):
+            if raw.lower() not in {"true", "false", "1", "0"}:
+                raise ValueError("expected true or false")
+            return name, raw.lower() in {"true", "1"}
+        if isinstance(default, int):
+            return name, int(raw)
+        if default is None and raw.lower() == "none":
+            return name, None
+        return name, float(raw)
+    except ValueError as exc:
+        raise click.BadParameter(f"{text!r}: {exc}", param_hint="--budget") from None
+
+
 def _progress(enabled: bool) -> Any:
     def report(done: int, total: int) -> None:
         click.echo(f"\r{done}/{total} trajectories", nl=done == total, err=True)
@@ -97,6 +128,14 @@ def _progress(enabled: bool) -> Any:
     help="2021 timing: abort on the first late answer instead of applying zero control.",
 )
 @click.option(
+    "--budget",
+    "budget_overrides",
+    multiple=True,
+    metavar="NAME=VALUE",
+    help="Override one budget of the phase (a field of sandbox.budgets.Budgets, e.g. "
+    "step_answer_s=0.2); repeatable.",
+)
+@click.option(
     "--bundle",
     "bundle_dir",
     type=click.Path(file_okay=False, path_type=Path),
@@ -110,13 +149,16 @@ def robo(
     jobs: int | None,
     as_json: bool,
     strict_2021: bool,
+    budget_overrides: tuple[str, ...],
     bundle_dir: Path | None,
 ) -> None:
     """Score the ROBO submission PATH (a directory, a zip or a controller.py)."""
     payload: dict[str, Any] = {"track": "robo", "phase": phase, "path": str(path)}
+    overrides = dict(_budget_override(text) for text in budget_overrides)
+    if strict_2021:
+        overrides["strict_2021"] = True
     try:
         bundle = load_bundle(bundle_dir or default_bundle_path())
-        budgets = Budgets.from_track(bundle.robo, strict_2021=strict_2021)
     except BundleError as exc:
         click.echo(f"error: {exc}", err=True)
         if as_json:
@@ -124,6 +166,10 @@ def robo(
                 json.dumps({**payload, "verdict": Verdict.PLATFORM_ERROR.value, "error": str(exc)})
             )
         sys.exit(EXIT_INTERNAL)
+    try:
+        budgets = Budgets.from_track(bundle.robo, **overrides)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="--budget") from None
     try:
         evaluation = evaluate_robo(
             bundle,

@@ -15,9 +15,6 @@ import numpy as np
 import pytest
 from sandbox_testkit import CORPUS
 
-from sandbox.budgets import Budgets
-from sandbox.evaluate import RoboEvaluation, evaluate_robo
-from sandbox.verdicts import Verdict
 from simulators.bundle import Bundle, PhaseName
 from simulators.robo.episode import run_policy, zero_controller
 
@@ -90,38 +87,41 @@ def test_zero_controller_scores_100_through_the_cli(
         assert result["provenance"]["runner"]["image_digest"].startswith("sha256:")
 
 
-def _tracking(bundle: Bundle, jobs: int) -> RoboEvaluation:
+def _tracking(jobs: int) -> dict[str, Any]:
     # A generous per-step budget: on a shared CI machine a descheduled step must not turn an
     # answer into zero control, which would (rightly) change the score; the default 80 ms rule
     # is exercised by the corpus. The tracking controller needs ~0.1 ms per step.
-    budgets = Budgets.from_track(bundle.robo, step_answer_s=2.0)
-    return evaluate_robo(
-        bundle, CORPUS / "tracking", "final", runner="docker", jobs=jobs, budgets=budgets
-    )
+    code, result, stderr = score_robo(
+        str(CORPUS / "tracking"), "--runner", "docker", "--phase", "final",
+        "--jobs", str(jobs), "--budget", "step_answer_s=2",
+    )  # fmt: skip
+    assert code == 0, stderr
+    return result
 
 
 @pytest.mark.docker
 @pytest.mark.slow
 def test_tracking_controller_is_good_and_deterministic(bundle: Bundle, docker_client: Any) -> None:
-    one = _tracking(bundle, jobs=1)
-    two = _tracking(bundle, jobs=2)
-    again = _tracking(bundle, jobs=2)
-    for ev in (one, two, again):
-        assert ev.verdict is Verdict.SCORED, ev.message
-        assert ev.late_steps == 0
-    assert one.score is not None
-    assert one.score < 20, one.score  # far below the zero input's 100 (the oracle LQR scores 1)
-    assert one.score == two.score == again.score  # bit-identical, not approximately
-    assert {r.job for r in two.runs} == {0, 1}
-    for a, b, c in zip(one.trajectories, two.trajectories, again.trajectories, strict=True):
-        assert a.file == b.file == c.file
-        assert np.array_equal(a.positions, b.positions)
-        assert np.array_equal(a.controls, b.controls)
-        assert np.array_equal(a.controls, c.controls)
-        assert a.loss == b.loss == c.loss
-    assert one.robo_score is not None
-    for kind in one.robo_score.kinds.values():
-        assert kind.loss < 50
+    """Through ``lbd score robo --runner docker --phase final --json``: far below 100, the same
+    to the last bit with --jobs 1 and --jobs 2, and on a second run."""
+    one = _tracking(jobs=1)
+    two = _tracking(jobs=2)
+    again = _tracking(jobs=2)
+    for result in (one, two, again):
+        assert result["verdict"] == "scored", result["message"]
+        assert result["late_steps"] == 0
+        assert result["provenance"]["runner"]["runner"] == "docker"
+        assert result["provenance"]["budgets"]["step_answer_s"] == 2.0
+    assert (one["provenance"]["jobs"], two["provenance"]["jobs"]) == (1, 2)
+    assert {t["job"] for t in two["provenance"]["trajectory_timings"]} == {0, 1}
+    assert one["score"] < 20, one["score"]  # far below the zero input's 100 (the oracle LQR: 1)
+    assert one["score"] == two["score"] == again["score"]  # bit-identical, not approximately
+    # every per-trajectory figure (path integrals of deviation and control) at full precision
+    assert len(one["trajectories"]) == len(bundle.robo.trajectories_for("final"))
+    assert one["trajectories"] == two["trajectories"] == again["trajectories"]
+    assert one["kinds"] == two["kinds"] == again["kinds"]
+    for kind in one["kinds"].values():
+        assert kind["loss"] < 50
 
 
 def test_tracking_controller_ships_the_bundles_robot_parameters(bundle: Bundle) -> None:

@@ -108,6 +108,9 @@ def check_case(
         assert ev.provenance["log_bytes"] > 4 * limits.log_tail_bytes  # it did flood
     elif check == "late_resync":
         check_resync(ev)
+    late = {(run.file, x.step) for run in ev.runs for x in run.late_steps}
+    for index, step in case.get("late", []):
+        assert (files[index], step) in late, (index, step, sorted(late))
     if "exit_code" in case:
         assert [e["exit_code"] for e in ev.provenance["controller_exit"]] == [case["exit_code"]]
 

@@ -12,6 +12,7 @@ from click.testing import CliRunner
 from sandbox_testkit import CORPUS, zip_bytes
 
 from server.cli.main import cli
+from simulators.bundle import Bundle
 
 
 def run(*args: str) -> tuple[int, str, str]:
@@ -77,5 +78,53 @@ def test_runner_build_reports_a_build_error(monkeypatch: object) -> None:
 def test_help_lists_the_options() -> None:
     code, out, _ = run("score", "robo", "--help")
     assert code == 0
-    for option in ("--phase", "--runner", "--jobs", "--json", "--strict-2021"):
+    for option in ("--phase", "--runner", "--jobs", "--json", "--strict-2021", "--budget"):
         assert option in out
+
+
+def test_strict_2021_aborts_at_the_first_late_answer(bundle: Bundle) -> None:
+    """late_last_step is 0.3 s late at step 199 of the first trajectory: zero control for one
+    step under our rules (see the corpus), an abort under the 2021 alarm of 1.1 * 80 ms there."""
+    code, out, err = run(
+        "score", "robo", str(CORPUS / "late_last_step"), "--runner", "local", "--jobs", "1",
+        "--phase", "final", "--strict-2021", "--json",
+    )  # fmt: skip
+    assert code == 2, err
+    result = json.loads(out)
+    assert (result["verdict"], result["reason"]) == ("timeout", "late_answer")
+    first = bundle.robo.trajectories_for("final")[0].file
+    assert (result["location"]["trajectory"], result["location"]["step"]) == (first, 199)
+    assert result["provenance"]["budgets"]["strict_2021"] is True
+    assert "strict 2021 rules" in result["message"]
+    assert "timeout" in err
+
+
+def test_budget_overrides_reach_the_harness() -> None:
+    """sleep_per_step sleeps 0.3 s from step 10 on: with 3 misses allowed in a row it ends at 12."""
+    code, out, err = run(
+        "score", "robo", str(CORPUS / "sleep_per_step"), "--runner", "local", "--jobs", "1",
+        "--phase", "validation", "--budget", "max_consecutive_late=3",
+        "--budget", "step_answer_s=0.05", "--json",
+    )  # fmt: skip
+    assert code == 2, err
+    result = json.loads(out)
+    assert (result["verdict"], result["reason"]) == ("timeout", "too_many_late_answers")
+    assert result["location"]["step"] == 12
+    budgets = result["provenance"]["budgets"]
+    assert (budgets["max_consecutive_late"], budgets["step_answer_s"]) == (3, 0.05)
+    assert "50 ms" in result["message"]
+
+
+def test_a_bad_budget_override_is_a_usage_error_naming_it() -> None:
+    for bad, says in (
+        ("nope=1", "expected NAME=VALUE"),
+        ("step_answer_s=-1", "step_answer_s must be a positive"),
+        ("max_consecutive_late=many", "max_consecutive_late=many"),
+        ("strict_2021=maybe", "expected true or false"),
+    ):
+        code, out, err = run(
+            "score", "robo", str(CORPUS / "zero_bare"), "--runner", "local", "--budget", bad
+        )
+        assert code == 2, bad
+        assert says in err, (bad, err)
+        assert out == ""
