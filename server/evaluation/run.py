@@ -148,6 +148,18 @@ def _means_dict(means: Any) -> dict[str, Any]:
     return dict(means.as_dict()) if hasattr(means, "as_dict") else dict(means)
 
 
+def bounded_tail(output: bytes | str | None, max_bytes: int) -> str | None:
+    """The last ``max_bytes`` bytes of a controller's output as text (undecodable bytes become
+    U+FFFD; a character cut at the start is dropped), so the bound holds in UTF-8 bytes."""
+    if output is None:
+        return None
+    text = output.decode("utf-8", "replace") if isinstance(output, bytes) else output
+    encoded = text.encode("utf-8", "replace")
+    if len(encoded) <= max_bytes:
+        return text
+    return encoded[len(encoded) - max_bytes :].decode("utf-8", "ignore")
+
+
 def robo_outcome(result: Any, bundle: Bundle, keep_curves: bool, log_tail_bytes: int) -> Outcome:
     """Translate the sandbox's ``RoboEvaluation`` into an :class:`Outcome`."""
     verdict = Verdict(str(getattr(result, "verdict", Verdict.PLATFORM_ERROR)))
@@ -189,11 +201,7 @@ def robo_outcome(result: Any, bundle: Bundle, keep_curves: bool, log_tail_bytes:
     location = getattr(result, "location", None)
     if location is not None and hasattr(location, "as_dict"):
         location = location.as_dict()
-    log_tail = getattr(result, "log_tail", None)
-    if isinstance(log_tail, bytes):
-        log_tail = log_tail.decode("utf-8", "replace")
-    if log_tail is not None and len(log_tail) > log_tail_bytes:
-        log_tail = log_tail[-log_tail_bytes:]
+    log_tail = bounded_tail(getattr(result, "log_tail", None), log_tail_bytes)
     score = _finite(getattr(result, "score", None))
     if verdict is Verdict.SCORED and score is None:
         verdict = Verdict.SIMULATION_DIVERGED

@@ -447,3 +447,64 @@ def test_robo_upload_says_how_it_will_run(
     # the notice is kept with the submission
     again = client.get(f"/api/v1/submissions/{second.json()['id']}", headers=auth(token)).json()
     assert again["notices"] == second.json()["notices"]
+
+
+def test_upload_and_evaluation_warnings_name_rule_and_place(
+    client: TestClient,
+    db: Database,
+    settings: Settings,
+    competition: dict[tuple[str, str], int],
+    make_user: Callable[..., str],
+    chem_files: ChemFiles,
+) -> None:
+    token = make_user("w", "Warned")
+    lines = chem_files.ajoo.decode().splitlines()
+    header = lines[0].split(",")
+    cells = lines[3].split(",")
+    cells[header.index("U2")] = ""  # an empty U value counts as 0, with a warning
+    lines[3] = ",".join(cells)
+    created = upload(client, token, competition[("chem", "validation")], "\n".join(lines).encode())
+    assert created.status_code == 201, created.text
+    [warning] = created.json()["upload_warnings"]
+    assert (warning["rule"], warning["count"]) == ("chem.empty_value", 1)
+    assert (warning["locations"][0]["row"], warning["locations"][0]["column"]) == (4, "U2")
+    run_queue(db, settings)
+    got = client.get(f"/api/v1/submissions/{created.json()['id']}", headers=auth(token)).json()
+    assert got["verdict"] == "scored"
+    assert [w["rule"] for w in got["warnings"]] == ["chem.empty_value"]
+    assert got["upload_warnings"] == created.json()["upload_warnings"]
+
+
+def test_a_failing_controller_shows_its_verdict_place_and_a_bounded_log_tail(
+    client: TestClient,
+    db: Database,
+    settings: Settings,
+    competition: dict[tuple[str, str], int],
+    make_user: Callable[..., str],
+) -> None:
+    from server.queue.capabilities import Capabilities
+    from server.queue.worker import Worker
+
+    token = make_user("noisy", "Noisy")
+    controller = (
+        b"class controller:\n"
+        b"    def __init__(self, system, d_control):\n"
+        b"        for i in range(3000):\n"
+        b"            print(f'chatter line {i}', flush=True)\n"
+        b"    def get_input(self, state, position, target):\n"
+        b"        raise RuntimeError('broken on purpose')\n"
+    )
+    sid = upload(client, token, competition[("robo", "validation")], controller, "controller.py")
+    assert sid.status_code == 201, sid.text
+    small = settings.model_copy(update={"log_tail_bytes": 600})
+    worker = Worker(db, small, Capabilities("local", "tests: trusted"), worker_id="local-worker")
+    assert [str(r) for r in iter(worker.process, None)] == ["recorded"]
+    got = client.get(f"/api/v1/submissions/{sid.json()['id']}", headers=auth(token)).json()
+    assert got["verdict"] == "runtime_error", got["message"]
+    assert got["location"]["trajectory"] is not None
+    assert got["location"]["step"] == 0
+    tail = got["log_tail"]
+    assert "broken on purpose" in tail  # the end of the output is kept ...
+    assert len(tail.encode()) <= 600  # ... within the configured bound
+    assert "chatter line 0\n" not in tail
+    assert got["provenance"]["runner"]["runner"] == "local"
