@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import secrets
 import time
@@ -12,7 +13,7 @@ from typing import Any
 import pytest
 from sandbox_testkit import CORPUS, sandbox_containers
 
-from sandbox.image.build import IMAGE_ENV, recipe_tag
+from sandbox.image.build import IMAGE_DIR, IMAGE_ENV, recipe_tag
 from sandbox.images import PROFILES
 from sandbox.runners import choose_runner
 from sandbox.runners.base import LaunchSpec, ResourceLimits
@@ -207,3 +208,85 @@ def test_a_killed_worker_leaves_nothing_the_reaper_does_not_remove(tmp_path: Pat
     assert "removed" in code.stdout
     assert sandbox_containers(owner_pid=worker.pid) == []
     assert not any(p.exists() for p in workdirs)
+
+
+def _orphan(client: Any, run: str) -> Any:
+    """A (created, never started) controller container whose owner process is long gone."""
+    import socket
+
+    return client.containers.create(
+        PROFILES["current"].tag,
+        ["python3", "-c", "pass"],
+        labels={LABEL_SANDBOX: "1", LABEL_RUN: run, LABEL_OWNER: "999999999:12345",
+                LABEL_DEADLINE: f"{time.time() + 600:.0f}", "lbd.host": socket.gethostname()},
+        network_mode="none",
+    )  # fmt: skip
+
+
+def test_runner_reaps_orphans_at_start_on_its_timer_and_at_close(docker_client: Any) -> None:
+    run = secrets.token_hex(6)
+    at_start = _orphan(docker_client, run)
+    timed = closing = None
+    runner = DockerRunner(reap=True, reap_interval_s=0.3)
+    try:
+        assert at_start.id not in sandbox_containers(run)  # the constructor reaped it
+        timed = _orphan(docker_client, run)
+        deadline = time.monotonic() + 20
+        while timed.id in sandbox_containers(run) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert timed.id not in sandbox_containers(run), "the periodic reaper never ran"
+    finally:
+        runner.close()
+    quiet = DockerRunner(reap=True, reap_interval_s=3600)  # its timer will not fire in this test
+    try:
+        closing = _orphan(docker_client, run)
+        assert closing.id in sandbox_containers(run)
+    finally:
+        quiet.close()
+    assert sandbox_containers(run) == []  # close() reaped it
+    for container in (at_start, timed, closing):
+        if container is not None:
+            with contextlib.suppress(Exception):
+                container.remove(force=True)
+
+
+def _pins(profile: str) -> dict[str, str]:
+    text = (IMAGE_DIR / PROFILES[profile].requirements).read_text()  # type: ignore[index]
+    lines = [line.strip() for line in text.splitlines()]
+    pairs = [line.split("==") for line in lines if line and not line.startswith("#")]
+    return {name.lower().replace("_", "-"): version for name, version in pairs}
+
+
+@pytest.mark.parametrize("profile", list(PROFILES))
+def test_runner_images_carry_exactly_the_pinned_libraries(docker_client: Any, profile: str) -> None:
+    """What the image's interpreter imports is what sandbox/image/requirements-*.txt pins."""
+    script = (
+        "import json, importlib.metadata as m; print(json.dumps("
+        "{d.metadata['Name'].lower().replace('_', '-'): d.version for d in m.distributions()}))"
+    )
+    out = docker_client.containers.run(
+        PROFILES[profile].tag,
+        ["python3", "-c", script],
+        remove=True,
+        network_mode="none",  # type: ignore[index]
+    )
+    installed = json.loads(out)
+    pins = _pins(profile)
+    assert {"numpy", "scipy", "scikit-learn", "onnxruntime", "joblib", "pyzmq"} <= set(pins)
+    assert {name: installed.get(name) for name in pins} == pins
+
+
+def test_forced_docker_without_its_image_is_a_platform_error(
+    bundle: Any, docker_client: Any
+) -> None:
+    from sandbox.evaluate import evaluate_robo
+    from sandbox.verdicts import Verdict
+
+    files = [t.file for t in bundle.robo.trajectories_for("validation")][:1]
+    ev = evaluate_robo(
+        bundle, CORPUS / "zero_bare", "validation", runner="docker", trajectories=files,
+        images={"current": "lbd-runner:not-built-here"},
+    )  # fmt: skip
+    assert (ev.verdict, ev.reason) == (Verdict.PLATFORM_ERROR, "runner_unavailable")
+    assert "lbd-runner:not-built-here is missing" in ev.message
+    assert "lbd runner build" in ev.message

@@ -6,13 +6,18 @@ protocol and the real simulator; only ``DivergingEpisode`` stands in for a simul
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import numpy as np
 import pytest
 from sandbox_testkit import CORPUS, BrokenEpisode, DivergingEpisode
 
 from sandbox.budgets import Budgets
-from sandbox.evaluate import evaluate_robo
+from sandbox.evaluate import SERVER_CAPS, evaluate_robo
 from sandbox.harness import split_blocks
+from sandbox.runners import choose_runner
+from sandbox.runners.base import ResourceLimits, RunnerError
 from sandbox.runners.logs import TRUNCATION_NOTE, LogBuffer
 from sandbox.verdicts import Verdict
 from simulators.bundle import Bundle
@@ -229,3 +234,42 @@ def test_evaluation_record(bundle: Bundle) -> None:
     assert any("does NOT isolate" in w for w in record["warnings"])
     assert all(run.step_s.shape == (200,) and (run.step_s > 0).all() for run in ev.runs)
     assert "positions" not in str(record["trajectories"])
+
+
+# ---------------------------------------------------------------------------- runner choice, caps
+
+
+def test_docker_is_forced_or_falls_back_loudly_without_an_engine(
+    bundle: Bundle, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """--runner docker never degrades to the unisolated local runner; auto does, and says so."""
+    monkeypatch.setenv("DOCKER_HOST", f"unix://{tmp_path}/no-engine.sock")
+    with pytest.raises(RunnerError, match="no Docker engine answers"):
+        choose_runner("docker", "current")
+    ev = evaluate_robo(
+        bundle, CORPUS / "zero_bare", "validation", runner="docker", trajectories=first(bundle, 1)
+    )
+    assert (ev.verdict, ev.reason) == (Verdict.PLATFORM_ERROR, "runner_unavailable")
+    assert ev.runs == []
+    auto = choose_runner("auto", "2021")
+    assert (auto.config.name, auto.image) == ("local", None)
+    assert "does NOT isolate" in auto.warnings[0]
+    assert "no Docker engine answers" in auto.warnings[0]
+
+
+def test_limits_are_capped_server_side_and_jobs_default_to_the_cpus(
+    bundle: Bundle, tmp_path: Path
+) -> None:
+    (tmp_path / "notes.txt").write_text("nothing runs: the limits are decided before unpacking")
+    asked = ResourceLimits(memory_bytes=1 << 40, pids=1 << 20, cpus=64.0, tmp_bytes=1 << 40)
+    ev = evaluate_robo(bundle, tmp_path, "final", runner="local", limits=asked)
+    limits = ev.provenance["limits"]
+    assert (limits["memory_bytes"], limits["pids"], limits["cpus"], limits["tmp_bytes"]) == (
+        SERVER_CAPS.memory_bytes,
+        SERVER_CAPS.pids,
+        SERVER_CAPS.cpus,
+        SERVER_CAPS.tmp_bytes,
+    )
+    modest = evaluate_robo(bundle, tmp_path, "final", runner="local", limits=ResourceLimits(pids=7))
+    assert modest.provenance["limits"]["pids"] == 7  # below the cap: kept
+    assert ev.provenance["jobs"] == min(len(os.sched_getaffinity(0)), 240)
