@@ -123,16 +123,34 @@ def board_lines(board: Board) -> list[BoardLine]:
     return lines
 
 
-def render_board(board: Board, frame: Frame) -> str:
-    """The leaderboard page of one track and phase."""
+def render_board_region(board: Board) -> Markup:
+    """The board's ``#board-region``: the row count and the table (or why there is none).
+
+    It depends on the board alone, never on the viewer, so the server renders it once per board
+    generation and reuses it (:mod:`server.web.board_pages`); it is the 10,000-row part.
+    """
     labels = [c.label for c in board.columns]
+    html = (
+        environment()
+        .get_template("board_region.html.j2")
+        .render(
+            board=board,
+            rows=[] if board.hidden else board_lines(board),
+            columns_caption="per-column means (" + ", ".join(labels) + ")",
+        )
+    )
+    return Markup(html)  # rendered by the autoescaping environment above
+
+
+def render_board(board: Board, frame: Frame, *, region: Markup | None = None) -> str:
+    """The leaderboard page of one track and phase; ``region`` is a cached
+    :func:`render_board_region` of this very board (rendered here when not given)."""
     return render(
         "leaderboard.html.j2",
         frame,
         board=board,
-        rows=[] if board.hidden else board_lines(board),
+        region=render_board_region(board) if region is None else region,
         rule_text=RULE_TEXT.get(board.counting_rule, board.counting_rule),
-        columns_caption="per-column means (" + ", ".join(labels) + ")",
         current_board=(board.track, board.phase),
     )
 

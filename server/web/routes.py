@@ -24,11 +24,12 @@ from leaderboard.static_files import asset
 from server.context import ServiceContext
 from server.db.base import utcnow
 from server.db.models import EvaluationState, Phase
+from server.services import board_cache, reruns
 from server.services import phases as phase_service
-from server.services import reruns
 from server.services import submissions as submission_service
 from server.services.errors import ServiceError
 from server.web import (
+    board_pages,
     board_view,
     organizer_view,
     participant_view,
@@ -37,6 +38,7 @@ from server.web import (
     submission_view,
 )
 from server.web import session as web_session
+from server.web.board_pages import BoardPage
 from server.web.session import WebSession
 
 router = APIRouter(include_in_schema=False)
@@ -148,10 +150,24 @@ def _board_page(request: Request, phase: Phase | None, q: str, session: Session)
     web = web_session.current(ctx, request)
     if phase is None:
         return _not_found(session, web, "such leaderboard")
-    frame = _frame(session, web, board_view.organizer_notice(phase, web.organizer))
-    board = board_view.build(ctx, session, phase, organizer=web.organizer, tabs_=frame.boards)
-    board = board.search(q) if q.strip() else board.search("")
-    return _html(pages.render_board(board, frame), private=web.principal is not None)
+    # the generation first: the board served is at least as new as every change committed before
+    current = board_cache.generation(session, phase.id)
+    organizer = web.organizer
+
+    def build() -> BoardPage:
+        built = board_view.build(ctx, session, phase, organizer=organizer).search("")
+        return BoardPage(current, built, pages.render_board_region(built))
+
+    cached = board_pages.of(request.app.state, enabled=ctx.boards.enabled).get(
+        (phase.id, organizer), current, build
+    )
+    frame = _frame(session, web, board_view.organizer_notice(phase, organizer))
+    if q.strip():
+        board = cached.board.search(q)
+        body = pages.render_board(board, frame)
+    else:
+        body = pages.render_board(cached.board, frame, region=cached.region)
+    return _html(body, private=web.principal is not None)
 
 
 @router.get("/", response_class=HTMLResponse)
