@@ -324,3 +324,60 @@ def test_janitor_redispatches_lost_messages_and_fails_rows_nobody_takes(
     row = evaluation(db, a)
     assert row.verdict == "platform_error"
     assert (row.message or "").startswith("no_worker")
+
+
+def test_a_run_past_its_deadline_is_taken_back_even_while_its_worker_heartbeats(
+    db: Database, settings: Settings, queued: Callable[[int], list[int]]
+) -> None:
+    [sid] = queued(1)
+    now = utcnow()
+    hung = claim(db, settings, "hung", now=now)
+    assert hung is not None
+    deadline = evaluation(db, sid).deadline_at
+    assert deadline is not None
+    assert deadline - now == timedelta(seconds=settings.chem_run_timeout_seconds)
+    # the worker's heartbeat thread is alive, its evaluation never ends
+    beat = deadline - timedelta(seconds=1)
+    with db.write() as session:
+        assert leases.renew(session, settings, hung, now=beat)
+    with db.write() as session:
+        assert not janitor.sweep(session, settings, now=beat).changed  # not yet
+    after = deadline + timedelta(seconds=1)
+    with db.write() as session:
+        report = janitor.sweep(session, settings, now=after)
+    row = evaluation(db, sid)
+    assert report.requeued == [row.id]
+    assert (row.state, row.lease_owner) == (EvaluationState.QUEUED, None)
+    with db.read() as session:
+        why = session.scalars(
+            select(AuditEvent.details).where(AuditEvent.action == "evaluation.requeued")
+        ).one()
+    assert (why["why"], why["worker"]) == ("run_deadline_passed", "hung")
+    with db.write() as session:  # its next heartbeat learns the lease is gone
+        assert not leases.renew(session, settings, hung, now=after)
+    with db.write() as session:
+        assert recording.record(session, settings, hung, scored(0.5), now=after) is (
+            Recorded.DISCARDED
+        )
+
+
+def test_a_robo_run_deadline_covers_the_phase_budget(
+    client: TestClient,
+    db: Database,
+    settings: Settings,
+    competition: dict[tuple[str, str], int],
+    make_user: Callable[..., str],
+) -> None:
+    token = make_user("r", "R")
+    phase = competition[("robo", "final")]
+    created = upload(client, token, phase, b"class controller:\n    pass\n", "controller.py")
+    assert created.status_code == 201, created.text
+    total = client.get(f"/api/v1/phases/{phase}").json()["budgets"]["total_s"]
+    now = utcnow()
+    with db.write() as session:
+        got = leases.claim(session, settings, worker_id="w", tracks=("robo",), now=now)
+    assert got is not None
+    deadline = evaluation(db, created.json()["id"]).deadline_at
+    assert deadline is not None
+    assert deadline - now > timedelta(seconds=total)  # the controller may use all its budget
+    assert deadline - now < timedelta(seconds=2 * total + settings.robo_run_slack_seconds)
