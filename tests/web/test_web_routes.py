@@ -11,8 +11,12 @@ import pytest
 from conftest import AJOO, Site, csrf_of, valid_page
 from PIL import Image
 
-from sandbox.verdicts import Verdict
 from server.db.models import Evaluation, Phase, QuotaCounter
+from server.evaluation.run import evaluate
+from server.queue.capabilities import Capabilities
+from server.queue.worker import Worker
+from server.services.audit import SYSTEM
+from server.services.phases import update_phase
 from server.web import queries, routes
 from simulators.bundle import default_bundle_path, load_bundle
 
@@ -310,21 +314,109 @@ def test_organizer_pages(site: Site) -> None:
     )
 
 
-def test_failed_evaluation_shows_verdict_where_and_counts_for_organizers(site: Site) -> None:
-    alice, olga = site.client("alice"), site.client("olga")
-    # NaN controls everywhere: parsed, then the phase score is not finite
+def test_parse_warnings_show_on_the_team_s_submission_page_only(site: Site) -> None:
+    """The starter kit's template leaves every U empty: accepted with the parser's warning (empty
+    values count as 0), scored as the zero control (ACCEPTANCE.md: validation 0.945252)."""
+    alice, bob = site.client("alice"), site.client("bob")
     bundle = load_bundle(default_bundle_path())
     template = (bundle.chem.starter_kit_dir / "submission_template.csv").read_bytes()
     sid = submitted(upload(alice, "chem", "validation", template, "template.csv"))
     site.run_queue()
     page = valid_page(alice.get(f"/submissions/{sid}"))
-    verdict = re.search(r'id="verdict">([a-z_]+)<', page)
-    assert verdict is not None
-    assert verdict.group(1) in {v.value for v in Verdict}
-    if verdict.group(1) != "scored":
-        status = valid_page(olga.get("/organizer"))
-        assert f'<th scope="row">{verdict.group(1)}</th><td class="num">1</td>' in status
-        assert f'href="/submissions/{sid}"' in status
+    assert 'id="verdict">scored<' in page
+    assert 'id="score">0.9453<' in page
+    warnings = re.search(r'<ul id="warnings">(.*?)</ul>', page, re.S)
+    assert warnings is not None
+    empty = re.search(
+        r"<li class=\"warning\"><code>chem.empty_value</code>: (.*?)</li>", warnings.group(1)
+    )
+    assert empty is not None, warnings.group(1)
+    # 300 rows of this phase's instances and 300 of the other's, 8 empty U each
+    assert empty.group(1).startswith("4800 empty U value(s) count as 0")
+    assert "(4800 times)" in empty.group(1)
+    assert "— file template.csv, line 2, column U1" in empty.group(1)
+    assert 'id="warnings"' not in valid_page(bob.get(f"/submissions/{sid}"))
+
+
+def test_me_page_quota_next_slot_and_downloads(site: Site) -> None:
+    with site.ctx.db.write() as session:
+        phase = session.get(Phase, 1)
+        assert phase is not None
+        update_phase(session, phase, {"quota": 1}, SYSTEM)
+    alice = site.client("alice")
+    before = valid_page(alice.get("/me"))
+    quota = re.search(r'<table id="quota">.*?</table>', before, re.S)
+    assert quota is not None
+    row = re.search(r'<th scope="row">CHEM · validation</th>.*?</tr>', quota.group(0))
+    assert row is not None
+    assert re.findall(r'<td class="num">([^<]*)</td>', row.group(0)) == ["0", "1"]
+    assert row.group(0).endswith("<td>now</td></tr>")
+    assert "1 of 1 uploads left" in before
+
+    submitted(upload(alice, "chem", "validation", AJOO.read_bytes()))
+    after = valid_page(alice.get("/me"))
+    row = re.search(r'<th scope="row">CHEM · validation</th>.*?</tr>', after)
+    assert row is not None
+    assert re.findall(r'<td class="num">([^<]*)</td>', row.group(0)) == ["1", "1"]
+    assert "none left in this phase" in row.group(0)
+    assert 'action="/me/tracks/chem/phases/validation/submissions"' not in after  # no form
+    # posting anyway (an old tab): the API's quota problem, nothing stored
+    refused = alice.post(
+        "/me/tracks/chem/phases/validation/submissions",
+        data={"csrf": csrf_of(after)},
+        files={"file": ("again.csv", AJOO.read_bytes(), "text/csv")},
+    )
+    assert refused.status_code == 429
+    problem = re.search(r'id="upload-problem">(.*?)</div>', valid_page(refused), re.S)
+    assert problem is not None
+    assert "the team has used all 1 uploads of this phase" in problem.group(1)
+
+    links = re.findall(r'<a href="([^"]+/downloads/([^"]+))" download>', after)
+    names = {name for _, name in links}
+    assert "submission_template.csv" in names
+    assert len(links) >= 2
+    for url, name in links:
+        response = alice.get(url)
+        assert response.status_code == 200, (name, response.text[:300])
+        assert len(response.content) > 100
+
+
+def test_organizer_sees_the_running_evaluation_its_worker_lease_and_the_oldest_waiting(
+    site: Site,
+) -> None:
+    alice, olga = site.client("alice"), site.client("olga")
+    first = submitted(upload(alice, "chem", "validation", AJOO.read_bytes()))
+    second = submitted(upload(alice, "chem", "validation", AJOO.read_bytes()))
+    seen: list[str] = []
+
+    def look_while_running(job, progress, should_stop):  # type: ignore[no-untyped-def]
+        seen.append(valid_page(olga.get("/organizer")))
+        return evaluate(job, progress=progress, should_stop=should_stop)
+
+    worker = Worker(
+        site.ctx.db,
+        site.settings,
+        Capabilities(None, "tests: CHEM only"),
+        worker_id="worker-under-watch",
+        evaluate=look_while_running,
+    )
+    worker.register()
+    assert worker.process() is not None
+    status = seen[0]
+    running = re.search(r'<table id="running".*?</table>', status, re.S)
+    assert running is not None
+    row = re.search(rf'<a href="/submissions/{first}">{first}</a>.*?</tr>', running.group(0))
+    assert row is not None
+    assert "<td>worker-under-watch</td>" in row.group(0)
+    lease = re.search(r'<time datetime="[^"]+">in (\d+) s</time>', row.group(0))
+    assert lease is not None  # the lease expires within the configured lease time
+    assert 0 < int(lease.group(1)) <= site.settings.lease_seconds
+    assert 'id="queue-depth">1<' in status
+    assert 'id="running-count">1<' in status
+    assert re.search(r'id="oldest-waiting">\d+ s<', status)
+    waiting = re.search(r'<table id="waiting".*?</table>', status, re.S)
+    assert waiting is not None
+    assert f'<a href="/submissions/{second}">{second}</a>' in waiting.group(0)
 
 
 def test_static_assets_and_unknown_pages(site: Site) -> None:
