@@ -40,6 +40,8 @@ def create_user(name: str, team: str | None, role: str, as_json: bool) -> None:
             user, token = accounts.create_user(session, name, Role(role), team, Actor("cli:admin"))
             out = {"id": user.id, "name": user.name, "role": role, "team": team, "token": token}
     except ServiceError as exc:
+        if as_json:  # one JSON object on stdout, like the people-facing commands
+            click.echo(json.dumps({"error": {"code": exc.code, "detail": exc.detail}}))
         raise click.ClickException(f"{exc.code}: {exc.detail}") from None
     finally:
         db.dispose()

@@ -54,3 +54,8 @@ def test_json_and_errors(env: dict[str, str]) -> None:
     no_team = runner.invoke(cli, ["admin", "create-user", "solo"], env=env)
     assert no_team.exit_code == 1
     assert "team_required" in no_team.output
+    as_json = runner.invoke(cli, ["admin", "create-user", "boss", "--json"], env=env)
+    assert as_json.exit_code == 1
+    [line] = as_json.stdout.splitlines()  # one JSON object on stdout, the message on stderr
+    assert json.loads(line)["error"]["code"] == "user_exists"
+    assert "user_exists" in as_json.stderr
