@@ -2,10 +2,15 @@
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Callable
 
 from fastapi.testclient import TestClient
+from sqlalchemy import select
 from tests_server_helpers import PROBLEM, auth
+
+from server.db.engine import Database
+from server.db.models import ApiToken
 
 
 def test_organizer_creates_user_and_participant_reads_profile(
@@ -95,3 +100,17 @@ def test_duplicates_and_bad_names_are_rejected(client: TestClient, organizer: st
     )
     assert org.status_code == 201
     assert client.get("/api/v1/users", headers=auth(org.json()["token"])).status_code == 200
+
+
+def test_tokens_are_stored_only_as_their_sha256(
+    client: TestClient, db: Database, make_user: Callable[..., str]
+) -> None:
+    token = make_user("hash", "H")
+    with db.read() as session:
+        rows = session.execute(select(ApiToken.token_hash, ApiToken.prefix)).all()
+        dump = "\n".join(
+            str(value) for row in session.execute(select(ApiToken.__table__)).all() for value in row
+        )
+    assert hashlib.sha256(token.encode()).hexdigest() in [h for h, _ in rows]
+    assert token not in dump  # nothing in the table lets anyone use the token
+    assert any(token.startswith(p) and len(p) < 16 for _, p in rows)

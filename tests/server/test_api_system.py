@@ -248,3 +248,21 @@ def test_bodies_over_the_global_cap_are_refused_before_parsing(
         )
         assert (streamed.status_code, streamed.json()["code"]) == (413, "upload_too_large")
         assert client.get("/healthz").status_code == 200
+
+
+def test_an_unexpected_error_is_a_problem_without_details(
+    settings: Settings, db: Database, competition: dict[tuple[str, str], int]
+) -> None:
+    from server.app import create_app
+
+    app = create_app(settings, database=db)
+
+    @app.get("/api/v1/test-boom")
+    def boom() -> None:
+        raise RuntimeError("secret internals")
+
+    with TestClient(app, raise_server_exceptions=False) as client:
+        response = client.get("/api/v1/test-boom")
+    assert (response.status_code, response.headers["content-type"]) == (500, PROBLEM)
+    assert response.json()["code"] == "internal_error"
+    assert "secret internals" not in response.text
