@@ -172,6 +172,22 @@ def test_partial_rerun_with_a_changed_evaluator_shows_in_diff_and_after_promotio
     client.post(f"/api/v1/result-sets/{rerun['id']}/promote", headers=auth(organizer))
     board = client.get(f"/api/v1/phases/{phase}/leaderboard").json()
     assert [r["team"] for r in board["rows"]] == ["Zero", "Ajoo"]  # validation is public: at once
+    # any two result sets of the phase can be compared: the old one against the promoted one ...
+    sets = client.get(f"/api/v1/phases/{phase}/result-sets", headers=auth(organizer)).json()
+    initial = next(s["id"] for s in sets if s["id"] != rerun["id"])
+    url = f"/api/v1/result-sets/{rerun['id']}/diff"
+    versus = client.get(url, params={"against": initial}, headers=auth(organizer)).json()
+    assert (versus["before"], versus["after"]) == (initial, rerun["id"])
+    assert [(c["team"], c["rank_before"], c["rank_after"]) for c in versus["ranks"]] == [
+        ("Ajoo", 1, 2),
+        ("Zero", 2, 1),
+    ]
+    assert client.get(url, headers=auth(organizer)).json()["ranks"] == []  # now the official one
+    other = client.get(
+        f"/api/v1/phases/{competition[('chem', 'final')]}/result-sets", headers=auth(organizer)
+    ).json()[0]["id"]
+    unrelated = client.get(url, params={"against": other}, headers=auth(organizer))
+    assert (unrelated.status_code, unrelated.json()["code"]) == (409, "result_sets_unrelated")
     assert client.get(f"/api/v1/submissions/{aid}", headers=auth(ajoo)).json()["score"] is not None
     organizer_view = client.get(f"/api/v1/submissions/{zid}", headers=auth(organizer)).json()
     assert [e["result_set"] for e in organizer_view["evaluations"]] == ["initial", "fix"]
