@@ -194,3 +194,44 @@ def test_failed_render_leaves_nothing(tmp_path: Path) -> None:
     with pytest.raises(RuntimeError):
         cache.get_or_render("1", "k", "png", boom)
     assert not [p for p in tmp_path.rglob("*") if p.is_file()]
+
+
+def test_trajectory_figure_draws_the_trace_s_own_data(bundle) -> None:  # type: ignore[no-untyped-def]
+    """What is drawn is the trace: target and realized path in the workspace, the tracking error
+    and the control effort over time (not merely "some pixels")."""
+    trace = robo_traces(bundle, 2)[1]  # ended early: NaN tail
+    path, err, eff = trajectory_figure(trace).axes
+    target, realized = path.lines[0], path.lines[1]
+    assert target.get_label() == "target"
+    assert realized.get_label() == "realized"
+    np.testing.assert_array_equal(target.get_xydata(), trace.target)
+    np.testing.assert_array_equal(realized.get_xydata(), trace.positions)
+    (error,) = err.lines
+    np.testing.assert_array_equal(error.get_ydata(), tracking_error(trace))
+    np.testing.assert_allclose(error.get_xdata(), np.arange(201) * trace.dt)
+    (steps,) = eff.patches
+    np.testing.assert_array_equal(steps.get_data().values, control_effort(trace))  # type: ignore[attr-defined]
+    assert np.isnan(control_effort(trace)[119:]).all()  # nothing drawn where nothing was sent
+
+
+def test_chem_figures_draw_the_instances_own_data(bundle) -> None:  # type: ignore[no-untyped-def]
+    grid = np.linspace(0.0, 80.0, 1901)
+    instances = bundle.chem.instances_for("validation")[::25]  # two per system
+    traces = [
+        ChemTrace(i.id, i.system, i.target, 0.01 * k, 0.1 + 0.01 * k, i.target * (1 - grid / 99))
+        for k, i in enumerate(instances)
+    ]
+    (ax,) = instance_figure(traces[3], grid).axes
+    y, target = ax.lines
+    np.testing.assert_array_equal(y.get_xdata(), grid)
+    np.testing.assert_array_equal(y.get_ydata(), traces[3].y)  # type: ignore[arg-type]
+    assert list(target.get_ydata()) == [traces[3].target] * 2
+    dev, ctrl = distribution_figure(traces).axes
+    systems = sorted({t.system for t in traces})
+    for ax, term in ((dev, "j_dev"), (ctrl, "j_ctrl")):
+        dots = [line for line in ax.lines if line.get_marker() == "o"]
+        assert len(dots) == len(systems) == 6
+        for row, (line, system) in enumerate(zip(dots, systems, strict=True)):
+            expected = [getattr(t, term) for t in traces if t.system == system]
+            np.testing.assert_array_equal(line.get_xdata(), expected)
+            assert np.all(np.abs(np.asarray(line.get_ydata()) - row) <= 0.18)  # on its row

@@ -15,12 +15,14 @@ import numpy as np
 from conftest import Site, csrf_of, valid_page
 from PIL import Image
 
+from leaderboard.plots.robo import control_effort, tracking_error
 from sandbox.verdicts import Verdict
 from server.evaluation import series
 from server.evaluation.job import EvaluationJob
 from server.evaluation.outcome import ItemOutcome, Outcome, SystemOutcome
 from server.queue.capabilities import Capabilities
 from server.queue.worker import Worker
+from server.web import plot_data, queries
 from simulators.bundle import KIND_NICKNAMES, default_bundle_path, load_bundle
 
 CONTROLLER = b"class controller:\n    def __init__(self, system, d_control):\n        self.p = d_control\n    def get_input(self, state, position, target):\n        return [0.0] * self.p\n"
@@ -124,6 +126,23 @@ def test_robo_result_pages(site: Site) -> None:
         assert response.status_code == 200
         image = Image.open(io.BytesIO(response.content))
         assert image.size == (int(width), int(height))
+    # what the plots draw is what was recorded, against the bundle's target
+    with site.ctx.db.read() as session:
+        submission = queries.submission_with_context(session, sid)
+        assert submission is not None
+        evaluation = queries.evaluation_for(session, submission, organizer=False)
+        assert evaluation is not None
+        rows = queries.item_results(session, evaluation.id, with_series=True)
+        traces = {r.item: plot_data.robo_trace(bundle, r) for r in rows}
+    assert sorted(traces) == sorted(t.key for t in chosen)
+    for i, t in enumerate(chosen):
+        trace = traces[t.key]
+        np.testing.assert_array_equal(trace.target, t.target)
+        np.testing.assert_allclose(trace.positions, t.target + 0.01 * i)
+        np.testing.assert_allclose(tracking_error(trace), np.hypot(0.01 * i, 0.01 * i))
+        p = bundle.robo.system(t.system).control_dim
+        np.testing.assert_allclose(control_effort(trace), 0.1 * i * np.sqrt(p))
+        assert trace.loss == 1 + 10 * i
     # the picker lists every trajectory, worst first, and shows the one chosen
     options = re.findall(r'<option value="([^"]+)"', page)
     assert options == worst + [t.key for t in chosen][::-1][3:]

@@ -17,8 +17,9 @@ from server.queue.capabilities import Capabilities
 from server.queue.worker import Worker
 from server.services.audit import SYSTEM
 from server.services.phases import update_phase
-from server.web import queries, routes
+from server.web import plot_data, queries, routes
 from simulators.bundle import default_bundle_path, load_bundle
+from simulators.chem.loss import deviation_start_index, j_dev
 
 BAD_CSV = b"ID,System,U1\n1!,system_01,0.5\n"
 # per-system means of Ajoo's file on the validation systems, ACCEPTANCE.md
@@ -128,6 +129,31 @@ def test_pick_an_instance_to_plot(site: Site) -> None:
     )
     assert alice.get(f"/submissions/{sid}/plots/grid.png").status_code == 404  # a ROBO plot
     assert alice.get(f"/submissions/{sid}/plots/distribution.gif").status_code == 404
+
+
+def test_plotted_curves_are_the_scored_ones(site: Site) -> None:
+    """The Y(t) an instance plot draws is the recorded curve on the scorer's fine grid: J_dev
+    recomputed from it is the J_dev that was scored; the distribution plot's terms are the
+    recorded ones."""
+    sid = submitted(upload(site.client("alice"), "chem", "validation", AJOO.read_bytes()))
+    site.run_queue()
+    bundle = load_bundle(default_bundle_path())
+    grid = plot_data.chem_grid(bundle.chem)
+    i0 = deviation_start_index(grid)
+    with site.ctx.db.read() as session:
+        submission = queries.submission_with_context(session, sid)
+        assert submission is not None
+        evaluation = queries.evaluation_for(session, submission, organizer=False)
+        assert evaluation is not None
+        rows = queries.item_results(session, evaluation.id, with_series=True)
+        assert len(rows) == 300
+        for row in rows[::37]:
+            trace = plot_data.chem_trace(bundle, row, with_curve=True)
+            assert trace.y is not None
+            assert trace.y.shape == grid.shape == (1901,)
+            assert trace.target == bundle.chem.instance_by_id[row.item].target
+            assert j_dev(trace.y, trace.target, grid, i0) == pytest.approx(trace.j_dev, rel=1e-9)
+            assert trace.j_dev + trace.j_ctrl == pytest.approx(row.score, rel=1e-12)
 
 
 def test_hidden_final_phase_never_shows_scores_until_published(site: Site) -> None:
