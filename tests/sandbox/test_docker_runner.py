@@ -290,3 +290,20 @@ def test_forced_docker_without_its_image_is_a_platform_error(
     assert (ev.verdict, ev.reason) == (Verdict.PLATFORM_ERROR, "runner_unavailable")
     assert "lbd-runner:not-built-here is missing" in ev.message
     assert "lbd runner build" in ev.message
+
+
+def test_lbd_runner_build_prints_the_image_digest(docker_client: Any) -> None:
+    """``--if-missing`` with the recipe already built (scripts/test.sh built it): no rebuild,
+    the tag and the digest the engine reports."""
+    from click.testing import CliRunner
+
+    from server.cli.main import cli
+
+    result = CliRunner().invoke(cli, ["runner", "build", "--profile", "current", "--if-missing"])
+    assert result.exit_code == 0, result.output
+    digest = docker_client.images.get(PROFILES["current"].tag).id
+    assert f"lbd-runner:current {digest} (up to date" in result.stdout
+    assert result.stdout.split()[1].startswith("sha256:")
+    many = CliRunner().invoke(cli, ["runner", "build", "--profile", "all", "--tag", "x:y"])
+    assert many.exit_code == 2
+    assert "--tag names one image" in many.stderr

@@ -114,6 +114,11 @@ def test_total_budget(bundle: Bundle) -> None:
     budgets = Budgets.from_track(bundle.robo, total_s=0.5, max_consecutive_late=100)
     ev = local(bundle, "sleep_per_step", budgets=budgets)
     assert (ev.verdict, ev.reason) == (Verdict.TIMEOUT, "total_budget")
+    assert ev.location is not None  # where the budget ran out
+    assert ev.location.trajectory in first(bundle, 2)
+    assert ev.location.step is not None
+    assert ev.location.step >= 10
+    assert f"step {ev.location.step}" in ev.message
 
 
 def test_more_late_answers_allowed_in_a_row(bundle: Bundle) -> None:
