@@ -254,3 +254,59 @@ def test_leaderboard_rerun_and_publish(
     again = as_json(live.run(token, "leaderboard", "--track", "chem", "--phase", "final",
                              "--json"))  # fmt: skip
     assert again["hidden"] is True
+
+
+def test_rerun_of_chosen_submissions_prints_what_changed(
+    live: Live, db: Database, settings: Settings, tmp_path: Path, chem_files: ChemFiles
+) -> None:
+    from sandbox.verdicts import Verdict
+    from server.evaluation.outcome import Outcome
+
+    scores: dict[int, float] = {}  # submission id -> what the (fake) evaluator gives it now
+
+    def evaluate(job: Any, progress: Any, should_stop: Any) -> Outcome:
+        return Outcome(verdict=Verdict.SCORED, score=scores[job.submission_id])
+
+    stop = threading.Event()
+    w = Worker(db, settings, CHEM_ONLY, worker_id="rerun-worker", evaluate=evaluate)
+    w.register()
+    thread = threading.Thread(
+        target=w.run, args=(stop.wait,), kwargs={"keep_going": lambda: not stop.is_set()}
+    )
+    try:
+        file = write(tmp_path, "s.csv", chem_files.ajoo)
+        ids = []
+        for name, team in (("amy", "Amy"), ("ben", "Ben")):
+            token = live.make_user(name, team)
+            out = live.run(token, "submit", "--track", "chem", "--phase", "validation", str(file),
+                           "--json")  # fmt: skip
+            ids.append(as_json(out)["id"])
+        amy, ben = ids
+        scores.update({amy: 0.1, ben: 0.2})
+        thread.start()
+        for sid in ids:
+            done = live.run(live.organizer, "status", str(sid), "--watch", "--interval", "0.1")
+            assert done.exit_code == 0, done.output
+        scores[ben] = 0.05  # the fix helps Ben; only Ben's submission is rerun
+        rerun = live.run(live.organizer, "rerun", "--track", "chem", "--phase", "validation",
+                         "--submission", str(ben), "--interval", "0.1", "--json")  # fmt: skip
+        assert rerun.exit_code == 0, rerun.output
+        body = as_json(rerun)
+        assert body["result_set"]["counts"] == {"done": 2}  # Amy's result carried over
+        assert [(c["team"], c["rank_before"], c["rank_after"]) for c in body["diff"]["ranks"]] == [
+            ("Amy", 1, 2),
+            ("Ben", 2, 1),
+        ]
+        assert [(s["submission_id"], s["score_after"]) for s in body["diff"]["submissions"]] == [
+            (ben, 0.05)
+        ]
+        human = live.run(live.organizer, "rerun", "--track", "chem", "--phase", "validation",
+                         "--submission", str(ben), "--interval", "0.1")  # fmt: skip
+        assert human.exit_code == 0, human.output
+        assert "team Ben: rank 2 -> 1, score 0.2 -> 0.05" in human.stdout
+        assert f"submission {ben} (Ben): scored 0.2 -> scored 0.05" in human.stdout
+        assert "/2" in human.stderr  # the progress bar
+    finally:
+        stop.set()
+        if thread.is_alive():
+            thread.join(30)
