@@ -229,6 +229,7 @@ def test_bad_row_names_line_and_column(
 
 def test_quota_is_enforced_and_grants_add_uploads(
     client: TestClient,
+    db: Database,
     competition: dict[tuple[str, str], int],
     organizer: str,
     make_user: Callable[..., str],
@@ -252,6 +253,7 @@ def test_quota_is_enforced_and_grants_add_uploads(
     assert upload(client, token, phase, chem_files.ajoo).status_code == 201
     assert upload(client, token, phase, chem_files.ajoo).status_code == 429
     assert client.get(f"/api/v1/phases/{phase}", headers=auth(token)).json()["quota_remaining"] == 0
+    assert len(stored_blobs(db)) == 1  # three submissions of the same bytes: one blob (sha256)
 
 
 def test_teams_see_only_their_own_submissions(
