@@ -4,6 +4,7 @@ CSRF, the organizer pages and their actions. Every HTML response passes the chec
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import re
 
@@ -22,6 +23,7 @@ from simulators.bundle import default_bundle_path, load_bundle
 from simulators.chem.loss import deviation_start_index, j_dev
 
 BAD_CSV = b"ID,System,U1\n1!,system_01,0.5\n"
+BOARD = "/tracks/chem/phases/validation"
 # per-system means of Ajoo's file on the validation systems, ACCEPTANCE.md
 AJOO_VALIDATION = {
     "system_01": "0.1303",
@@ -338,6 +340,63 @@ def test_organizer_pages(site: Site) -> None:
         ).status_code
         == 403
     )
+
+
+def test_a_rerun_that_changes_scores_shows_its_diff_and_promoting_it_changes_the_board(
+    site: Site,
+) -> None:
+    alice, bob, olga = site.client("alice"), site.client("bob"), site.client("olga")
+    submitted(upload(alice, "chem", "validation", AJOO.read_bytes()))
+    bundle = load_bundle(default_bundle_path())
+    template = (bundle.chem.starter_kit_dir / "submission_template.csv").read_bytes()
+    submitted(upload(bob, "chem", "validation", template))  # zero controls: 0.9453
+    site.run_queue()
+    page = valid_page(olga.get("/organizer/tracks/chem/phases/validation/result-sets"))
+    started = olga.post(
+        "/organizer/tracks/chem/phases/validation/result-sets/rerun", data={"csrf": csrf_of(page)}
+    )
+    found = re.search(
+        r"Result set (\d+) created", valid_page(olga.get(started.headers["location"]))
+    )
+    assert found
+    rerun_id = int(found.group(1))
+
+    def one_worse(job, progress, should_stop):  # type: ignore[no-untyped-def]
+        """The rerun's evaluator scores Ajoo's file one point worse (a changed evaluator)."""
+        outcome = evaluate(job, progress=progress, should_stop=should_stop)
+        if outcome.score is not None and outcome.score < 0.5:
+            return dataclasses.replace(outcome, score=outcome.score + 1.0)
+        return outcome
+
+    changed = Worker(
+        site.ctx.db, site.settings, Capabilities(None, "tests"), worker_id="w2", evaluate=one_worse
+    )
+    changed.register()
+    assert changed.process() is not None
+    assert changed.process() is not None
+    page = valid_page(olga.get("/organizer/tracks/chem/phases/validation/result-sets"))
+    diff = re.search(r'<table id="diff".*?</table>', page, re.S)
+    assert diff is not None, page
+    assert re.search(rf"Rank and score changes from set \d+ to set {rerun_id}<", diff.group(0))
+    lines = dict(re.findall(r'<th scope="row">([^<]+)</th>(.*?)</tr>', diff.group(0)))
+    numbers_of = {t: re.findall(r'<td class="num">([^<]*)</td>', c) for t, c in lines.items()}
+    assert numbers_of == {
+        "Team &lt;Alice&gt; &amp; co": ["1", "2", "-1", "0.084143", "1.084143"],
+        "bobcats": ["2", "1", "+1", "0.945252", "0.945252"],
+    }
+    # the official board is untouched until the rerun is promoted (and then changes at once)
+    anon = site.client()
+    first = re.search(r"<tr><td>1</td><th[^>]*>.*?</th>", valid_page(anon.get(BOARD)))
+    assert first is not None
+    assert "Alice" in first.group(0)
+    promoted = olga.post(
+        "/organizer/tracks/chem/phases/validation/result-sets/promote",
+        data={"csrf": csrf_of(page), "result_set": str(rerun_id)},
+    )
+    assert promoted.status_code == 303
+    first = re.search(r"<tr><td>1</td><th[^>]*>.*?</th>", valid_page(anon.get(BOARD)))
+    assert first is not None
+    assert "bobcats" in first.group(0)
 
 
 def test_parse_warnings_show_on_the_team_s_submission_page_only(site: Site) -> None:
