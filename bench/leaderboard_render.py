@@ -6,7 +6,14 @@ best, ROBO per-kind columns, one tie in ten, some unscored teams), then times
 * ``render_ms``: ``leaderboard.pages.render_board`` — the page ``lbd serve`` returns, HTML only;
 * ``baseline_ms``: a naive render of the same page in the same run: one autoescaped Jinja template
   that formats every cell with filters inside the loop (what one writes first);
-* ``rank_ms``: ranking the 10,000 entries, for context (the page route pays it too).
+* ``rank_ms``: ranking the 10,000 entries, for context (the page route pays it too);
+* ``route_ms`` / ``route_miss_ms``: the whole page as ``lbd serve`` answers
+  ``GET /tracks/chem/phases/validation`` (FastAPI app in-process, SQLite) with 10,000 teams
+  written into the database (two scored submissions each, the phase's 6 systems): served from
+  the board cached for the phase's current generation, and the first request after a change
+  (the generation bumped: database read, ranking, render). ``route_uncached_ms`` is the same
+  route with the cache disabled (``LBD_LEADERBOARD_CACHE=false``), the baseline for
+  ``route_speedup``. ``--no-route`` skips this part.
 
 Each figure is the median of ``--repeat`` runs after one warm-up (the machine is shared; the
 median is steadier than the mean). Run: ``.venv/bin/python bench/leaderboard_render.py``.
@@ -18,9 +25,12 @@ from __future__ import annotations
 import argparse
 import os
 import statistics
+import tempfile
 import time
 from collections.abc import Callable
 from datetime import UTC, datetime, timedelta
+from pathlib import Path
+from typing import Any
 
 from jinja2 import Environment
 
@@ -98,10 +108,153 @@ def timings_ms(fn: Callable[[], object], repeat: int) -> tuple[float, float, flo
     return statistics.median(wall), min(wall), min(cpu)
 
 
+# ------------------------------------------------------------------------- the route, end to end
+
+
+def seed_phase(database_url: str, phase_id: int, systems: list[str], teams: int) -> None:
+    """``teams`` teams with two scored submissions each, straight into the database (what their
+    evaluations would leave), per-system results included."""
+    import random
+
+    from sqlalchemy import create_engine, insert, select
+
+    from server.db.models import (
+        Evaluation,
+        EvaluationState,
+        ResultSet,
+        Role,
+        Submission,
+        SystemResult,
+        Team,
+        User,
+    )
+
+    rng = random.Random(2021)
+    start = datetime(2021, 10, 1, tzinfo=UTC)
+    engine = create_engine(database_url)
+    with engine.begin() as conn:
+        rs_id = conn.execute(
+            select(ResultSet.id).where(ResultSet.phase_id == phase_id, ResultSet.official)
+        ).scalar_one()
+        names = [f"team-{i:05d}{' <&>' if i % 500 == 0 else ''}" for i in range(teams)]
+        conn.execute(insert(Team), [{"name": n, "created_at": start} for n in names])
+        team_ids = dict(conn.execute(select(Team.name, Team.id).where(Team.name.in_(names))).all())
+        conn.execute(
+            insert(User),
+            [
+                {"name": f"user-{i}", "role": Role.PARTICIPANT, "team_id": team_ids[n],
+                 "active": True, "created_at": start}
+                for i, n in enumerate(names)
+            ],
+        )  # fmt: skip
+        users = dict(
+            conn.execute(select(User.team_id, User.id).where(User.team_id.isnot(None))).all()
+        )
+        for first in range(0, teams, 1000):
+            subs = [
+                {"phase_id": phase_id, "team_id": team_ids[n], "user_id": users[team_ids[n]],
+                 "filename": "submission.csv", "sha256": "0" * 64, "size": 1,
+                 "created_at": start + timedelta(seconds=2 * i + j), "charged": True,
+                 "selected": False, "upload_info": {}}
+                for i, n in enumerate(names[first : first + 1000], start=first)
+                for j in range(2)
+            ]  # fmt: skip
+            ids = conn.execute(insert(Submission).returning(Submission.id), subs).scalars().all()
+            evals = [
+                {"submission_id": sid, "phase_id": phase_id, "result_set_id": rs_id,
+                 "evaluator_version": "bench", "track": "chem", "state": EvaluationState.DONE,
+                 "priority": 0, "rerun": False, "attempts": 1, "dispatches": 0,
+                 "queued_at": start, "finished_at": start, "progress_done": 300,
+                 "progress_total": 300, "verdict": "scored",
+                 "score": round(rng.uniform(0.08, 3.0), 3),  # rounded: ties on the board
+                 "location": {}, "summary": {}, "warnings": [], "provenance": {}}
+                for sid in ids
+            ]  # fmt: skip
+            eids = conn.execute(insert(Evaluation).returning(Evaluation.id), evals).scalars().all()
+            conn.execute(
+                insert(SystemResult),
+                [
+                    {"evaluation_id": eid, "system": name, "kind": None,
+                     "score": rng.uniform(0.01, 5.0), "terms": {}}
+                    for eid in eids
+                    for name in systems
+                ],
+            )  # fmt: skip
+    engine.dispose()
+
+
+def _time_route(
+    client: Any, db: Any, phase_id: int, teams: int, repeat: int, *, cached: bool
+) -> dict[str, float]:
+    from server.services import board_cache
+
+    def get() -> None:
+        response = client.get("/tracks/chem/phases/validation")
+        assert response.status_code == 200
+        assert response.text.count("<tr>") - 1 == teams
+
+    def bump_then_get() -> None:
+        with db.write() as session:
+            board_cache.bump(session, phase_id)
+        get()
+
+    if not cached:
+        return {"route_uncached_ms": timings_ms(get, max(3, repeat // 3))[1]}
+    median, minimum, _ = timings_ms(get, repeat)
+    return {
+        "route_ms": minimum,
+        "route_median_ms": median,
+        "route_miss_ms": timings_ms(bump_then_get, max(3, repeat // 3))[1],
+    }
+
+
+def route_timings(teams: int, repeat: int) -> dict[str, float]:
+    """Median/minimum wall time of the leaderboard page route with ``teams`` teams in SQLite."""
+    from fastapi.testclient import TestClient
+
+    from server.app import create_app
+    from server.bootstrap import load_competition, open_database
+    from server.context import ServiceContext
+    from server.settings import Settings
+    from server.web import queries
+    from simulators.bundle import default_bundle_path, load_bundle
+
+    systems = [s.name for s in load_bundle(default_bundle_path()).chem.systems_for("validation")]
+    with tempfile.TemporaryDirectory(prefix="lbd-board-bench-") as tmp:
+        root = Path(tmp)
+        out: dict[str, float] = {}
+        for cached in (True, False):
+            settings = Settings(
+                data_dir=root / "data",
+                database_url=f"sqlite:///{root / 'lbd.sqlite3'}",
+                workers=0,
+                leaderboard_cache=cached,
+            )
+            settings.data_dir.mkdir(exist_ok=True)
+            db = open_database(settings)
+            if cached:
+                load_competition(db, settings)
+                with db.read() as session:
+                    comp = queries.competition(session)
+                    assert comp is not None
+                    phase_id = next(
+                        p.id
+                        for p in queries.phases(session, comp.id)
+                        if (p.track.name, p.name) == ("chem", "validation")
+                    )
+                seed_phase(settings.resolved_database_url(), phase_id, systems, teams)
+            ctx = ServiceContext.build(settings, db=db)
+            with TestClient(create_app(settings, context=ctx)) as client:
+                out |= _time_route(client, db, phase_id, teams, repeat, cached=cached)
+            db.dispose()
+        return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--teams", type=int, default=10_000)
     parser.add_argument("--repeat", type=int, default=15)
+    parser.add_argument("--no-route", action="store_true", help="skip the end-to-end route")
     args = parser.parse_args()
 
     board, do_rank = build_board(args.teams)
@@ -126,6 +279,7 @@ def main() -> None:
         lambda: naive.render(board=board, url=urls.submission, full=formatting.full), args.repeat
     )
     _, rank_min, _ = timings_ms(do_rank, max(3, args.repeat // 3))
+    route = {} if args.no_route else route_timings(args.teams, args.repeat)
     load = os.getloadavg()[0]
 
     print(f"leaderboard page, {args.teams} teams, ROBO per-kind columns, {args.repeat} runs")
@@ -140,7 +294,15 @@ def main() -> None:
         f"   {len(naive_html) / 1e6:.2f} MB"
     )
     print(f"  ranking (context)              {rank_min:7.1f} ms")
-    print(f"  target < 100 ms (wall min): {'met' if render_min < 100 else 'NOT met'}")
+    if route:
+        print(
+            f"  GET {args.teams} teams, cached   {route['route_median_ms']:7.1f} ms "
+            f"{route['route_ms']:7.1f} ms   (wall median / min)"
+        )
+        print(f"  GET after a change (miss)      {route['route_miss_ms']:7.1f} ms")
+        print(f"  GET, cache disabled (baseline) {route['route_uncached_ms']:7.1f} ms")
+    served = route.get("route_ms", render_min)
+    print(f"  target < 100 ms (wall min): {'met' if served < 100 else 'NOT met'}")
     print(f"teams: {args.teams}")
     print(f"render_ms: {render_min:.1f}")
     print(f"render_median_ms: {render_med:.1f}")
@@ -150,6 +312,11 @@ def main() -> None:
     print(f"speedup_vs_baseline: {base_cpu / render_cpu:.2f}")
     print(f"rank_ms: {rank_min:.1f}")
     print(f"html_bytes: {len(html)}")
+    for name in ("route_ms", "route_median_ms", "route_miss_ms", "route_uncached_ms"):
+        if name in route:
+            print(f"{name}: {route[name]:.1f}")
+    if route:
+        print(f"route_speedup: {route['route_uncached_ms'] / route['route_ms']:.2f}")
     print(f"load_average: {load:.2f}")
 
 
