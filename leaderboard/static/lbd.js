@@ -91,18 +91,35 @@
     history.replaceState(null, "", url);
   }
 
+  // The page without ?q=: every row, for the script to filter (live updates fetch this too).
+  function wholePage() {
+    const url = new URL(window.location.href);
+    url.searchParams.delete("q");
+    return url.href;
+  }
+
   function enhanceFilter(input) {
     if (input.dataset.enhanced) return;
     input.dataset.enhanced = "1";
-    input.addEventListener("input", () => {
-      applyFilter(input);
+    // A page opened with ?q= holds only the rows the server matched (data-served). When the
+    // query stops narrowing that one, fetch the whole board once (no reload) and filter here.
+    input.dataset.served = input.defaultValue.trim().toLocaleLowerCase();
+    function update() {
       rememberQuery(input);
-    });
+      const needle = input.value.trim().toLocaleLowerCase();
+      const served = input.dataset.served || "";
+      if (served && !needle.includes(served)) {
+        input.dataset.served = "";
+        swapParts(wholePage()).catch(() => window.location.reload());
+        return;
+      }
+      applyFilter(input);
+    }
+    input.addEventListener("input", update);
     if (input.form) {
       input.form.addEventListener("submit", (event) => {
         event.preventDefault(); // filter in place, no reload
-        applyFilter(input);
-        rememberQuery(input);
+        update();
       });
     }
   }
@@ -136,9 +153,10 @@
     return { sorts };
   }
 
-  async function swapParts() {
-    const response = await fetch(window.location.href, { headers: { Accept: "text/html" } });
-    if (!response.ok) return false;
+  // Replace the page's live parts with those of ``url`` (the whole page: filtering stays here).
+  async function swapParts(url) {
+    const response = await fetch(url, { headers: { Accept: "text/html" } });
+    if (!response.ok) throw new Error(String(response.status));
     const doc = new DOMParser().parseFromString(await response.text(), "text/html");
     const state = captureState();
     document.querySelectorAll("[data-live-part]").forEach((part) => {
@@ -148,8 +166,10 @@
         enhance(fresh);
       }
     });
+    document.querySelectorAll("input[data-filter]").forEach((input) => {
+      input.dataset.served = "";
+    });
     reapplyState(state);
-    return true;
   }
 
   function updateProgress(status) {
@@ -189,7 +209,7 @@
           return;
         }
         try {
-          await swapParts();
+          await swapParts(wholePage());
         } catch (err) {
           /* keep the old content; try again next tick */
         }

@@ -289,6 +289,18 @@ def test_pages_in_a_real_browser(server: Server, browser: Browser) -> None:
     page.get_by_label("Search teams").fill("")
     assert len(teams()) == 3
     assert page.url.endswith("/tracks/chem/phases/validation")
+    # a shared link with ?q= holds the server's matches only; widening the search fetches the
+    # whole board in place (no reload) and filters it from then on
+    page.goto(f"{server.url}/tracks/chem/phases/validation?q=CAT")
+    assert teams() == ["bobcats"]
+    page.evaluate("window.__noReload = 41")
+    page.get_by_label("Search teams").fill("ca")
+    page.wait_for_function("() => document.querySelectorAll('#board tbody tr').length === 3")
+    assert teams() == ["carolina", "bobcats"]
+    assert page.locator("#board-count").inner_text() == "2 of 3 teams"
+    page.get_by_label("Search teams").fill("")
+    assert len(teams()) == 3
+    assert page.evaluate("window.__noReload") == 41
 
     # --- the board refreshes itself while an evaluation runs
     second = signed_in_http(server, server.create_user("dave", "dave's"))
