@@ -147,10 +147,22 @@ class Worker:
             )
 
     def beat(self) -> None:
-        """One heartbeat: the worker row, and the lease of the current evaluation (if any)."""
+        """One heartbeat: the lease of the current evaluation (if any), and the worker row.
+
+        In that order, the order in which recording a result locks them (the evaluation, then
+        the worker's ``evaluations_done``): the other order deadlocked on PostgreSQL when a
+        heartbeat met the recording transaction of the evaluation it renews.
+        """
         current = self._current
         now = utcnow()
         with self.db.write() as session:
+            if current is not None and not current.lost.is_set():
+                ok = leases.renew(
+                    session, self.settings, current.claim, now=now, progress=current.progress
+                )
+                if not ok:
+                    log.warning("lease of evaluation %s lost", current.claim.evaluation_id)
+                    current.lost.set()
             session.execute(
                 update(WorkerRecord)
                 .where(WorkerRecord.id == self.worker_id)
@@ -159,13 +171,6 @@ class Worker:
                     current_evaluation_id=current.claim.evaluation_id if current else None,
                 )
             )
-            if current is not None and not current.lost.is_set():
-                ok = leases.renew(
-                    session, self.settings, current.claim, now=now, progress=current.progress
-                )
-                if not ok:
-                    log.warning("lease of evaluation %s lost", current.claim.evaluation_id)
-                    current.lost.set()
 
     def _heartbeat_loop(self) -> None:
         while not self._heart_stop.wait(self.settings.heartbeat_seconds):

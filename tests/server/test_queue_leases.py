@@ -15,7 +15,7 @@ from typing import Any
 import pytest
 from conftest import CHEM_ONLY, ChemFiles, upload
 from fastapi.testclient import TestClient
-from sqlalchemy import func, select
+from sqlalchemy import func, select, update
 from tests_server_helpers import auth
 
 from sandbox.verdicts import Verdict
@@ -381,3 +381,52 @@ def test_a_robo_run_deadline_covers_the_phase_budget(
     assert deadline is not None
     assert deadline - now > timedelta(seconds=total)  # the controller may use all its budget
     assert deadline - now < timedelta(seconds=2 * total + settings.robo_run_slack_seconds)
+
+
+def test_a_heartbeat_meeting_the_recording_transaction_does_not_deadlock(
+    db: Database, settings: Settings, queued: Callable[[int], list[int]]
+) -> None:
+    if db.engine.dialect.name == "sqlite":
+        pytest.skip("SQLite serialises writers: there is no lock order to get wrong")
+    from server.db.models import WorkerRecord
+    from server.queue.worker import _Current
+
+    queued(1)
+    worker = Worker(db, settings, CHEM_ONLY, worker_id="w")
+    worker.register()
+    got = claim(db, settings, "w")
+    assert got is not None
+    worker._current = _Current(claim=got, lost=threading.Event())
+    locked, errors = threading.Event(), []
+
+    def recording_like() -> None:  # the order Worker.process records in: evaluation, worker row
+        try:
+            with db.write() as session:
+                session.execute(
+                    update(Evaluation)
+                    .where(Evaluation.id == got.evaluation_id)
+                    .values(progress_done=1)
+                )
+                locked.set()
+                time.sleep(0.5)  # let the heartbeat reach its first lock and wait
+                session.execute(
+                    update(WorkerRecord)
+                    .where(WorkerRecord.id == "w")
+                    .values(evaluations_done=WorkerRecord.evaluations_done + 1)
+                )
+        except Exception as exc:
+            errors.append(exc)
+
+    recorder = threading.Thread(target=recording_like)
+    recorder.start()
+    assert locked.wait(10)
+    try:
+        worker.beat()
+    except Exception as exc:
+        errors.append(exc)
+    recorder.join(30)
+    assert errors == []
+    with db.read() as session:
+        record = session.get(WorkerRecord, "w")
+        assert record is not None
+        assert (record.evaluations_done, record.current_evaluation_id) == (1, got.evaluation_id)
