@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from sandbox_testkit import CORPUS
+from sandbox_testkit import CORPUS, zip_bytes
 
 from simulators.bundle import Bundle, PhaseName
 from simulators.robo.episode import run_policy, zero_controller
@@ -137,3 +137,42 @@ def test_tracking_controller_ships_the_bundles_robot_parameters(bundle: Bundle) 
         assert tuple(mine["inertia_links"]) == system.inertias
         assert tuple(mine["massloc_links"]) == system.masslocs
         assert mine["friction_viscous"] == system.friction
+
+
+@pytest.mark.slow
+def test_human_output_of_a_zipped_submission(bundle: Bundle, tmp_path: Path) -> None:
+    """A zip scored through the CLI without --json: the phase score as the 2021 evaluator printed
+    it (3 decimals), the controller's runtime, then one table per robot kind and per system."""
+    upload = tmp_path / "zero.zip"
+    upload.write_bytes(
+        zip_bytes({p.name: p.read_bytes() for p in (CORPUS / "zero_bare").iterdir() if p.is_file()})
+    )
+    proc = subprocess.run(
+        [*LBD, "score", "robo", str(upload), "--phase", "validation", "--runner", "local"],
+        capture_output=True, text=True, cwd=REPO, timeout=600, check=False,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert lines[0] == "ROBO validation score: 100.000"
+    assert lines[1].startswith("Controller-Runtime: ")
+    assert lines[1].endswith(" s")
+    body = [line for line in lines[3:] if not line.startswith("warning: ")]
+    # the local runner says it isolates nothing (a busy machine may add late-step warnings)
+    assert any("local runner does NOT isolate" in line for line in lines[3:])
+    tables: list[list[list[str]]] = [[]]
+    for line in body:
+        if line:
+            tables[-1].append(line.split())
+        else:
+            tables.append([])
+    kinds, systems = tables[0], tables[1]
+    header = ["n", "loss", "dev", "scaled_dev", "ctrl", "scaled_ctrl"]
+    assert kinds[0] == ["kind", *header]
+    assert systems[0] == ["system", *header]
+    assert {row[0] for row in kinds[1:]} == {"bumblebee", "beetle", "butterfly"}
+    assert sum(int(row[1]) for row in kinds[1:]) == 240
+    expected_systems = {s.name for s in bundle.robo.systems_for("validation")}
+    assert {row[0] for row in systems[1:]} == expected_systems
+    for row in kinds[1:] + systems[1:]:
+        assert row[2] == "100.000", row  # the zero controller's loss everywhere
+    assert all(int(row[1]) == 20 for row in systems[1:])
