@@ -13,12 +13,16 @@ the baseline scaling (it is the baseline: 100.000 at the printed precision).
 
 from __future__ import annotations
 
+import errno
 import ipaddress
 import json
+import os
+import re
 import secrets
 import shutil
 import subprocess
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +30,15 @@ import pytest
 from deploy_support import COMPOSE_FILE, REPO, lbd
 from stack_support import Stack, env_file_text, free_port, zip_dir
 
+from sandbox.image.build import IMAGE_ENV
+from sandbox.runners.docker import (
+    CFS_PERIOD_US,
+    CONTAINER_ENV,
+    CONTROLLER_UID,
+    SUBMISSION_IN_CONTAINER,
+    WORKDIR_IN_CONTAINER,
+)
+from server.db.migrate import head_revision
 from simulators.bundle import default_bundle_path, load_bundle
 
 pytestmark = [pytest.mark.docker, pytest.mark.slow]
@@ -104,6 +117,33 @@ def _scored(submission: dict[str, Any]) -> bool:
     return bool(submission["state"] == "done" and submission["verdict"] == "scored")
 
 
+def _state(container: str) -> dict[str, Any]:
+    out = subprocess.run(
+        ["docker", "inspect", "--format", "{{json .State}}", container],
+        capture_output=True, text=True, check=True,
+    ).stdout  # fmt: skip
+    state: dict[str, Any] = json.loads(out)
+    return state
+
+
+def _instant(timestamp: str) -> tuple[str, str]:
+    """The engine's RFC 3339 UTC time (nanoseconds, trailing zeros trimmed) in sortable form."""
+    match = re.fullmatch(r"(\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d)(?:\.(\d+))?Z", timestamp)
+    assert match, timestamp
+    return match.group(1), (match.group(2) or "").ljust(9, "0")
+
+
+def test_migrations_ran_in_their_own_service_before_the_api_started(stack: Stack) -> None:
+    (migrate,) = stack.run("ps", "-a", "-q", "--no-trunc", "migrate").stdout.split()
+    state = _state(migrate)
+    assert (state["Status"], state["ExitCode"]) == ("exited", 0)
+    assert stack.logs("migrate").strip().endswith(f"schema at revision {head_revision()}")
+    finished = _instant(state["FinishedAt"])
+    assert finished <= _instant(_state(stack.container_ids("api")[0])["StartedAt"])
+    for worker in stack.container_ids("worker"):
+        assert finished <= _instant(_state(worker)["StartedAt"])
+
+
 def test_chem_and_robo_uploads_are_scored_and_ranked(stack: Stack) -> None:
     phases = stack.phase_ids(stack.tokens["organizer"])
     chem_token, robo_token = _participant(stack, "alpha"), _participant(stack, "beta")
@@ -167,10 +207,9 @@ def test_a_killed_worker_s_evaluation_finishes_exactly_once(stack: Stack) -> Non
     expected = load_bundle(default_bundle_path()).robo.trajectories_for("final")
     assert len(items) == len(expected)
     assert len({item["item"] for item in items}) == len(expected)
-    # the survivor's controllers are gone; the killed worker's wait for their deadline (see
-    # docs/operations.md: the reaper cannot tell a dead sibling container from a live one)
-    survivor = next(w for w in workers if w != holder[0])
-    assert _controllers({survivor[:12]}) == []
+    # no controller is left behind, the killed worker's included: the survivor's reaper removed
+    # them when it took the evaluation over (their owner container is no longer running)
+    assert _controllers({w[:12] for w in workers}) == []
 
 
 def _address(container: str, network: str) -> str:
@@ -189,7 +228,19 @@ def _gateway(network: str) -> str:
     return str(config.get("Gateway") or ipaddress.ip_network(config["Subnet"])[1])
 
 
-def test_controllers_reach_neither_the_stack_nor_any_network(stack: Stack) -> None:
+@dataclass(frozen=True)
+class ProbeRun:
+    """The hostile probe controller's evaluation: what it tried, what it saw of its confinement."""
+
+    submission: dict[str, Any]
+    targets: dict[str, list[Any]]
+    probes: list[str]  # its ``PROBE`` lines
+    confinement: dict[str, Any]  # its ``CONFINEMENT`` line
+
+
+@pytest.fixture(scope="module")
+def probe_run(stack: Stack) -> ProbeRun:
+    """One evaluation of tests/deploy/controllers/probe_network.py on a worker of the stack."""
     backend = f"{stack.project}_backend"
     env = dict(line.split("=", 1) for line in stack.env_file.read_text().splitlines())
     api, postgres, redis = (stack.container_ids(s)[0] for s in ("api", "postgres", "redis"))
@@ -216,14 +267,96 @@ def test_controllers_reach_neither_the_stack_nor_any_network(stack: Stack) -> No
     upload = stack.upload(token, phase, "probe.zip", submission)
     done = stack.wait_done(token, upload["id"], timeout=600)
     log = done["log_tail"] or ""
+    print(log)  # shown with -s / on failure: what the controller saw
     probes = [line for line in log.splitlines() if line.startswith("PROBE ")]
+    facts = [line for line in log.splitlines() if line.startswith("CONFINEMENT ")]
     assert "PROBE done" in probes, log
+    assert len(facts) == 1, log  # one controller container (LBD_ROBO_JOBS=1)
+    return ProbeRun(done, targets, probes, json.loads(facts[0].removeprefix("CONFINEMENT ")))
+
+
+def test_controllers_reach_neither_the_stack_nor_any_network(probe_run: ProbeRun) -> None:
+    targets, probes = probe_run.targets, probe_run.probes
     reachable = [line for line in probes if "REACHABLE" in line]
     assert reachable == []
     assert len(probes) == len(targets["tcp"]) + len(targets["dns"]) + len(targets["unix"]) + 3
     assert "PROBE interfaces: blocked lo" in probes
-    print("\n".join(probes))  # shown with -s / on failure: what the controller saw
-    assert _scored(done), done
+    assert _scored(probe_run.submission), probe_run.submission
+
+
+def _size_option(options: list[str]) -> int:
+    """A tmpfs ``size=`` mount option (the kernel prints kibibytes) in bytes."""
+    value = next(o for o in options if o.startswith("size=")).removeprefix("size=")
+    assert value.endswith("k"), value
+    return int(value[:-1]) << 10
+
+
+def _pages(nbytes: int) -> int:
+    """What the kernel makes of a tmpfs size: whole pages."""
+    page = os.sysconf("SC_PAGE_SIZE")
+    return -(-nbytes // page) * page
+
+
+def test_controllers_keep_the_sandbox_s_confinement_under_a_containerised_worker(
+    probe_run: ProbeRun,
+) -> None:
+    """The worker drives the host's engine from inside a container (socket, rshared
+    /run/lbd-sandbox, the host's cgroup tree): what the controller sees of itself must still be
+    every promise of the sandbox (sandbox/runners/docker.py), and the worker must still read the
+    controller's CPU time from the cgroup."""
+    facts, provenance = probe_run.confinement, probe_run.submission["provenance"]
+    limits, submission = provenance["limits"], provenance["submission"]
+    uid = str(CONTROLLER_UID)
+    assert facts["uid"] == facts["gid"] == [uid] * 4
+    assert facts["groups"] in ([], [uid])
+    assert set(facts["caps"].values()) == {"0" * 16}  # no capability, not even bounding
+    assert facts["no_new_privs"] == "1"
+    assert facts["seccomp"] == "2"  # the engine's default filter
+    assert facts["root_write"] == f"OSError {errno.EROFS}"
+    assert facts["cwd"] == WORKDIR_IN_CONTAINER
+
+    mounts = facts["mounts"]
+    assert mounts["/"]["options"][0] == "ro"
+    work = mounts[WORKDIR_IN_CONTAINER]  # the per-controller tmpfs the worker mounted
+    assert work["type"] == "tmpfs"
+    assert {"rw", "nosymfollow", "nosuid", "nodev", "noexec"} <= set(work["options"])
+    workdir_bytes = submission["unpacked_bytes"] + limits["workdir_extra_bytes"]
+    assert _size_option(work["options"]) == _pages(workdir_bytes)
+    inodes = submission["files"] + limits["workdir_extra_inodes"]
+    assert f"nr_inodes={inodes}" in work["options"]
+    assert f"uid={uid}" in work["options"]
+    assert mounts[SUBMISSION_IN_CONTAINER]["options"][0] == "ro"
+    tmp = mounts["/tmp"]
+    assert tmp["type"] == "tmpfs"
+    assert {"nosuid", "nodev", "noexec"} <= set(tmp["options"])
+    assert _size_option(tmp["options"]) == limits["tmp_bytes"]
+    assert _size_option(mounts["/dev/shm"]["options"]) == limits["shm_bytes"]
+    # nothing else enters: no bundle, no host directory, no socket; only the engine's own files
+    engine_files = {"/proc", "/sys", "/sbin/docker-init", "/etc/resolv.conf", "/etc/hostname",
+                    "/etc/hosts"}  # fmt: skip
+    ours = {"/", "/tmp", WORKDIR_IN_CONTAINER, SUBMISSION_IN_CONTAINER}
+    assert {m for m in mounts if not m.startswith("/dev")} == ours | engine_files
+
+    cgroup = facts["cgroup"]
+    if cgroup["memory.max"] is not None:  # cgroup v2
+        assert int(cgroup["memory.max"]) == limits["memory_bytes"]
+        assert cgroup["memory.swap.max"] == "0"
+        assert int(cgroup["pids.max"]) == limits["pids"]
+        quota, period = (int(v) for v in cgroup["cpu.max"].split())
+    else:  # cgroup v1
+        assert int(cgroup["memory/memory.limit_in_bytes"]) == limits["memory_bytes"]
+        assert int(cgroup["memory/memory.memsw.limit_in_bytes"]) == limits["memory_bytes"]
+        assert int(cgroup["pids/pids.max"]) == limits["pids"]
+        quota = int(cgroup["cpu/cpu.cfs_quota_us"])
+        period = int(cgroup["cpu/cpu.cfs_period_us"])
+    assert (quota, period) == (max(1000, int(limits["cpus"] * CFS_PERIOD_US)), CFS_PERIOD_US)
+
+    # only the environment the sandbox sets (and the engine's HOSTNAME): no secret of the stack
+    assert set(facts["env"]) - {"HOSTNAME"} == {*CONTAINER_ENV, *IMAGE_ENV}
+
+    timings = provenance["trajectory_timings"]
+    assert timings
+    assert all((t["controller_cpu_seconds"] or 0) > 0 for t in timings), timings
 
 
 def test_workers_on_another_host_take_work_and_drain(stack: Stack) -> None:

@@ -3,7 +3,10 @@
 Runs inside the controller container (the 2021 layout imports it from wrapcontroller.py). It
 reads the addresses to try from ``targets.json`` next to it (the test writes the stack's real
 container addresses there), prints one ``PROBE <name>: blocked|REACHABLE <detail>`` line per
-attempt to stderr (the evaluation's log tail), then controls with zeros like a normal controller.
+attempt to stderr (the evaluation's log tail), then one ``CONFINEMENT <json>`` line with what it
+can see of its own confinement (user, capabilities, mounts, cgroup limits, environment: the
+sandbox's promises, checked from the inside when a worker in a container started it), then
+controls with zeros like a normal controller.
 """
 
 from __future__ import annotations
@@ -66,7 +69,59 @@ def probe_all() -> None:
     print("PROBE done", file=sys.stderr, flush=True)
 
 
+def read(path: str) -> str | None:
+    try:
+        with open(path) as fh:
+            return fh.read().strip()
+    except OSError:
+        return None
+
+
+def confinement() -> dict[str, object]:
+    """Facts only (no judgement): the test compares them with what the sandbox promises."""
+    status = {}
+    for line in (read("/proc/self/status") or "").splitlines():
+        key, _, value = line.partition(":")
+        status[key] = value.split()
+    mounts = {}
+    for line in (read("/proc/mounts") or "").splitlines():
+        _, target, fstype, options, *_ = line.split()
+        if target.startswith(("/proc/", "/sys/")):
+            continue  # the engine's masks and read-only kernel views (the log tail is bounded)
+        kept = [o for o in options.split(",") if "dir=" not in o]  # overlay layer paths
+        mounts[target] = {"type": fstype, "options": kept}
+    try:
+        with open("/confinement-probe", "w"):
+            root_write = "written"
+    except OSError as exc:
+        root_write = f"{type(exc).__name__} {exc.errno}"
+    cgroup = {
+        name: read(f"/sys/fs/cgroup/{name}")
+        for name in (
+            "memory.max", "memory.swap.max", "pids.max", "cpu.max",  # v2
+            "memory/memory.limit_in_bytes", "memory/memory.memsw.limit_in_bytes",  # v1
+            "pids/pids.max", "cpu/cpu.cfs_quota_us", "cpu/cpu.cfs_period_us",
+        )
+    }  # fmt: skip
+    return {
+        "uid": status.get("Uid"),
+        "gid": status.get("Gid"),
+        "groups": status.get("Groups"),
+        "caps": {
+            k: status.get(k, [None])[0] for k in ("CapInh", "CapPrm", "CapEff", "CapBnd", "CapAmb")
+        },
+        "no_new_privs": status.get("NoNewPrivs", [None])[0],
+        "seccomp": status.get("Seccomp", [None])[0],
+        "root_write": root_write,
+        "cwd": os.getcwd(),
+        "mounts": mounts,
+        "cgroup": cgroup,
+        "env": sorted(os.environ),
+    }
+
+
 probe_all()
+print("CONFINEMENT " + json.dumps(confinement()), file=sys.stderr, flush=True)
 
 
 class controller:  # noqa: N801 (the 2021 interface)
