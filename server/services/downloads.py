@@ -2,7 +2,9 @@
 
 Only what the bundle marks as participant material is offered (never the hidden instances,
 targets or baselines). Directories are served as zips built once, deterministically, into the
-data directory (keyed by the bundle checksum) and then streamed from disk.
+data directory (keyed by the bundle checksum) and then streamed from disk. The 2021 bundle has no
+ROBO starter kit, so the ROBO submission template (a ``controller.py`` that does nothing, with
+the interface our wrapper calls) is written by the server itself.
 """
 
 from __future__ import annotations
@@ -21,8 +23,40 @@ from server.services.errors import NotFoundError
 class Download:
     name: str
     description: str
-    source: str  # path relative to the bundle root
+    source: str  # path relative to the bundle root ("" for a generated file)
     is_dir: bool
+    text: str | None = None  # the content of a file the server generates
+
+
+#: the ROBO submission template: upload it as is (it scores 100) or as the controller.py of a zip
+ROBO_CONTROLLER_TEMPLATE = '''"""A ROBO controller: upload this file (controller.py), or a zip with it at the top.
+
+The server calls it through its own wrapper (the 2021 wire protocol, SPEC.md 2.8), inside an
+isolated container: no network, a read-only file system, the phase's time budgets per answer.
+"""
+
+import numpy as np
+
+
+class controller:
+    def __init__(self, system, d_control):
+        """A new controller at the start of every trajectory.
+
+        system: the robot's name (e.g. "great-bipedal-bumblebee"); d_control: p, the number of
+        control inputs get_input must return.
+        """
+        self.system = system
+        self.p = d_control
+
+    def get_input(self, state, position, target):
+        """The control for the next step (0.01 s), from column vectors (numpy arrays):
+
+        state: the observation (points from the end effector inwards, then their velocities),
+        position: its first two entries (the end effector), target: the point to reach next.
+        Return p numbers; this template returns zeros (it scores 100, the zero input).
+        """
+        return np.zeros(self.p)
+'''
 
 
 #: track -> the participant material of the 2021 bundle layout
@@ -44,6 +78,13 @@ CATALOGUE: dict[str, tuple[Download, ...]] = {
     ),
     "robo": (
         Download(
+            "controller.py",
+            "the submission template: a controller class with the interface the server calls",
+            "",
+            False,
+            ROBO_CONTROLLER_TEMPLATE,
+        ),
+        Download(
             "training_trajectories.zip",
             "training data: 50 trajectories per robot with the controls used",
             "robo/training_trajectories",
@@ -56,7 +97,11 @@ _build_lock = threading.Lock()
 
 
 def available(bundle_root: Path, track: str) -> list[Download]:
-    return [d for d in CATALOGUE.get(track, ()) if (bundle_root / d.source).exists()]
+    return [
+        d
+        for d in CATALOGUE.get(track, ())
+        if d.text is not None or (bundle_root / d.source).exists()
+    ]
 
 
 def find(bundle_root: Path, track: str, name: str) -> Download:
@@ -87,19 +132,33 @@ def _zip_dir(source: Path, target: Path) -> None:
 
 
 def materialise(bundle_root: Path, checksum: str, download: Download, cache_dir: Path) -> Path:
-    """The file to send for ``download`` (a directory is zipped once into ``cache_dir``)."""
+    """The file to send for ``download`` (a directory is zipped, a generated file written, once
+    into ``cache_dir``)."""
     source = bundle_root / download.source
-    if not download.is_dir:
+    if not download.is_dir and download.text is None:
         return source
     target = cache_dir / checksum[:16] / download.name
     if not target.exists():
         with _build_lock:
             if not target.exists():
-                _zip_dir(source, target)
+                if download.text is not None:
+                    _write_text(download.text, target)
+                else:
+                    _zip_dir(source, target)
     return target
 
 
+def _write_text(text: str, target: Path) -> None:
+    target.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=".tmp-")
+    with os.fdopen(fd, "w", encoding="utf-8") as out:
+        out.write(text)
+    os.replace(tmp, target)
+
+
 def size_of(bundle_root: Path, checksum: str, download: Download, cache_dir: Path) -> int | None:
+    if download.text is not None:
+        return len(download.text.encode("utf-8"))
     if not download.is_dir:
         return (bundle_root / download.source).stat().st_size
     target = cache_dir / checksum[:16] / download.name

@@ -167,7 +167,26 @@ def test_downloads_offer_participant_data_only(client: TestClient) -> None:
         assert response.status_code == 404
         assert b"system_01" not in response.content
     robo = client.get("/api/v1/competitions/lbd2021/tracks/robo/downloads").json()
-    assert [d["name"] for d in robo] == ["training_trajectories.zip"]
+    assert [d["name"] for d in robo] == ["controller.py", "training_trajectories.zip"]
+    for d in robo + listed:  # every listed download is served, with its size
+        got = client.get(d["url"])
+        assert got.status_code == 200, d
+        if d["size"] is not None:
+            assert len(got.content) == d["size"], d
+
+
+def test_the_robo_template_is_a_valid_submission(
+    client: TestClient, competition: dict[tuple[str, str], int], make_user: Callable[..., str]
+) -> None:
+    template = client.get("/api/v1/competitions/lbd2021/tracks/robo/downloads/controller.py")
+    assert template.headers["content-type"].startswith("text/x-python")
+    assert b"def get_input(self, state, position, target)" in template.content
+    token = make_user("t", "Templates")
+    created = upload(
+        client, token, competition[("robo", "validation")], template.content, "controller.py"
+    )
+    assert created.status_code == 201, created.text
+    assert created.json()["upload_warnings"] == []
 
 
 def test_healthz_and_metrics_report_queue_workers_and_verdicts(

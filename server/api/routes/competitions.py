@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 from fastapi import APIRouter
@@ -125,6 +126,9 @@ def list_downloads(slug: str, track: str, ctx: Ctx) -> list[DownloadOut]:
     ]
 
 
+_MEDIA_TYPES = {".zip": "application/zip", ".csv": "text/csv", ".py": "text/x-python"}
+
+
 @router.get(
     "/competitions/{slug}/tracks/{track}/downloads/{name}",
     response_class=FileResponse,
@@ -137,5 +141,4 @@ def download(slug: str, track: str, name: str, ctx: Ctx) -> FileResponse:
     root = ctx.bundle(competition.bundle_path, competition.bundle_checksum).root
     item = downloads.find(root, track, name)
     path = downloads.materialise(root, competition.bundle_checksum, item, ctx.downloads_dir)
-    media = "application/zip" if name.endswith(".zip") else "text/csv"
-    return FileResponse(path, media_type=media, filename=name)
+    return FileResponse(path, media_type=_MEDIA_TYPES[Path(name).suffix], filename=name)
