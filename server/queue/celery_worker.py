@@ -10,6 +10,13 @@ Messages are hints (see :mod:`server.queue.celery_app`): the task claims the row
 so a duplicate or stale message (the evaluation already runs elsewhere, is done, or was
 cancelled) does nothing and is acknowledged.
 
+Messages can also stop arriving while rows wait: a Celery worker whose acknowledgement failed
+during a Redis outage may never consume again (seen here with Celery 5.7, and reported upstream as
+celery/celery#9054 and its kin), so the janitor's re-dispatches reach nobody. An idle ``lbd
+worker`` therefore also looks in the database, every ``LBD_POLL_SECONDS``: a queued row of its
+tracks left unclaimed for twice ``LBD_DISPATCH_TIMEOUT_SECONDS`` (the janitor has re-sent it at
+least once) is claimed directly, one at a time, under the same conditional claim as a message.
+
 Draining (warm shutdown, ``SIGTERM``, what ``docker stop`` sends): Celery stops taking messages
 and waits for the current task; the evaluation may run ``LBD_DRAIN_SECONDS`` longer, after which
 it is stopped and handed back to the queue (its attempt not counted) and dispatched again, the
@@ -25,16 +32,21 @@ import os
 import socket
 import threading
 from collections.abc import Sequence
+from datetime import datetime, timedelta
 from typing import Any
 
 from celery import Celery, signals
 from celery.exceptions import Reject
+from sqlalchemy import select
 
+from server.db.base import utcnow
 from server.db.engine import Database
 from server.db.migrate import current_revision, head_revision
+from server.db.models import Evaluation, EvaluationState
 from server.queue.capabilities import Capabilities, detect
 from server.queue.celery_app import TASK, TRACKS, make_celery, queue_name
 from server.queue.celery_dispatch import CeleryDispatcher
+from server.queue.recording import Recorded
 from server.queue.worker import Worker
 from server.settings import Settings
 
@@ -86,6 +98,10 @@ class CeleryWorker:
         )
         self.app = make_celery(settings)
         self._drain_timer: threading.Timer | None = None
+        #: held while an evaluation runs: by the Celery task or by the database fallback
+        self._evaluating = threading.Lock()
+        self._fallback_stop = threading.Event()
+        self._fallback: threading.Thread | None = None
         self._register_task(self.app)
 
     @property
@@ -94,13 +110,64 @@ class CeleryWorker:
 
     def _register_task(self, app: Celery) -> None:
         worker = self.worker
+        evaluating = self._evaluating
 
         @app.task(name=TASK, shared=False, acks_late=True, ignore_result=True)  # type: ignore[untyped-decorator]
         def evaluate(evaluation_id: int) -> str:
-            if worker.stopping.is_set():  # draining: leave the message for another worker
-                raise Reject("worker is shutting down", requeue=True)
-            result = worker.process(int(evaluation_id))
+            while True:  # the database fallback may be evaluating: one at a time
+                if worker.stopping.is_set():  # draining: leave the message for another worker
+                    raise Reject("worker is shutting down", requeue=True)
+                if evaluating.acquire(timeout=1.0):
+                    break
+            try:
+                result = worker.process(int(evaluation_id))
+            finally:
+                evaluating.release()
             return result.value if result is not None else "not_claimed"
+
+    # ---------------------------------------------------------------- database fallback
+
+    def overdue(self, now: datetime) -> bool:
+        """Is a queued row of this worker's tracks unclaimed for two dispatch timeouts?"""
+        waited = timedelta(seconds=2 * self.settings.dispatch_timeout_seconds)
+        with self.db.read() as session:
+            found = session.scalar(
+                select(Evaluation.id)
+                .where(
+                    Evaluation.state == EvaluationState.QUEUED,
+                    Evaluation.track.in_(self.tracks),
+                    Evaluation.queued_at < now - waited,
+                )
+                .limit(1)
+            )
+        return found is not None
+
+    def take_overdue(self, now: datetime | None = None) -> Recorded | None:
+        """If idle and messages are not arriving, claim the next queued row and evaluate it."""
+        if self.worker.stopping.is_set() or not self.overdue(now or utcnow()):
+            return None
+        if not self._evaluating.acquire(blocking=False):
+            return None  # busy with a message: not idle
+        try:
+            if self.worker.stopping.is_set():
+                return None
+            result = self.worker.process()
+        finally:
+            self._evaluating.release()
+        if result is not None:
+            log.warning(
+                "an evaluation waited unclaimed past its re-dispatch (broker trouble?): "
+                "taken from the database (%s)",
+                result,
+            )
+        return result
+
+    def _fallback_loop(self) -> None:
+        while not self._fallback_stop.wait(self.settings.poll_seconds):
+            try:
+                self.take_overdue()
+            except Exception:
+                log.exception("database fallback failed")
 
     # ---------------------------------------------------------------- shutdown
 
@@ -130,6 +197,11 @@ class CeleryWorker:
         signals.worker_shutting_down.connect(self._on_shutting_down, weak=False)
         self.dispatcher.start()
         self.worker.start()
+        self._fallback_stop.clear()
+        self._fallback = threading.Thread(
+            target=self._fallback_loop, name="lbd-db-fallback", daemon=True
+        )
+        self._fallback.start()
         log.info(
             "worker %s (%s) takes %s; ROBO runner: %s",
             self.worker.worker_id,
@@ -152,10 +224,15 @@ class CeleryWorker:
             )
             celery_worker.start()
         finally:
+            self._fallback_stop.set()
+            if self._fallback is not None:  # an evaluation it runs drains like a task's
+                self._fallback.join(self.settings.drain_seconds + 30)
             if self._drain_timer is not None:
                 self._drain_timer.cancel()
             signals.worker_shutting_down.disconnect(self._on_shutting_down)
             self.worker.stop()
+            if self._fallback is not None:
+                self._fallback.join(60)
             self.dispatcher.stop()
             self.app.close()
             self.db.dispose()

@@ -222,3 +222,31 @@ def test_sigterm_drains_a_worker_and_its_evaluation_is_finished_elsewhere(
         gone = [w for w in workers if w["pid"] == draining.pid]
         assert len(gone) == 1
         assert gone[0]["stopped_at"] is not None
+
+
+def test_a_worker_whose_ack_failed_during_a_redis_outage_keeps_evaluating(
+    tmp_path: Path, chem_files: ChemFiles
+) -> None:
+    with (
+        redis_server(tmp_path) as redis,
+        celery_stack(tmp_path, redis.url) as stack,
+        stack.http() as http,
+    ):
+        stack.start_worker("--tracks", "chem")
+        token = stack.user("acker", "Acker")
+        phase = phase_id(http, "chem", "validation")
+        first = submit(http, token, phase, "s.csv", chem_files.ajoo)
+
+        def running() -> bool:
+            state = http.get(f"/api/v1/submissions/{first['id']}", headers=auth(token)).json()
+            assert state["state"] != "done", "finished before Redis could be stopped"
+            return bool(state["state"] == "running")
+
+        wait_for(running, 60, "the evaluation to start", every=0.05)
+        redis.kill()  # the task finishes while Redis is down: its acknowledgement fails
+        wait_for(lambda: finished(http, token, first["id"]), 120, "the first evaluation")
+        redis.start()
+        second = submit(http, token, phase, "s.csv", chem_files.ajoo)
+        done = wait_for(lambda: finished(http, token, second["id"]), 120, "the next evaluation")
+        assert done["verdict"] == "scored"
+        assert done["score"] == pytest.approx(AJOO_VALIDATION, abs=1e-12)

@@ -19,7 +19,7 @@ from celery.exceptions import Reject
 from conftest import ChemFiles, upload
 from fastapi.testclient import TestClient
 from service_stack import free_port, redis_server, wait_for
-from sqlalchemy import select
+from sqlalchemy import select, update
 
 from server.db.base import utcnow
 from server.db.engine import Database
@@ -32,6 +32,7 @@ from server.queue.celery_worker import CeleryWorker, WorkerSetupError, resolve_t
 from server.queue.deadlines import REDISPATCH_BACKOFF_CAP, dispatch_deadline
 from server.queue.dispatch import RecordingDispatcher
 from server.queue.janitor_loop import JanitorLoop
+from server.queue.recording import Recorded
 from server.settings import Settings
 
 
@@ -245,6 +246,44 @@ def test_worker_task_claims_conditionally_and_stands_aside_while_draining(
         assert rows[second].state is EvaluationState.QUEUED
         assert rows[second].attempts == 0
         assert process.queues == ["lbd.chem"]
+    finally:
+        process.dispatcher.app.close()
+        process.app.close()
+        process.db.dispose()
+
+
+def test_an_idle_worker_takes_rows_left_unclaimed_past_their_redispatch_from_the_database(
+    settings: Settings, db: Database, queued: Callable[[int], list[int]]
+) -> None:
+    queued(2)
+    first, second = evaluation_ids(db)
+    stale = utcnow() - timedelta(seconds=3 * settings.dispatch_timeout_seconds)
+
+    def age(eid: int) -> None:
+        with db.write() as session:
+            session.execute(update(Evaluation).where(Evaluation.id == eid).values(queued_at=stale))
+
+    def state(eid: int) -> EvaluationState:
+        with db.read() as session:
+            row = session.get(Evaluation, eid)
+            assert row is not None
+            return row.state
+
+    process = CeleryWorker(settings, tracks="chem")
+    try:
+        process.worker.register()
+        assert process.take_overdue() is None  # both rows are fresh: messages will bring them
+        age(first)
+        assert process.take_overdue() is Recorded.RECORDED
+        assert (state(first), state(second)) == (EvaluationState.DONE, EvaluationState.QUEUED)
+        age(second)
+        with process._evaluating:  # busy with a message's evaluation: not idle
+            assert process.take_overdue() is None
+        process.worker.stopping.set()  # draining: takes nothing new
+        assert process.take_overdue() is None
+        process.worker.stopping.clear()
+        assert process.take_overdue() is Recorded.RECORDED
+        assert state(second) is EvaluationState.DONE
     finally:
         process.dispatcher.app.close()
         process.app.close()
