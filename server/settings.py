@@ -21,12 +21,32 @@ exits 0; SIGQUIT hands it back at once. Give ``docker stop`` a grace period abov
 
 from __future__ import annotations
 
+import json
 from enum import StrEnum
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Any, Final, Literal
 
-from pydantic import Field
+from pydantic import Field, PrivateAttr, ValidationError, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+if TYPE_CHECKING:
+    from sandbox.images import ImageAllowlist
+    from sandbox.runners.base import ResourceLimits
+
+#: setting -> the field of :class:`sandbox.runners.base.ResourceLimits` it sets
+ROBO_LIMIT_SETTINGS: Final = {
+    "robo_memory_bytes": "memory_bytes",
+    "robo_pids": "pids",
+    "robo_cpus": "cpus",
+    "robo_tmp_bytes": "tmp_bytes",
+    "robo_shm_bytes": "shm_bytes",
+}
+#: a Docker engine refuses a container memory limit below 6 MiB
+DOCKER_MIN_MEMORY_BYTES: Final = 6 << 20
+#: the Docker runner's smallest CFS quota (1 ms per 10 ms period): less would not be honoured
+MIN_CPUS: Final = 0.1
+#: what an allowlist file may hold (the format of ``sandbox.images.ImageAllowlist.from_file``)
+_ALLOWLIST_KEYS: Final = frozenset({"images", "default_profile"})
 
 
 class QueueMode(StrEnum):
@@ -38,6 +58,9 @@ class Settings(BaseSettings):
     """Everything configurable about a deployment; defaults give the single-machine setup."""
 
     model_config = SettingsConfigDict(env_prefix="LBD_", extra="ignore")
+
+    #: the file of ``runner_allowlist`` and what it held when read
+    _allowlist: tuple[Path, ImageAllowlist] | None = PrivateAttr(default=None)
 
     # storage
     data_dir: Path = Field(
@@ -158,6 +181,107 @@ class Settings(BaseSettings):
         default=8192, ge=0, description="ROBO controller output kept with a result (the tail)"
     )
 
+    # ROBO controllers
+    robo_memory_bytes: int = Field(
+        default=1 << 30,
+        ge=DOCKER_MIN_MEMORY_BYTES,
+        description="RAM of one ROBO controller, swap included (it gets none); above the "
+        "sandbox's server cap of 4294967296 it is lowered to the cap, with a warning at start; "
+        "at least 6291456, the least a Docker engine accepts",
+    )
+    robo_pids: int = Field(
+        default=128,
+        ge=1,
+        description="processes and threads of one ROBO controller (numerical libraries start "
+        "threads: leave headroom); server cap 512",
+    )
+    robo_cpus: float = Field(
+        default=1.0,
+        ge=MIN_CPUS,
+        allow_inf_nan=False,
+        description="CPUs of one ROBO controller (CFS quota per 10 ms period); server cap 2.0; "
+        "at least 0.1, the smallest quota the Docker runner sets",
+    )
+    robo_tmp_bytes: int = Field(
+        default=32 << 20,
+        ge=1,
+        description="size of a ROBO controller's /tmp (a tmpfs; 0 would mean unbounded, so it is "
+        "refused); server cap 268435456",
+    )
+    robo_shm_bytes: int = Field(
+        default=16 << 20,
+        ge=1,
+        description="size of a ROBO controller's /dev/shm (0 would mean the engine's default, so "
+        "it is refused); server cap 67108864",
+    )
+    runner_allowlist: Path | None = Field(
+        default=None,
+        description="JSON file mapping the image names that ROBO submissions name in their "
+        '`metadata` to runner profiles: {"images": {"acme/robo:*": "current"}, '
+        '"default_profile": "current"} (patterns are fnmatch; profiles: current, 2021). Unset: '
+        "the built-in list (lbd-runner:*, python:3.6-3.9 -> 2021, python:3.10+ -> current). Read "
+        "at start; a missing or broken file stops the process. Uploads are checked against it, "
+        "and workers resolve images with it: give the API and every worker the same file",
+    )
+
+    @field_validator("runner_allowlist")
+    @classmethod
+    def _allowlist_loads(cls, path: Path | None) -> Path | None:
+        """A missing or broken file refuses the settings (with every other refused value)."""
+        if path is not None:
+            _load_allowlist(path, named=False)  # load_settings names the variable
+        return path
+
+    @model_validator(mode="after")
+    def _keep_allowlist(self) -> Settings:
+        """Keep what the file holds now, so every check of this process uses the same list."""
+        if self.runner_allowlist is not None:
+            self._allowlist = (self.runner_allowlist, _load_allowlist(self.runner_allowlist))
+        return self
+
+    def image_allowlist(self) -> ImageAllowlist:
+        """The allowlist of ``runner_allowlist`` (read once, at start), else the default one."""
+        if self.runner_allowlist is None:
+            from sandbox.images import ImageAllowlist
+
+            return ImageAllowlist.default()
+        cached = self._allowlist
+        if cached is None or cached[0] != self.runner_allowlist:  # a model_copy changed the path
+            cached = self._allowlist = (
+                self.runner_allowlist,
+                _load_allowlist(self.runner_allowlist),
+            )
+        return cached[1]
+
+    def robo_limits(self) -> ResourceLimits:
+        """The limits every ROBO controller of this process runs under: the ``robo_*`` settings
+        (the sandbox's defaults for the rest), each no larger than the sandbox's server cap."""
+        from sandbox.evaluate import SERVER_CAPS
+
+        return self._configured_robo_limits().capped(SERVER_CAPS)
+
+    def robo_limit_warnings(self) -> list[str]:
+        """One sentence per ``robo_*`` setting above the sandbox's server cap (lowered to it)."""
+        from sandbox.evaluate import SERVER_CAPS
+
+        configured = self._configured_robo_limits()
+        out = []
+        for setting, limit in ROBO_LIMIT_SETTINGS.items():
+            value, cap = getattr(configured, limit), getattr(SERVER_CAPS, limit)
+            if value > cap:
+                out.append(
+                    f"LBD_{setting.upper()}={value} is above the server cap {cap}: ROBO "
+                    f"controllers run with {cap}"
+                )
+        return out
+
+    def _configured_robo_limits(self) -> ResourceLimits:
+        from sandbox.runners.base import ResourceLimits
+
+        return ResourceLimits(
+            **{limit: getattr(self, setting) for setting, limit in ROBO_LIMIT_SETTINGS.items()}
+        )
+
     def resolved_database_url(self) -> str:
         if self.database_url:
             return self.database_url
@@ -169,6 +293,51 @@ class Settings(BaseSettings):
         from simulators.bundle import default_bundle_path
 
         return default_bundle_path()
+
+
+def _load_allowlist(path: Path, *, named: bool = True) -> ImageAllowlist:
+    """The allowlist in ``path``, or a ValueError saying what is wrong with the file (``named``:
+    starting with ``LBD_RUNNER_ALLOWLIST=path``)."""
+    from sandbox.images import ImageAllowlist
+
+    where = f"LBD_RUNNER_ALLOWLIST={path}: " if named else ""
+    try:
+        allowlist = ImageAllowlist.from_file(path)
+        unknown = set(json.loads(path.read_text(encoding="utf-8"))) - _ALLOWLIST_KEYS
+    except OSError as exc:
+        raise ValueError(f"{where}cannot read the file ({exc.strerror or exc})") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(
+            f"{where}not JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})"
+        ) from None
+    except (ValueError, TypeError, AttributeError) as exc:
+        raise ValueError(f"{where}{str(exc).removeprefix(f'{path}: ')}") from None
+    if unknown:
+        raise ValueError(
+            f"{where}unknown key(s) {sorted(unknown)}; an allowlist file holds "
+            f"{sorted(_ALLOWLIST_KEYS)}"
+        )
+    return allowlist
+
+
+class SettingsError(ValueError):
+    """Settings a process must not start with: one line per problem, naming its variable."""
+
+
+def load_settings(**overrides: Any) -> Settings:
+    """:class:`Settings` from the environment and ``overrides`` (command-line options), or a
+    :class:`SettingsError` whose lines name each refused ``LBD_*`` variable and why."""
+    try:
+        return Settings(**overrides)
+    except ValidationError as exc:
+        lines = []
+        for error in exc.errors():
+            message = str(error["msg"]).removeprefix("Value error, ")
+            if error["loc"]:
+                variable = f"LBD_{str(error['loc'][0]).upper()}"
+                message = f"{variable}={error.get('input')!r}: {message}"
+            lines.append(message)
+        raise SettingsError("\n".join(lines)) from None
 
 
 class ClientSettings(BaseSettings):

@@ -2,7 +2,10 @@
 
 Before serving it migrates the database, loads the bundled competition, creates the first
 organizer (printing its token once), and says how ROBO controllers will run here: in Docker, or,
-without a Docker engine, not at all unless the organizer allowed the local runner.
+without a Docker engine, not at all unless the organizer allowed the local runner. Settings it
+cannot use (a ROBO limit that makes no sense, an unreadable ``LBD_RUNNER_ALLOWLIST``) stop it
+with exit status 2, each named; a ROBO limit above the sandbox's server cap is lowered, with a
+warning.
 
 With ``--api-processes N`` (N > 1) uvicorn runs N HTTP processes (:mod:`server.api_process`)
 while this process supervises them and keeps what must exist once: the embedded executor, the
@@ -14,6 +17,7 @@ from __future__ import annotations
 import gc
 import logging
 import os
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -74,7 +78,7 @@ def serve(
     from server.queue.embedded import EmbeddedExecutor
     from server.queue.janitor_loop import JanitorLoop
     from server.queue.wakeup import WakeupListener, socket_address
-    from server.settings import QueueMode, Settings
+    from server.settings import QueueMode, SettingsError, load_settings
 
     logging.basicConfig(
         level=log_level.upper(), format="%(asctime)s %(levelname)s %(name)s %(message)s"
@@ -88,7 +92,13 @@ def serve(
         "data_dir": data_dir.resolve() if data_dir is not None else None,
         "allow_local_runner": allow_local_runner,
     }
-    settings = Settings(**{k: v for k, v in overrides.items() if v is not None})
+    try:
+        settings = load_settings(**{k: v for k, v in overrides.items() if v is not None})
+    except SettingsError as exc:
+        click.echo(f"lbd serve: refusing to start:\n{exc}", err=True)
+        sys.exit(2)
+    for warning in settings.robo_limit_warnings():
+        click.echo(f"WARNING: {warning}", err=True)
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     db = open_database(settings)
     if settings.load_competition:

@@ -8,7 +8,8 @@ evaluate: CHEM always, ROBO only with an isolated runner or the explicitly allow
 Stopping: SIGTERM (``docker stop``) drains -- the current evaluation may finish within
 ``LBD_DRAIN_SECONDS``, else it is handed back to the queue, uncounted, and dispatched again;
 SIGQUIT hands it back at once. Exit status: 0 after a clean shutdown, 2 when the worker cannot
-start as configured (schema not migrated, a track it cannot take), 1 on other errors.
+start as configured (a refused setting, schema not migrated, a track it cannot take), 1 on
+other errors.
 """
 
 from __future__ import annotations
@@ -60,7 +61,7 @@ def worker(
 ) -> None:
     """Run one evaluation worker of the Celery queue (LBD_QUEUE=celery)."""
     from server.queue.celery_worker import CeleryWorker, WorkerSetupError
-    from server.settings import QueueMode, Settings
+    from server.settings import QueueMode, SettingsError, load_settings
 
     logging.basicConfig(
         level=log_level.upper(), format="%(asctime)s %(levelname)s %(name)s %(message)s"
@@ -72,7 +73,13 @@ def worker(
         "drain_seconds": drain_seconds,
         "allow_local_runner": allow_local_runner,
     }
-    settings = Settings(**{k: v for k, v in overrides.items() if v is not None})
+    try:
+        settings = load_settings(**{k: v for k, v in overrides.items() if v is not None})
+    except SettingsError as exc:
+        click.echo(f"lbd worker: refusing to start:\n{exc}", err=True)
+        sys.exit(2)
+    for warning in settings.robo_limit_warnings():
+        click.echo(f"WARNING: {warning}", err=True)
     if settings.queue is not QueueMode.CELERY:
         click.echo(
             "note: LBD_QUEUE is not 'celery' here; `lbd serve` sends this worker work only "
