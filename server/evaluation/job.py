@@ -5,7 +5,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
+
+if TYPE_CHECKING:
+    from sandbox.images import ImageAllowlist
 
 RunnerName = Literal["docker", "local"]
 
@@ -28,5 +31,10 @@ class EvaluationJob:
     jobs: int = 1
     keep_curves: bool = True
     log_tail_bytes: int = 8192
+    #: ROBO only: the controller's limits (``ResourceLimits`` fields) from the worker's settings;
+    #: empty: the sandbox's defaults
+    robo_limits: dict[str, Any] = field(default_factory=dict)
+    #: ROBO only: the organizer's image allowlist of the worker's settings; None: the default
+    image_allowlist: ImageAllowlist | None = None
     worker_id: str = ""
     attempt: int = 1

@@ -233,6 +233,7 @@ def evaluate_robo(job: EvaluationJob, progress: ProgressFn, should_stop: StopFn)
     if job.runner is None:
         raise PlatformFault("this worker has no runner for ROBO controllers")
     from sandbox.evaluate import evaluate_robo as run_robo  # the sandbox's harness
+    from sandbox.runners.base import ResourceLimits
 
     bundle = _bundle(job)
     data = _read_blob(job)
@@ -240,6 +241,10 @@ def evaluate_robo(job: EvaluationJob, progress: ProgressFn, should_stop: StopFn)
         budgets = Budgets.from_track(bundle.robo, **job.budgets)
     except (TypeError, ValueError) as exc:
         raise PlatformFault(f"the phase's budgets are invalid: {exc}") from exc
+    try:
+        limits = ResourceLimits(**job.robo_limits) if job.robo_limits else None
+    except TypeError as exc:
+        raise PlatformFault(f"the worker's ROBO limits are invalid: {exc}") from exc
     with tempfile.TemporaryDirectory(prefix=f"lbd-eval-{job.evaluation_id}-") as tmp:
         name = Path(job.filename).name or "submission.zip"
         path = Path(tmp) / name
@@ -253,6 +258,8 @@ def evaluate_robo(job: EvaluationJob, progress: ProgressFn, should_stop: StopFn)
             budgets=budgets,
             progress=progress,
             should_stop=should_stop,
+            limits=limits,  # capped by the sandbox's SERVER_CAPS, recorded in the provenance
+            allowlist=job.image_allowlist,
         )
     return robo_outcome(result, bundle, job.keep_curves, job.log_tail_bytes)
 

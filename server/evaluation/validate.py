@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from sandbox.images import ImageAllowlist
 from sandbox.submission import UploadLimits, inspect_upload
 from server.evaluation.chem_precheck import is_clean
 from simulators.bundle import Bundle
@@ -47,8 +48,16 @@ def check_chem(bundle: Bundle, data: bytes, *, filename: str, max_bytes: int) ->
     )
 
 
-def check_robo(data: bytes, *, filename: str, max_bytes: int) -> UploadCheck:
-    info = inspect_upload(data, filename=filename, limits=UploadLimits(max_upload_bytes=max_bytes))
+def check_robo(
+    data: bytes, *, filename: str, max_bytes: int, allowlist: ImageAllowlist | None = None
+) -> UploadCheck:
+    """``allowlist``: the one the workers resolve ``metadata`` image names with (None: default)."""
+    info = inspect_upload(
+        data,
+        filename=filename,
+        limits=UploadLimits(max_upload_bytes=max_bytes),
+        allowlist=allowlist,
+    )
     details = info.as_dict()
     return UploadCheck(
         info={"kind": "robo_zip", **details},
@@ -57,10 +66,16 @@ def check_robo(data: bytes, *, filename: str, max_bytes: int) -> UploadCheck:
 
 
 def check_upload(
-    track: str, bundle: Bundle, data: bytes, *, filename: str, max_bytes: int
+    track: str,
+    bundle: Bundle,
+    data: bytes,
+    *,
+    filename: str,
+    max_bytes: int,
+    allowlist: ImageAllowlist | None = None,
 ) -> UploadCheck:
     if track == "chem":
         return check_chem(bundle, data, filename=filename, max_bytes=max_bytes)
     if track == "robo":
-        return check_robo(data, filename=filename, max_bytes=max_bytes)
+        return check_robo(data, filename=filename, max_bytes=max_bytes, allowlist=allowlist)
     raise ValueError(f"unknown track {track!r}")

@@ -222,6 +222,8 @@ class Worker:
                 jobs=self.settings.robo_jobs,
                 keep_curves=self.settings.keep_curves,
                 log_tail_bytes=self.settings.log_tail_bytes,
+                robo_limits=self.settings.robo_limits().as_dict() if track.name == "robo" else {},
+                image_allowlist=self.settings.image_allowlist() if track.name == "robo" else None,
                 worker_id=self.worker_id,
                 attempt=claim.attempt,
             )

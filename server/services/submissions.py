@@ -135,7 +135,14 @@ def prepare(
     competition = phase.track.competition
     bundle = ctx.bundle(competition.bundle_path, competition.bundle_checksum)
     try:
-        check = check_upload(phase.track.name, bundle, data, filename=filename, max_bytes=limit)
+        check = check_upload(
+            phase.track.name,
+            bundle,
+            data,
+            filename=filename,
+            max_bytes=limit,
+            allowlist=ctx.settings.image_allowlist(),  # the workers' own: accepted = runnable
+        )
     except SubmissionError as exc:
         # a rule about the whole upload (no entry point, too many files) names the upload itself
         location = {"file": filename} | exc.location.as_dict()
