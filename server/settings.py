@@ -185,43 +185,48 @@ class Settings(BaseSettings):
     robo_memory_bytes: int = Field(
         default=1 << 30,
         ge=DOCKER_MIN_MEMORY_BYTES,
-        description="RAM of one ROBO controller, swap included (it gets none); above the "
-        "sandbox's server cap of 4294967296 it is lowered to the cap, with a warning at start; "
-        "at least 6291456, the least a Docker engine accepts",
+        description="RAM of one ROBO controller, swap included (it gets none); at least 6291456, "
+        "the least a Docker engine accepts; server cap 4294967296 (a larger value is lowered "
+        "to it, with a warning at start)",
     )
     robo_pids: int = Field(
         default=128,
         ge=1,
         description="processes and threads of one ROBO controller (numerical libraries start "
-        "threads: leave headroom); server cap 512",
+        "threads: leave headroom); server cap 512 (a larger value is lowered to it, with a "
+        "warning at start)",
     )
     robo_cpus: float = Field(
         default=1.0,
         ge=MIN_CPUS,
         allow_inf_nan=False,
-        description="CPUs of one ROBO controller (CFS quota per 10 ms period); server cap 2.0; "
-        "at least 0.1, the smallest quota the Docker runner sets",
+        description="CPUs of one ROBO controller (CFS quota per 10 ms period); at least 0.1, the "
+        "smallest quota the Docker runner sets; server cap 2.0 (a larger value is lowered to "
+        "it, with a warning at start)",
     )
     robo_tmp_bytes: int = Field(
         default=32 << 20,
         ge=1,
-        description="size of a ROBO controller's /tmp (a tmpfs; 0 would mean unbounded, so it is "
-        "refused); server cap 268435456",
+        description="size of a ROBO controller's /tmp, a tmpfs (0 would mean unbounded to tmpfs, "
+        "so it is refused); server cap 268435456 (a larger value is lowered to it, with a "
+        "warning at start)",
     )
     robo_shm_bytes: int = Field(
         default=16 << 20,
         ge=1,
         description="size of a ROBO controller's /dev/shm (0 would mean the engine's default, so "
-        "it is refused); server cap 67108864",
+        "it is refused); server cap 67108864 (a larger value is lowered to it, with a warning "
+        "at start)",
     )
     runner_allowlist: Path | None = Field(
         default=None,
-        description="JSON file mapping the image names that ROBO submissions name in their "
-        '`metadata` to runner profiles: {"images": {"acme/robo:*": "current"}, '
-        '"default_profile": "current"} (patterns are fnmatch; profiles: current, 2021). Unset: '
-        "the built-in list (lbd-runner:*, python:3.6-3.9 -> 2021, python:3.10+ -> current). Read "
-        "at start; a missing or broken file stops the process. Uploads are checked against it, "
-        "and workers resolve images with it: give the API and every worker the same file",
+        description="JSON file mapping the image names ROBO submissions give in their `metadata` "
+        'to runner profiles, e.g. `{"images": {"acme/robo:*": "current"}, "default_profile": '
+        '"current"}` (fnmatch patterns; profiles current and 2021; default_profile: for uploads '
+        "without metadata). Unset: the built-in list (lbd-runner:current, :latest, :2021; "
+        "python:3.6-3.9 -> 2021; python:3.10 and later -> current). Read at start: a missing or "
+        "broken file stops lbd serve and lbd worker. Uploads are checked against it and workers "
+        "resolve images with it, so give the API and every worker the same file",
     )
 
     @field_validator("runner_allowlist")
