@@ -236,6 +236,7 @@ def test_a_worker_without_the_allowlist_finds_the_upload_invalid_naming_the_imag
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)  # the database adds nothing
 def test_an_allowlisted_image_name_is_accepted_and_scored(
     client: TestClient,
     db: Database,
