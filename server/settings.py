@@ -17,6 +17,12 @@ row at once after a Redis restart), deadlines on every state.
 Draining a Celery worker: SIGTERM (what ``docker stop`` sends) lets the current evaluation run up
 to ``LBD_DRAIN_SECONDS`` more, then hands it back to the queue (the attempt is not counted) and
 exits 0; SIGQUIT hands it back at once. Give ``docker stop`` a grace period above the drain time.
+
+ROBO controllers: ``LBD_ROBO_MEMORY_BYTES``, ``_PIDS``, ``_CPUS``, ``_TMP_BYTES``, ``_SHM_BYTES``
+default to the sandbox's limits; a value above the sandbox's server cap is lowered to it (the
+entry points warn at start), a value that makes no sense is refused. ``LBD_RUNNER_ALLOWLIST``
+(the organizer's image allowlist) is read once, at start; the upload check and the workers use
+that same list. :func:`load_settings` reports every refused value on a line naming its variable.
 """
 
 from __future__ import annotations
