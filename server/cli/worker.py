@@ -10,6 +10,10 @@ Stopping: SIGTERM (``docker stop``) drains -- the current evaluation may finish 
 SIGQUIT hands it back at once. Exit status: 0 after a clean shutdown, 2 when the worker cannot
 start as configured (a refused setting, schema not migrated, a track it cannot take), 1 on
 other errors.
+
+Health: ``lbd worker --check``, run beside a worker with the same settings (the compose
+healthcheck does), prints one line and exits 0 when that worker is alive and able to work, 1 when
+not (:mod:`server.queue.health`): it reads the worker's state file and its heartbeat row.
 """
 
 from __future__ import annotations
@@ -50,6 +54,20 @@ import click
     help="without Docker, run ROBO controllers as plain processes: NO isolation, trusted code only",
 )
 @click.option("--log-level", default="info", show_default=True)
+@click.option(
+    "--check",
+    is_flag=True,
+    help="do not run a worker: say whether the one started here with these settings is alive "
+    "and able to work (process, database, heartbeat, Celery consumer, Docker engine); prints "
+    "one line, exits 0 if so, 1 if not",
+)
+@click.option(
+    "--state-file",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="where the worker records its id and its consumer's state, which --check reads "
+    "[<data dir>/workers/<host name>.json; give each of several workers on one host its own]",
+)
 def worker(
     tracks: str | None,
     database_url: str | None,
@@ -58,8 +76,15 @@ def worker(
     drain_seconds: float | None,
     allow_local_runner: bool | None,
     log_level: str,
+    check: bool,
+    state_file: Path | None,
 ) -> None:
-    """Run one evaluation worker of the Celery queue (LBD_QUEUE=celery)."""
+    """Run one evaluation worker of the Celery queue (LBD_QUEUE=celery).
+
+    With --check, probe the worker running here instead (the compose healthcheck).
+    """
+    if check:
+        sys.exit(_check(tracks, database_url, data_dir, state_file))
     from server.queue.celery_worker import CeleryWorker, WorkerSetupError
     from server.settings import QueueMode, SettingsError, load_settings
 
@@ -100,4 +125,34 @@ def worker(
         f"from {settings.redis_url.rsplit('@', 1)[-1]}",
         err=True,
     )
-    process.run(loglevel=log_level.upper())
+    from server.queue.health import ConsumerState, StateReporter, default_state_file
+
+    reporter = StateReporter(
+        state_file or default_state_file(settings.data_dir),
+        process.worker.worker_id,
+        interval=settings.heartbeat_seconds,
+    )
+    reporter.install(process.app)
+    reporter.report(ConsumerState.STARTING)
+    try:
+        process.run(loglevel=log_level.upper())
+    finally:
+        reporter.close()
+
+
+def _check(
+    tracks: str | None, database_url: str | None, data_dir: Path | None, state_file: Path | None
+) -> int:
+    """``lbd worker --check``: one line on stdout, the exit status of a healthcheck."""
+    from server.queue.health import default_state_file, probe
+    from server.settings import SettingsError, load_settings
+
+    overrides = {"database_url": database_url, "data_dir": data_dir}
+    try:
+        settings = load_settings(**{k: v for k, v in overrides.items() if v is not None})
+    except SettingsError as exc:
+        click.echo(f"unhealthy: settings refused: {'; '.join(str(exc).splitlines())}")
+        return 1
+    health = probe(settings, state_file or default_state_file(settings.data_dir), tracks=tracks)
+    click.echo(f"{'healthy' if health.ok else 'unhealthy'}: {health.reason}")
+    return 0 if health.ok else 1
