@@ -34,7 +34,7 @@ from sandbox.harness import (
 )
 from sandbox.images import ImageAllowlist, ProfileName
 from sandbox.runners import RunnerChoice, choose_runner
-from sandbox.runners.base import LaunchSpec, ResourceLimits, RunnerError
+from sandbox.runners.base import SERVER_CAPS, LaunchSpec, ResourceLimits, RunnerError
 from sandbox.submission import UploadInfo, UploadLimits, unpack_path
 from sandbox.verdicts import Verdict
 from sandbox.wrapper import WRAPPER_SCRIPT
@@ -45,19 +45,6 @@ from simulators.robo.scoring import RoboScore, aggregate
 
 log = logging.getLogger(__name__)
 
-#: Hard upper bounds whatever a caller asks for (the server's settings may lower them).
-SERVER_CAPS = ResourceLimits(
-    memory_bytes=4 << 30,
-    pids=512,
-    cpus=2.0,
-    tmp_bytes=256 << 20,
-    shm_bytes=64 << 20,
-    workdir_extra_bytes=256 << 20,
-    workdir_extra_inodes=8192,
-    log_tail_bytes=1 << 20,
-    log_read_bytes=256 << 20,
-    open_files=4096,
-)
 LOG_TAIL_TOTAL = 64 << 10
 
 

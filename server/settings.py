@@ -267,13 +267,13 @@ class Settings(BaseSettings):
     def robo_limits(self) -> ResourceLimits:
         """The limits every ROBO controller of this process runs under: the ``robo_*`` settings
         (the sandbox's defaults for the rest), each no larger than the sandbox's server cap."""
-        from sandbox.evaluate import SERVER_CAPS
+        from sandbox.runners.base import SERVER_CAPS
 
         return self._configured_robo_limits().capped(SERVER_CAPS)
 
     def robo_limit_warnings(self) -> list[str]:
         """One sentence per ``robo_*`` setting above the sandbox's server cap (lowered to it)."""
-        from sandbox.evaluate import SERVER_CAPS
+        from sandbox.runners.base import SERVER_CAPS
 
         configured = self._configured_robo_limits()
         out = []

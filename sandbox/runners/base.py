@@ -51,6 +51,21 @@ class ResourceLimits:
         return dataclasses.asdict(self)
 
 
+#: Hard upper bounds whatever a caller asks for (the server's settings may lower them).
+SERVER_CAPS = ResourceLimits(
+    memory_bytes=4 << 30,
+    pids=512,
+    cpus=2.0,
+    tmp_bytes=256 << 20,
+    shm_bytes=64 << 20,
+    workdir_extra_bytes=256 << 20,
+    workdir_extra_inodes=8192,
+    log_tail_bytes=1 << 20,
+    log_read_bytes=256 << 20,
+    open_files=4096,
+)
+
+
 @dataclass(frozen=True)
 class LaunchSpec:
     """One controller to start: which submission, how to run it, under which limits."""

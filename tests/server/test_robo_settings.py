@@ -11,8 +11,7 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
-from sandbox.evaluate import SERVER_CAPS
-from sandbox.runners.base import ResourceLimits
+from sandbox.runners.base import SERVER_CAPS, ResourceLimits
 from server.settings import ROBO_LIMIT_SETTINGS, Settings, SettingsError, load_settings
 from simulators.errors import SubmissionError
 
