@@ -3,13 +3,27 @@
 from __future__ import annotations
 
 import json
+from typing import TYPE_CHECKING
 
 import click
+
+if TYPE_CHECKING:
+    from server.settings import Settings
 
 
 @click.group()
 def admin() -> None:
     """Administer the database directly (LBD_DATABASE_URL / LBD_DATA_DIR)."""
+
+
+def _settings() -> Settings:
+    """The server's settings, or a usage error naming each refused ``LBD_*`` variable."""
+    from server.settings import SettingsError, load_settings
+
+    try:
+        return load_settings()
+    except SettingsError as exc:
+        raise click.UsageError(str(exc)) from None
 
 
 @admin.command("create-user")
@@ -31,10 +45,8 @@ def create_user(name: str, team: str | None, role: str, as_json: bool) -> None:
     from server.services import accounts
     from server.services.audit import Actor
     from server.services.errors import ServiceError
-    from server.settings import Settings
 
-    settings = Settings()
-    db = open_database(settings)
+    db = open_database(_settings())
     try:
         with db.write() as session:
             user, token = accounts.create_user(session, name, Role(role), team, Actor("cli:admin"))
@@ -53,8 +65,7 @@ def migrate_command() -> None:
     """Apply the database migrations (``lbd serve`` does this at start too)."""
     from server.bootstrap import open_database
     from server.db.migrate import current_revision
-    from server.settings import Settings
 
-    db = open_database(Settings())
+    db = open_database(_settings())
     click.echo(f"schema at revision {current_revision(db.engine)}")
     db.dispose()

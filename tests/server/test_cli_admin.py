@@ -59,3 +59,12 @@ def test_json_and_errors(env: dict[str, str]) -> None:
     [line] = as_json.stdout.splitlines()  # one JSON object on stdout, the message on stderr
     assert json.loads(line)["error"]["code"] == "user_exists"
     assert "user_exists" in as_json.stderr
+
+
+def test_a_refused_setting_is_a_usage_error_naming_the_variable(env: dict[str, str]) -> None:
+    result = CliRunner().invoke(
+        cli, ["admin", "create-user", "eve"], env={**env, "LBD_ROBO_PIDS": "0"}
+    )
+    assert result.exit_code == 2
+    assert "LBD_ROBO_PIDS='0'" in result.stderr
+    assert result.stdout == ""  # no token: nothing was created
