@@ -125,15 +125,16 @@ def worker(
         f"from {settings.redis_url.rsplit('@', 1)[-1]}",
         err=True,
     )
-    from server.queue.health import ConsumerState, StateReporter, default_state_file
+    from server.queue.health import StateReporter, default_state_file
 
     reporter = StateReporter(
         state_file or default_state_file(settings.data_dir),
         process.worker.worker_id,
         interval=settings.heartbeat_seconds,
     )
-    reporter.install(process.app)
-    reporter.report(ConsumerState.STARTING)
+    problem = reporter.start(process.app)
+    if problem is not None:
+        click.echo(f"WARNING: {problem}", err=True)
     try:
         process.run(loglevel=log_level.upper())
     finally:

@@ -146,6 +146,29 @@ class StateReporter:
         except OSError:
             log.exception("cannot write the worker state file %s", self.path)
 
+    def start(self, app: Celery) -> str | None:
+        """Claim the file and report from ``app``'s consumer (call before the app's worker is
+        created); or, when another running worker holds the file, leave it alone and say so
+        (two workers reporting into one file would take turns, and the probe would follow
+        whichever wrote last)."""
+        try:
+            holder: WorkerState | None = read_state(self.path)
+        except (OSError, ValueError):
+            holder = None
+        if (
+            holder is not None
+            and holder.worker_id != self.worker_id
+            and holder.pid != os.getpid()
+            and _is_running_worker(holder.pid)
+        ):
+            return (
+                f"the state file {self.path} belongs to worker {holder.worker_id}, which runs: "
+                "`lbd worker --check` cannot see this worker; give it its own --state-file"
+            )
+        self.install(app)
+        self.report(ConsumerState.STARTING)
+        return None
+
     def install(self, app: Celery) -> None:
         """Add the consumer step that reports; call before the app's worker is created."""
         from celery import bootsteps
@@ -221,6 +244,17 @@ def _pid_alive(pid: int) -> bool:
     return True
 
 
+def _is_running_worker(pid: int) -> bool:
+    """Is ``pid`` a running ``lbd worker`` (not a process that reused a dead worker's pid)?"""
+    if not _pid_alive(pid):
+        return False
+    try:
+        argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+    except OSError:  # no /proc here: trust the pid
+        return True
+    return b"worker" in argv and b"--check" not in argv
+
+
 def _engine_problem() -> str | None:
     from server.queue.capabilities import docker_engine_problem
 
@@ -276,7 +310,9 @@ def probe(
     try:
         state = read_state(state_file)
     except FileNotFoundError:
-        return Health(False, f"no worker state at {state_file}: the worker has not started here")
+        return Health(
+            False, f"no worker state at {state_file}: no worker runs here with these settings"
+        )
     except (OSError, ValueError) as exc:
         return Health(False, f"worker state {state_file}: {exc}")
     who = f"worker {state.worker_id}"

@@ -25,12 +25,14 @@ from server.db.base import utcnow
 from server.db.engine import Database
 from server.db.models import WorkerRecord
 from server.queue.capabilities import Capabilities
+from server.queue.celery_app import make_celery
 from server.queue.health import (
     ConsumerState,
     StateReporter,
     WorkerState,
     default_state_file,
     probe,
+    read_state,
     stale_after,
     write_state,
 )
@@ -163,7 +165,7 @@ def test_no_state_or_a_dead_process_is_not_healthy(
 ) -> None:
     health = probe(settings, state_file)
     assert not health.ok
-    assert "has not started" in health.reason
+    assert "no worker runs here" in health.reason
     state_file.parent.mkdir(parents=True)
     state_file.write_text("{not json")
     health = probe(settings, state_file)
@@ -270,3 +272,29 @@ def test_the_reporter_removes_only_its_own_state(
     assert state_file.exists()
     default = default_state_file(settings.data_dir)  # one per host name (= per container)
     assert default == settings.data_dir / "workers" / f"{socket.gethostname()}.json"
+
+
+def test_a_worker_leaves_a_state_file_held_by_another_running_worker_alone(
+    settings: Settings, registered: Worker, state_file: Path
+) -> None:
+    app = make_celery(settings)
+    other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)", "worker"])
+    try:
+        held = WorkerState("other:1", other.pid, ConsumerState.CONSUMING, utcnow())
+        write_state(state_file, held)
+        reporter = StateReporter(state_file, registered.worker_id, interval=1.0)
+        problem = reporter.start(app)
+        assert problem is not None
+        assert "belongs to worker other:1" in problem
+        assert read_state(state_file) == held
+        reporter.close()
+        assert read_state(state_file) == held
+    finally:
+        other.kill()
+        other.wait()
+    # its holder is gone: the file is taken over, and the consumer step reports into it
+    assert reporter.start(app) is None
+    assert read_state(state_file).worker_id == registered.worker_id
+    assert read_state(state_file).consumer is ConsumerState.STARTING
+    assert any(step.__name__ == "ReportState" for step in app.steps["consumer"])
+    app.close()
