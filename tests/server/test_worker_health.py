@@ -278,8 +278,13 @@ def test_a_worker_leaves_a_state_file_held_by_another_running_worker_alone(
     settings: Settings, registered: Worker, state_file: Path
 ) -> None:
     app = make_celery(settings)
-    other = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)", "worker"])
+    other = subprocess.Popen(
+        [sys.executable, "-c", "import time; print(flush=True); time.sleep(60)", "worker"],
+        stdout=subprocess.PIPE,
+    )
     try:
+        assert other.stdout is not None
+        other.stdout.readline()  # it runs (exec'd, its command line is its own)
         held = WorkerState("other:1", other.pid, ConsumerState.CONSUMING, utcnow())
         write_state(state_file, held)
         reporter = StateReporter(state_file, registered.worker_id, interval=1.0)
