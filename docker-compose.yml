@@ -194,6 +194,17 @@ services:
         source: /sys/fs/cgroup
         target: /sys/fs/cgroup
         read_only: true
+    # Healthy: THIS worker's process runs, its heartbeat row is fresh (it reaches the database),
+    # its Celery consumer is connected and taking messages (or it is evaluating), and it reaches
+    # the Docker engine it runs controllers on (`lbd worker --check`, docs/operations.md). A probe
+    # costs about half a second of CPU, hence every 10 s; start-up (schema and engine checks,
+    # broker connection) takes seconds, well inside start_period.
+    healthcheck:
+      test: ["CMD", "lbd", "worker", "--check"]
+      interval: 10s
+      timeout: 10s
+      retries: 3
+      start_period: 60s
     depends_on:
       migrate:
         condition: service_completed_successfully

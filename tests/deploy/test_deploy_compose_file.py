@@ -54,8 +54,10 @@ def test_passwords_have_no_defaults() -> None:
 
 def test_health_gates_the_start_order(spec: dict[str, Any]) -> None:
     services = spec["services"]
-    for name in ("postgres", "redis", "api"):
+    for name in ("postgres", "redis", "api", "worker"):
         assert services[name]["healthcheck"]["test"], f"{name} has no healthcheck"
+    # the worker's is the probe of that very worker (tests/server/test_worker_health*.py)
+    assert services["worker"]["healthcheck"]["test"] == ["CMD", "lbd", "worker", "--check"]
     assert services["migrate"]["depends_on"] == {"postgres": {"condition": "service_healthy"}}
     assert services["migrate"]["restart"] == "no"
     for name in ("api", "worker"):
