@@ -21,6 +21,7 @@ import re
 import secrets
 import shutil
 import subprocess
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -168,6 +169,45 @@ def test_chem_and_robo_uploads_are_scored_and_ranked(stack: Stack) -> None:
     assert f"{chem['score']:.4f}" in chem_page
     assert "beta" in robo_page
     assert "100.000" in robo_page
+
+
+def _probe(container: str) -> tuple[int, str]:
+    """The worker healthcheck's command, run in ``container`` as Docker runs it."""
+    proc = subprocess.run(
+        ["docker", "exec", container, "lbd", "worker", "--check"],
+        capture_output=True, text=True, timeout=60, check=False,
+    )  # fmt: skip
+    return proc.returncode, proc.stdout.strip()
+
+
+def test_each_worker_is_healthy_by_its_own_probe_and_unhealthy_without_its_database(
+    stack: Stack,
+) -> None:
+    stack.up("--scale", "worker=2", "--no-recreate")  # --wait: until both workers are healthy
+    workers = stack.container_ids("worker")
+    assert len(workers) == 2
+    for container in workers:
+        health = _state(container)["Health"]
+        assert health["Status"] == "healthy", health
+        last = health["Log"][-1]
+        assert last["ExitCode"] == 0, last
+        # the probe found the worker of its own container (a container's host name is its id)
+        assert last["Output"].startswith(f"healthy: worker {container[:12]}:"), last
+
+    cut, other = workers
+    backend = f"{stack.project}_backend"
+    subprocess.run(["docker", "network", "disconnect", backend, cut], check=True)
+    try:
+        code, line = _probe(cut)
+        assert code == 1, line
+        assert "database unreachable" in line
+        assert _probe(other)[0] == 0  # the other worker is unaffected
+    finally:
+        subprocess.run(["docker", "network", "connect", backend, cut], check=True)
+    deadline = time.monotonic() + 120  # it reconnects to PostgreSQL and Redis by itself
+    while (probed := _probe(cut))[0] != 0:
+        assert time.monotonic() < deadline, f"still unhealthy after reconnecting: {probed[1]}"
+        time.sleep(2)
 
 
 def test_a_killed_worker_s_evaluation_finishes_exactly_once(stack: Stack) -> None:
