@@ -1,14 +1,40 @@
-"""A phase's leaderboard from a result set: database rows in, :mod:`leaderboard.ranking` out."""
+"""A phase's leaderboard from a result set: database rows in, ranked rows out.
+
+The rows are those of :func:`server.services.board_reference.reference_board` (every finished
+evaluation an :class:`~leaderboard.entries.Entry`, ranked by :func:`leaderboard.ranking.rank`,
+per-system scores of the counting evaluations), computed in a way that costs tens of
+milliseconds for 10,000 teams instead of most of a second, because every upload and every result
+invalidates the cached boards and the next view computes them again:
+
+* one Core statement reads only what ranking needs of each finished evaluation, in submission
+  time order as the database orders the stored times; ``summary`` is not read and no datetime
+  is parsed here;
+* one pass over those rows keeps, per team, the latest, last scored, best and last selected
+  evaluation, so the counting rules need no per-team lists and no datetime comparisons
+  (the database's order of ``(created_at, id)`` is the ranking's ``(submitted_at, order,
+  submission_id)`` order, since ``order`` is the submission id);
+* the counting evaluations' per-kind means, per-system scores and submission times never change
+  once an evaluation is done, so :mod:`server.services.board_columns` reads them only for
+  evaluations the previous board did not count (usually one), instead of an ``IN`` query over
+  every team's evaluation.
+
+``tests/server/test_board_fast_path.py`` checks on randomized phases (ties, NaN and missing
+scores, disqualified and cancelled submissions, the three counting rules, several result sets,
+SQLite and PostgreSQL) that both computations give equal rows.
+"""
 
 from __future__ import annotations
 
-from collections import defaultdict
+import math
 from dataclasses import dataclass, field
+from typing import Any
 
-from sqlalchemy import func, select
+from sqlalchemy import bindparam, case, func, select, type_coerce
+from sqlalchemy.engine import Connection
 from sqlalchemy.orm import Session
+from sqlalchemy.types import NullType
 
-from leaderboard.ranking import Entry, Ranked, rank
+from leaderboard.entries import CountingRule, Entry, Ranked
 from sandbox.verdicts import Verdict
 from server.db.models import (
     ACTIVE_STATES,
@@ -17,64 +43,59 @@ from server.db.models import (
     Phase,
     ResultSet,
     Submission,
-    SystemResult,
     Team,
 )
+from server.services import board_columns
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class BoardRow:
+    """One ranked team with its counting evaluation's per-kind and per-system figures.
+
+    Rows are reused by later boards while nothing in them changes: read them, never mutate.
+    """
+
     ranked: Ranked
     evaluation_id: int
     kinds: dict[str, float | None] = field(default_factory=dict)
     systems: dict[str, float | None] = field(default_factory=dict)
 
 
-def entries(session: Session, result_set: ResultSet) -> tuple[list[Entry], dict[int, int]]:
-    """Finished evaluations of non-cancelled, non-disqualified submissions of ``result_set``.
+_RAW = NullType()  # read as the driver returns it: converted only for the rows that count
 
-    Returns the ranking entries and a map submission id -> evaluation id.
-    """
-    rows = session.execute(
-        select(
-            Team.name,
-            Submission.id,
-            Submission.created_at,
-            Submission.selected,
-            Evaluation.id,
-            Evaluation.verdict,
-            Evaluation.score,
-            Evaluation.summary,
-        )
-        .join(Submission, Evaluation.submission_id == Submission.id)
-        .join(Team, Submission.team_id == Team.id)
-        .where(
-            Evaluation.result_set_id == result_set.id,
-            Evaluation.state == EvaluationState.DONE,
-            Submission.cancelled_at.is_(None),
-            Submission.disqualified_at.is_(None),
-        )
-    ).all()
-    out = []
-    evaluation_of: dict[int, int] = {}
-    for team, sid, created, selected, eid, verdict, score, summary in rows:
-        kinds = (summary or {}).get("kinds", {}) if isinstance(summary, dict) else {}
-        out.append(
-            Entry(
-                team=team,
-                submission_id=sid,
-                submitted_at=created,
-                score=score if verdict == Verdict.SCORED.value else None,
-                selected=bool(selected),
-                columns={f"kind:{k}": v for k, v in kinds.items()},
-                order=sid,
-            )
-        )
-        evaluation_of[sid] = eid
-    return out, evaluation_of
+_SUBMISSIONS = (
+    select(
+        Submission.team_id,
+        Team.name,
+        Submission.id,
+        type_coerce(Submission.created_at, _RAW),
+        Submission.selected,
+        Submission.disqualified_at.is_(None),
+    )
+    .join_from(Submission, Team, Submission.team_id == Team.id)
+    .where(Submission.phase_id == bindparam("phase_id"), Submission.cancelled_at.is_(None))
+    .order_by(Submission.created_at, Submission.id)
+)
+"""The phase's non-cancelled submissions, earliest first (the database's order of the stored
+times): (team id, team, submission, stored time, selected, not disqualified)."""
+
+_EVALUATIONS = (
+    select(
+        Evaluation.submission_id,
+        Evaluation.id,
+        case((Evaluation.verdict == Verdict.SCORED.value, Evaluation.score)),
+    )
+    .where(
+        Evaluation.result_set_id == bindparam("result_set_id"),
+        Evaluation.state == EvaluationState.DONE,
+    )
+    .order_by(Evaluation.id)
+)
+"""The result set's finished evaluations: (submission, evaluation, score if scored)."""
 
 
 def submission_counts(session: Session, phase_id: int) -> dict[str, int]:
+    """Non-cancelled submissions per team name in the phase (what a board row shows)."""
     rows = session.execute(
         select(Team.name, func.count(Submission.id))
         .join(Team, Submission.team_id == Team.id)
@@ -95,26 +116,159 @@ def active_count(session: Session, result_set_id: int) -> int:
     )
 
 
-def board(session: Session, phase: Phase, result_set: ResultSet) -> list[BoardRow]:
-    """The ranked rows of ``result_set`` (visibility is the caller's business)."""
-    found, evaluation_of = entries(session, result_set)
-    ranked = rank(
-        found, phase.counting_rule.value, submission_counts=submission_counts(session, phase.id)
+BATCH = 256
+"""Rows fetched at a time: each batch is dropped once read, so the tens of thousands of rows of
+a board never outlive a young garbage-collector generation (kept, they made every board pay a
+full collection of the process's heap)."""
+
+
+@dataclass
+class _Entries:
+    """A board's entries in time order, as columns of plain values, and per team (by id) its
+    submissions and the index of its latest, last scored, best and last selected entry: each
+    counting rule's running choice, as :func:`leaderboard.ranking.counting_entry` makes it (the
+    time order is the ranking's, so no datetime needs comparing). Plain lists and int-to-int
+    dicts, which the garbage collector does not track."""
+
+    team_id: list[int] = field(default_factory=list)
+    team: list[str] = field(default_factory=list)
+    submission_id: list[int] = field(default_factory=list)
+    stored_created: list[Any] = field(default_factory=list)
+    selected: list[bool] = field(default_factory=list)
+    evaluation_id: list[int] = field(default_factory=list)
+    score: list[float | None] = field(default_factory=list)
+    submitted: dict[int, int] = field(default_factory=dict)
+    latest: dict[int, int] = field(default_factory=dict)
+    last_scored: dict[int, int] = field(default_factory=dict)
+    best: dict[int, int] = field(default_factory=dict)
+    last_selected: dict[int, int] = field(default_factory=dict)
+
+    def counting(self, rule: CountingRule) -> list[int]:
+        """Index of each team's counting entry (teams without entries have none)."""
+        chosen = self.best if rule is CountingRule.BEST else self.last_scored
+        selected = self.last_selected if rule is CountingRule.SELECTED else {}
+        out = []
+        for team_id, latest in self.latest.items():
+            index = selected.get(team_id)
+            if index is None:
+                index = chosen.get(team_id, latest)
+            out.append(index)
+        return out
+
+
+def _entries(connection: Connection, phase_id: int, result_set_id: int) -> _Entries:
+    """Every finished evaluation of an eligible (non-cancelled, not disqualified) submission of
+    the result set becomes an entry; every non-cancelled submission counts for its team."""
+    evaluation_of: dict[int, int] = {}
+    score_of: dict[int, Any] = {}
+    several: dict[int, list[tuple[int, Any]]] = {}  # no path makes more than one evaluation
+    for batch in connection.execute(  # per submission and result set; each would be an entry
+        _EVALUATIONS, {"result_set_id": result_set_id}
+    ).partitions(BATCH):
+        for sid, eid, score in batch:
+            if sid in evaluation_of:
+                several.setdefault(sid, [(evaluation_of[sid], score_of[sid])]).append((eid, score))
+            evaluation_of[sid] = eid
+            score_of[sid] = score
+    out = _Entries()
+    submitted, latest, last_scored, best, last_selected = (
+        out.submitted,
+        out.latest,
+        out.last_scored,
+        out.best,
+        out.last_selected,
     )
-    wanted = [evaluation_of[r.entry.submission_id] for r in ranked]
-    systems: dict[int, dict[str, float | None]] = defaultdict(dict)
-    if wanted:
-        for eid, system, score in session.execute(
-            select(SystemResult.evaluation_id, SystemResult.system, SystemResult.score)
-            .where(SystemResult.evaluation_id.in_(wanted))
-            .order_by(SystemResult.evaluation_id, SystemResult.system)
+    scores = out.score
+    columns = (
+        out.team_id.append,
+        out.team.append,
+        out.submission_id.append,
+        out.stored_created.append,
+        out.selected.append,
+    )
+    add_team_id, add_team, add_submission, add_created, add_selected = columns
+    add_evaluation, add_score = out.evaluation_id.append, scores.append
+    for batch in connection.execute(_SUBMISSIONS, {"phase_id": phase_id}).partitions(BATCH):
+        for team_id, team, sid, created, selected, eligible in batch:
+            submitted[team_id] = submitted.get(team_id, 0) + 1
+            if not eligible or sid not in evaluation_of:
+                continue
+            pairs = several.get(sid) if several else None
+            for eid, score in pairs or ((evaluation_of[sid], score_of[sid]),):
+                index = len(scores)
+                add_team_id(team_id)
+                add_team(team)
+                add_submission(sid)
+                add_created(created)
+                add_selected(bool(selected))
+                add_evaluation(eid)
+                add_score(score)
+                latest[team_id] = index  # time order: each entry is the latest so far
+                if score is not None and score == score:  # a score (not None, not NaN)
+                    last_scored[team_id] = index
+                    if team_id not in best or score < scores[best[team_id]]:
+                        best[team_id] = index  # strict: the earliest of equal scores
+                if selected:
+                    last_selected[team_id] = index
+    return out
+
+
+def board(session: Session, phase: Phase, result_set: ResultSet) -> list[BoardRow]:
+    """The ranked rows of ``result_set`` (visibility is the caller's business): those of
+    :func:`server.services.board_reference.reference_board`, computed as the module says."""
+    connection = session.connection()
+    found = _entries(connection, phase.id, result_set.id)
+    scores = found.score
+    if not scores:
+        return []
+    counting = found.counting(CountingRule(phase.counting_rule.value))
+
+    def key(index: int) -> tuple[bool, float, int]:
+        score = scores[index]
+        if score is None or score != score:
+            return (True, math.inf, index)
+        return (False, score, index)
+
+    counting.sort(key=key)  # the entry index is time order, the ranking's tie-break
+    eids, sids, created = found.evaluation_id, found.submission_id, found.stored_created
+    store = board_columns.store_for(connection)
+    figures = store.columns(
+        connection, result_set.id, ((eids[i], sids[i], created[i]) for i in counting)
+    )
+    submitted, team_ids, names, selected_ = (
+        found.submitted,
+        found.team_id,
+        found.team,
+        found.selected,
+    )
+    kept: dict[int, board_columns.Columns] = {}
+    out: list[BoardRow] = []
+    previous: tuple[bool, float] | None = None
+    current_rank = 0
+    for position, index in enumerate(counting, start=1):
+        score = scores[index]
+        score_key = (True, math.inf) if score is None or score != score else (False, score)
+        if score_key != previous:
+            current_rank = position
+            previous = score_key
+        eid, team, selected = eids[index], names[index], selected_[index]
+        count = submitted[team_ids[index]]
+        columns = figures[eid]
+        row = columns.row
+        entry = None if row is None else row.ranked.entry
+        if (
+            entry is None
+            or entry.team != team
+            or entry.selected is not selected
+            or entry.score != score  # NaN: always rebuilt
         ):
-            systems[eid][system] = score
-    rows = []
-    for r in ranked:
-        eid = evaluation_of[r.entry.submission_id]
-        kinds = {
-            k.removeprefix("kind:"): v for k, v in r.entry.columns.items() if k.startswith("kind:")
-        }
-        rows.append(BoardRow(ranked=r, evaluation_id=eid, kinds=kinds, systems=dict(systems[eid])))
-    return rows
+            sid = sids[index]
+            entry = Entry(team, sid, columns.submitted_at, score, selected, columns.columns, sid)
+            row = None
+        if row is None or row.ranked.rank != current_rank or row.ranked.submission_count != count:
+            ranked = Ranked(current_rank, team, entry, count)
+            row = columns.row = BoardRow(ranked, eid, dict(columns.kinds), dict(columns.systems))
+        kept[eid] = columns
+        out.append(row)
+    store.keep(result_set.id, kept)
+    return out
