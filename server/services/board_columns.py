@@ -19,7 +19,7 @@ from __future__ import annotations
 import threading
 import weakref
 from collections import OrderedDict, defaultdict
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import datetime
 from typing import Any
@@ -35,8 +35,9 @@ CHUNK = 2000
 BATCH = 256
 """Rows fetched at a time (read rows are dropped young: see :data:`leaderboards.BATCH`)."""
 
-RESULT_SETS = 16
-"""Result sets whose counting evaluations are kept per database (least recently used dropped)."""
+RESULT_SETS = 8
+"""Result sets whose counting evaluations are kept per database, least recently used dropped
+(about 1.6 kB per team and result set: 16 MB for 10,000 teams and 6 systems)."""
 
 
 @dataclass(slots=True)
@@ -117,24 +118,40 @@ class ColumnStore:
         self.reads = 0  # evaluations read from the database so far (tests, benches)
 
     def columns(
-        self, connection: Connection, result_set_id: int, wanted: Iterable[tuple[int, int, Any]]
-    ) -> dict[int, Columns]:
-        """Figures of the evaluations ``wanted`` ((id, submission id, stored submission time)
-        each): the kept ones that match, the others read from the database."""
+        self,
+        connection: Connection,
+        result_set_id: int,
+        entries: Sequence[int],
+        positions: Sequence[int],
+        evaluation_ids: Sequence[int],
+        submission_ids: Sequence[int],
+        stored_created: Sequence[Any],
+    ) -> list[Columns]:
+        """Figures of the evaluations of ``entries`` (indexes into ``positions`` and
+        ``evaluation_ids``; a position indexes ``submission_ids`` and ``stored_created``), in
+        that order: the kept ones that match, the others read from the database."""
         with self._guard:
             known = self._by_result_set.get(result_set_id, {})
-        out: dict[int, Columns] = {}
+        out: list[Any] = []
         missing: dict[int, tuple[int, Any]] = {}
-        for eid, sid, created in wanted:
+        for index in entries:
+            eid, p = evaluation_ids[index], positions[index]
             found = known.get(eid)
-            if found is not None and found.submission_id == sid and found.stored_created == created:
-                out[eid] = found
-            else:
-                missing[eid] = (sid, created)
+            if (
+                found is None
+                or found.submission_id != submission_ids[p]
+                or found.stored_created != stored_created[p]
+            ):
+                missing[eid] = (submission_ids[p], stored_created[p])
+                found = None
+            out.append(found)
         if missing:
-            out.update(read(connection, missing))
+            read_now = read(connection, missing)
             with self._guard:
                 self.reads += len(missing)
+            for i, index in enumerate(entries):
+                if out[i] is None:
+                    out[i] = read_now[evaluation_ids[index]]
         return out
 
     def kept(self, result_set_id: int) -> dict[int, Columns]:

@@ -52,7 +52,9 @@ from server.services import board_columns
 class BoardRow:
     """One ranked team with its counting evaluation's per-kind and per-system figures.
 
-    Rows are reused by later boards while nothing in them changes: read them, never mutate.
+    Rows, and the per-kind and per-system maps they share with
+    :mod:`server.services.board_columns`, are reused by later boards while nothing in them
+    changes: read them, never mutate them.
     """
 
     ranked: Ranked
@@ -124,19 +126,24 @@ full collection of the process's heap)."""
 
 @dataclass
 class _Entries:
-    """A board's entries in time order, as columns of plain values, and per team (by id) its
-    submissions and the index of its latest, last scored, best and last selected entry: each
-    counting rule's running choice, as :func:`leaderboard.ranking.counting_entry` makes it (the
-    time order is the ranking's, so no datetime needs comparing). Plain lists and int-to-int
-    dicts, which the garbage collector does not track."""
+    """A board's submissions in time order and its entries, as columns of plain values, and per
+    team (by id) its submission count and the index of its latest, last scored, best and last
+    selected entry: each counting rule's running choice, as
+    :func:`leaderboard.ranking.counting_entry` makes it (the time order is the ranking's, so no
+    datetime needs comparing). Plain lists and int-to-int dicts, which the garbage collector
+    does not track."""
 
+    # per submission (position in time order)
     team_id: list[int] = field(default_factory=list)
     team: list[str] = field(default_factory=list)
     submission_id: list[int] = field(default_factory=list)
     stored_created: list[Any] = field(default_factory=list)
-    selected: list[bool] = field(default_factory=list)
+    selected: list[Any] = field(default_factory=list)
+    # per entry (in time order): its submission's position, evaluation and score
+    position: list[int] = field(default_factory=list)
     evaluation_id: list[int] = field(default_factory=list)
     score: list[float | None] = field(default_factory=list)
+    # per team
     submitted: dict[int, int] = field(default_factory=dict)
     latest: dict[int, int] = field(default_factory=dict)
     last_scored: dict[int, int] = field(default_factory=dict)
@@ -179,28 +186,28 @@ def _entries(connection: Connection, phase_id: int, result_set_id: int) -> _Entr
         out.last_selected,
     )
     scores = out.score
-    columns = (
-        out.team_id.append,
-        out.team.append,
-        out.submission_id.append,
-        out.stored_created.append,
-        out.selected.append,
+    add_position, add_evaluation, add_score = (
+        out.position.append,
+        out.evaluation_id.append,
+        scores.append,
     )
-    add_team_id, add_team, add_submission, add_created, add_selected = columns
-    add_evaluation, add_score = out.evaluation_id.append, scores.append
+    position = 0
     for batch in connection.execute(_SUBMISSIONS, {"phase_id": phase_id}).partitions(BATCH):
-        for team_id, team, sid, created, selected, eligible in batch:
+        team_ids, teams, sids, created, selected, eligible = zip(*batch, strict=True)
+        out.team_id.extend(team_ids)
+        out.team.extend(teams)
+        out.submission_id.extend(sids)
+        out.stored_created.extend(created)
+        out.selected.extend(selected)
+        for team_id, sid, chosen, ok in zip(team_ids, sids, selected, eligible, strict=True):
             submitted[team_id] = submitted.get(team_id, 0) + 1
-            if not eligible or sid not in evaluation_of:
+            position += 1
+            if not ok or sid not in evaluation_of:
                 continue
             pairs = several.get(sid) if several else None
             for eid, score in pairs or ((evaluation_of[sid], score_of[sid]),):
                 index = len(scores)
-                add_team_id(team_id)
-                add_team(team)
-                add_submission(sid)
-                add_created(created)
-                add_selected(bool(selected))
+                add_position(position - 1)
                 add_evaluation(eid)
                 add_score(score)
                 latest[team_id] = index  # time order: each entry is the latest so far
@@ -208,7 +215,7 @@ def _entries(connection: Connection, phase_id: int, result_set_id: int) -> _Entr
                     last_scored[team_id] = index
                     if team_id not in best or score < scores[best[team_id]]:
                         best[team_id] = index  # strict: the earliest of equal scores
-                if selected:
+                if chosen:
                     last_selected[team_id] = index
     return out
 
@@ -230,11 +237,10 @@ def board(session: Session, phase: Phase, result_set: ResultSet) -> list[BoardRo
         return (False, score, index)
 
     counting.sort(key=key)  # the entry index is time order, the ranking's tie-break
-    eids, sids, created = found.evaluation_id, found.submission_id, found.stored_created
+    positions, eids = found.position, found.evaluation_id
+    sids, created = found.submission_id, found.stored_created
     store = board_columns.store_for(connection)
-    figures = store.columns(
-        connection, result_set.id, ((eids[i], sids[i], created[i]) for i in counting)
-    )
+    figures = store.columns(connection, result_set.id, counting, positions, eids, sids, created)
     submitted, team_ids, names, selected_ = (
         found.submitted,
         found.team_id,
@@ -245,15 +251,15 @@ def board(session: Session, phase: Phase, result_set: ResultSet) -> list[BoardRo
     out: list[BoardRow] = []
     previous: tuple[bool, float] | None = None
     current_rank = 0
-    for position, index in enumerate(counting, start=1):
+    for position, (index, columns) in enumerate(zip(counting, figures, strict=True), start=1):
         score = scores[index]
         score_key = (True, math.inf) if score is None or score != score else (False, score)
         if score_key != previous:
             current_rank = position
             previous = score_key
-        eid, team, selected = eids[index], names[index], selected_[index]
-        count = submitted[team_ids[index]]
-        columns = figures[eid]
+        p = positions[index]
+        team, selected = names[p], bool(selected_[p])
+        count = submitted[team_ids[p]]
         row = columns.row
         entry = None if row is None else row.ranked.entry
         if (
@@ -262,13 +268,14 @@ def board(session: Session, phase: Phase, result_set: ResultSet) -> list[BoardRo
             or entry.selected is not selected
             or entry.score != score  # NaN: always rebuilt
         ):
-            sid = sids[index]
+            sid = sids[p]
             entry = Entry(team, sid, columns.submitted_at, score, selected, columns.columns, sid)
             row = None
         if row is None or row.ranked.rank != current_rank or row.ranked.submission_count != count:
             ranked = Ranked(current_rank, team, entry, count)
-            row = columns.row = BoardRow(ranked, eid, dict(columns.kinds), dict(columns.systems))
-        kept[eid] = columns
+            eid = eids[index]
+            row = columns.row = BoardRow(ranked, eid, columns.kinds, columns.systems)
+        kept[eids[index]] = columns
         out.append(row)
     store.keep(result_set.id, kept)
     return out
