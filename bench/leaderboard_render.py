@@ -1,4 +1,5 @@
-"""Server-side render time of a 10,000-team leaderboard page (target: under 100 ms).
+"""Server-side render time of a 10,000-team leaderboard page (target: under 100 ms), and what
+the first request after a change costs.
 
 Builds 10,000 ranked teams with the real ranking (``leaderboard.ranking.rank``, counting rule
 best, ROBO per-kind columns, one tie in ten, some unscored teams), then times
@@ -6,28 +7,42 @@ best, ROBO per-kind columns, one tie in ten, some unscored teams), then times
 * ``render_ms``: ``leaderboard.pages.render_board`` — the page ``lbd serve`` returns, HTML only;
 * ``baseline_ms``: a naive render of the same page in the same run: one autoescaped Jinja template
   that formats every cell with filters inside the loop (what one writes first);
-* ``rank_ms``: ranking the 10,000 entries, for context (the page route pays it too);
+* ``rank_ms``: ranking the 10,000 entries, for context;
 * ``route_ms`` / ``route_miss_ms``: the whole page as ``lbd serve`` answers
-  ``GET /tracks/chem/phases/validation`` (FastAPI app in-process, SQLite) with 10,000 teams
-  written into the database (two scored submissions each, the phase's 6 systems): served from
-  the board cached for the phase's current generation, and the first request after a change
-  (the generation bumped: database read, ranking, render). ``route_uncached_ms`` is the same
-  route with the cache disabled (``LBD_LEADERBOARD_CACHE=false``), the baseline for
-  ``route_speedup``. ``--no-route`` skips this part.
+  ``GET /tracks/chem/phases/validation`` (FastAPI app in-process, SQLite or ``--database-url``)
+  with 10,000 teams written into the database (two scored submissions each, the phase's 6
+  systems): served from the board cached for the phase's current generation, and the first
+  request after a change (one new scored result recorded, as a worker records it, generation
+  bumped: database read, ranking, render). ``route_uncached_ms`` is the same route with the
+  cache disabled (``LBD_LEADERBOARD_CACHE=false``), the baseline for ``route_speedup``;
+  ``route_miss_reference_ms`` the miss with the board computed the straightforward way
+  (``server.services.board_reference``, the service's code before it was made fast), in the
+  same run on the same database;
+* ``api_miss_ms`` / ``api_miss_reference_ms``: the same for the leaderboard JSON
+  (``GET /api/v1/phases/{id}/leaderboard``);
+* ``board_miss_ms`` / ``board_reference_ms``: ``server.services.leaderboards.board`` alone after
+  a new result, against ``board_reference.reference_board`` (both checked equal first);
+  ``board_cold_ms``: the fast board with nothing kept from an earlier board (a process's first
+  board of a result set). ``--no-route`` skips the database part.
 
-Each figure is the median of ``--repeat`` runs after one warm-up (the machine is shared; the
-median is steadier than the mean). Run: ``.venv/bin/python bench/leaderboard_render.py``.
-Ends with ``name: value`` lines.
+With ``--database-url postgresql+psycopg://...`` the database part runs on a scratch database
+created on that server (and dropped). Wall times are the minimum of ``--repeat`` runs after one
+warm-up (the machine is shared: the minimum has the least interference; medians and CPU time are
+printed too). Run: ``.venv/bin/python bench/leaderboard_render.py``. Ends with ``name: value``
+lines.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import random
 import statistics
 import tempfile
 import time
-from collections.abc import Callable
+import uuid
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from datetime import UTC, datetime, timedelta
 from pathlib import Path
 from typing import Any
@@ -101,6 +116,22 @@ def timings_ms(fn: Callable[[], object], repeat: int) -> tuple[float, float, flo
     fn()  # warm-up: template compilation, caches
     wall, cpu = [], []
     for _ in range(repeat):
+        t0, c0 = time.perf_counter(), time.process_time()
+        fn()
+        wall.append((time.perf_counter() - t0) * 1000)
+        cpu.append((time.process_time() - c0) * 1000)
+    return statistics.median(wall), min(wall), min(cpu)
+
+
+def timings_after(
+    prepare: Callable[[], object], fn: Callable[[], object], repeat: int
+) -> tuple[float, float, float]:
+    """As :func:`timings_ms`, timing ``fn`` only, each call right after an untimed ``prepare``."""
+    prepare()
+    fn()
+    wall, cpu = [], []
+    for _ in range(repeat):
+        prepare()
         t0, c0 = time.perf_counter(), time.process_time()
         fn()
         wall.append((time.perf_counter() - t0) * 1000)
@@ -183,33 +214,148 @@ def seed_phase(database_url: str, phase_id: int, systems: list[str], teams: int)
     engine.dispose()
 
 
+class Results:
+    """New scored results for the seeded teams, recorded as a worker records one: the
+    evaluation done with its score and per-system results, the phase's generation bumped, in
+    one transaction."""
+
+    def __init__(self, db: Any, phase_id: int, systems: list[str]) -> None:
+        from sqlalchemy import func, select
+
+        from server.db.models import ResultSet, Submission, User
+
+        self.db, self.phase_id, self.systems = db, phase_id, systems
+        self.rng = random.Random(7)
+        with db.read() as session:
+            self.result_set = session.execute(
+                select(ResultSet.id).where(ResultSet.phase_id == phase_id, ResultSet.official)
+            ).scalar_one()
+            self.members = session.execute(
+                select(User.team_id, User.id).where(User.team_id.isnot(None))
+            ).all()
+            latest = session.execute(select(func.max(Submission.created_at))).scalar_one()
+        self.now = latest
+
+    def record(self) -> None:
+        from sqlalchemy import insert
+
+        from server.db.models import Evaluation, EvaluationState, Submission, SystemResult
+        from server.services import board_cache
+
+        team_id, user_id = self.rng.choice(self.members)
+        self.now += timedelta(seconds=1)
+        with self.db.write() as session:
+            conn = session.connection()
+            sid = conn.execute(
+                insert(Submission).returning(Submission.id),
+                {"phase_id": self.phase_id, "team_id": team_id, "user_id": user_id,
+                 "filename": "submission.csv", "sha256": "0" * 64, "size": 1,
+                 "created_at": self.now, "upload_info": {}},
+            ).scalar_one()  # fmt: skip
+            eid = conn.execute(
+                insert(Evaluation).returning(Evaluation.id),
+                {"submission_id": sid, "phase_id": self.phase_id,
+                 "result_set_id": self.result_set, "evaluator_version": "bench",
+                 "track": "chem", "state": EvaluationState.DONE, "attempts": 1,
+                 "queued_at": self.now, "finished_at": self.now, "verdict": "scored",
+                 "score": round(self.rng.uniform(0.08, 3.0), 3), "summary": {}},
+            ).scalar_one()  # fmt: skip
+            conn.execute(
+                insert(SystemResult),
+                [{"evaluation_id": eid, "system": name, "kind": None,
+                  "score": self.rng.uniform(0.01, 5.0), "terms": {}} for name in self.systems],
+            )  # fmt: skip
+            board_cache.bump(session, self.phase_id)
+
+
 def _time_route(
-    client: Any, db: Any, phase_id: int, teams: int, repeat: int, *, cached: bool
+    client: Any, results: Results, phase_id: int, teams: int, repeat: int, *, cached: bool
 ) -> dict[str, float]:
-    from server.services import board_cache
+    from server.services import board_reference, leaderboards
 
     def get() -> None:
         response = client.get("/tracks/chem/phases/validation")
         assert response.status_code == 200
         assert response.text.count("<tr>") - 1 == teams
 
-    def bump_then_get() -> None:
-        with db.write() as session:
-            board_cache.bump(session, phase_id)
-        get()
+    def get_json() -> None:
+        response = client.get(f"/api/v1/phases/{phase_id}/leaderboard")
+        assert response.status_code == 200
+        assert len(response.json()["rows"]) == teams
 
     if not cached:
         return {"route_uncached_ms": timings_ms(get, max(3, repeat // 3))[1]}
     median, minimum, _ = timings_ms(get, repeat)
-    return {
+    misses = max(3, repeat // 3)
+    out = {
         "route_ms": minimum,
         "route_median_ms": median,
-        "route_miss_ms": timings_ms(bump_then_get, max(3, repeat // 3))[1],
+        "route_miss_ms": timings_after(results.record, get, misses)[1],
+        "api_miss_ms": timings_after(results.record, get_json, misses)[1],
+    }
+    fast = leaderboards.board
+    leaderboards.board = board_reference.reference_board  # the old computation, same app
+    try:
+        out["route_miss_reference_ms"] = timings_after(results.record, get, 3)[1]
+        out["api_miss_reference_ms"] = timings_after(results.record, get_json, 3)[1]
+    finally:
+        leaderboards.board = fast
+    return out
+
+
+def service_timings(db: Any, results: Results, repeat: int) -> dict[str, float]:
+    """``leaderboards.board`` after a new result, without it kept figures, and the reference."""
+    from server.db.models import Phase
+    from server.services import board_columns, board_reference, leaderboards
+    from server.services.visibility import official_result_set
+
+    def compute(how: Callable[..., Any]) -> Any:
+        with db.read() as session:
+            phase = session.get(Phase, results.phase_id)
+            return how(session, phase, official_result_set(session, results.phase_id))
+
+    results.record()
+    assert compute(leaderboards.board) == compute(board_reference.reference_board)
+    with db.engine.connect() as conn:
+        kept = board_columns.store_for(conn)
+    miss_median, miss_min, miss_cpu = timings_after(
+        results.record, lambda: compute(leaderboards.board), repeat
+    )
+    return {
+        "board_miss_ms": miss_min,
+        "board_miss_median_ms": miss_median,
+        "board_miss_cpu_ms": miss_cpu,
+        "board_cold_ms": timings_after(kept.forget, lambda: compute(leaderboards.board), 3)[1],
+        "board_reference_ms": timings_after(
+            results.record, lambda: compute(board_reference.reference_board), 3
+        )[1],
     }
 
 
-def route_timings(teams: int, repeat: int) -> dict[str, float]:
-    """Median/minimum wall time of the leaderboard page route with ``teams`` teams in SQLite."""
+@contextmanager
+def scratch_database(server_url: str | None, root: Path) -> Iterator[str]:
+    """A SQLite file under ``root``, or a new database on the PostgreSQL server ``server_url``
+    (dropped afterwards)."""
+    if server_url is None:
+        yield f"sqlite:///{root / 'lbd.sqlite3'}"
+        return
+    from sqlalchemy import create_engine, text
+    from sqlalchemy.engine import make_url
+
+    name = f"lbd_bench_{uuid.uuid4().hex[:10]}"
+    admin = create_engine(server_url, isolation_level="AUTOCOMMIT")
+    with admin.connect() as conn:
+        conn.execute(text(f'CREATE DATABASE "{name}"'))
+    try:
+        yield make_url(server_url).set(database=name).render_as_string(hide_password=False)
+    finally:
+        with admin.connect() as conn:
+            conn.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
+        admin.dispose()
+
+
+def route_timings(teams: int, repeat: int, server_url: str | None = None) -> dict[str, float]:
+    """The page route, the API route and the service with ``teams`` teams in the database."""
     from fastapi.testclient import TestClient
 
     from server.app import create_app
@@ -220,15 +366,15 @@ def route_timings(teams: int, repeat: int) -> dict[str, float]:
     from simulators.bundle import default_bundle_path, load_bundle
 
     systems = [s.name for s in load_bundle(default_bundle_path()).chem.systems_for("validation")]
-    with tempfile.TemporaryDirectory(prefix="lbd-board-bench-") as tmp:
+    with (
+        tempfile.TemporaryDirectory(prefix="lbd-board-bench-") as tmp,
+        scratch_database(server_url, Path(tmp)) as url,
+    ):
         root = Path(tmp)
         out: dict[str, float] = {}
         for cached in (True, False):
             settings = Settings(
-                data_dir=root / "data",
-                database_url=f"sqlite:///{root / 'lbd.sqlite3'}",
-                workers=0,
-                leaderboard_cache=cached,
+                data_dir=root / "data", database_url=url, workers=0, leaderboard_cache=cached
             )
             settings.data_dir.mkdir(exist_ok=True)
             db = open_database(settings)
@@ -243,9 +389,12 @@ def route_timings(teams: int, repeat: int) -> dict[str, float]:
                         if (p.track.name, p.name) == ("chem", "validation")
                     )
                 seed_phase(settings.resolved_database_url(), phase_id, systems, teams)
+            results = Results(db, phase_id, systems)
             ctx = ServiceContext.build(settings, db=db)
             with TestClient(create_app(settings, context=ctx)) as client:
-                out |= _time_route(client, db, phase_id, teams, repeat, cached=cached)
+                out |= _time_route(client, results, phase_id, teams, repeat, cached=cached)
+            if cached:
+                out |= service_timings(db, results, repeat)
             db.dispose()
         return out
 
@@ -254,7 +403,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--teams", type=int, default=10_000)
     parser.add_argument("--repeat", type=int, default=15)
-    parser.add_argument("--no-route", action="store_true", help="skip the end-to-end route")
+    parser.add_argument("--no-route", action="store_true", help="skip the database part")
+    parser.add_argument(
+        "--database-url", default=None, help="a PostgreSQL server URL (default: SQLite)"
+    )
     args = parser.parse_args()
 
     board, do_rank = build_board(args.teams)
@@ -279,7 +431,7 @@ def main() -> None:
         lambda: naive.render(board=board, url=urls.submission, full=formatting.full), args.repeat
     )
     _, rank_min, _ = timings_ms(do_rank, max(3, args.repeat // 3))
-    route = {} if args.no_route else route_timings(args.teams, args.repeat)
+    route = {} if args.no_route else route_timings(args.teams, args.repeat, args.database_url)
     load = os.getloadavg()[0]
 
     print(f"leaderboard page, {args.teams} teams, ROBO per-kind columns, {args.repeat} runs")
@@ -299,8 +451,17 @@ def main() -> None:
             f"  GET {args.teams} teams, cached   {route['route_median_ms']:7.1f} ms "
             f"{route['route_ms']:7.1f} ms   (wall median / min)"
         )
-        print(f"  GET after a change (miss)      {route['route_miss_ms']:7.1f} ms")
+        print(f"  GET after a new result (miss)  {route['route_miss_ms']:7.1f} ms")
+        print(f"    the same, old board code     {route['route_miss_reference_ms']:7.1f} ms")
         print(f"  GET, cache disabled (baseline) {route['route_uncached_ms']:7.1f} ms")
+        print(f"  API JSON after a new result    {route['api_miss_ms']:7.1f} ms")
+        print(f"    the same, old board code     {route['api_miss_reference_ms']:7.1f} ms")
+        print(
+            f"  service board after a result   {route['board_miss_ms']:7.1f} ms "
+            f"(median {route['board_miss_median_ms']:.1f}, CPU {route['board_miss_cpu_ms']:.1f})"
+        )
+        print(f"    nothing kept (cold)          {route['board_cold_ms']:7.1f} ms")
+        print(f"    old board code (reference)   {route['board_reference_ms']:7.1f} ms")
     served = route.get("route_ms", render_min)
     print(f"  target < 100 ms (wall min): {'met' if served < 100 else 'NOT met'}")
     print(f"teams: {args.teams}")
@@ -312,11 +473,16 @@ def main() -> None:
     print(f"speedup_vs_baseline: {base_cpu / render_cpu:.2f}")
     print(f"rank_ms: {rank_min:.1f}")
     print(f"html_bytes: {len(html)}")
-    for name in ("route_ms", "route_median_ms", "route_miss_ms", "route_uncached_ms"):
-        if name in route:
-            print(f"{name}: {route[name]:.1f}")
+    for name, value in route.items():
+        print(f"{name}: {value:.1f}")
     if route:
+        print(f"database: {'postgresql' if args.database_url else 'sqlite'}")
         print(f"route_speedup: {route['route_uncached_ms'] / route['route_ms']:.2f}")
+        print(
+            f"route_miss_speedup: {route['route_miss_reference_ms'] / route['route_miss_ms']:.2f}"
+        )
+        print(f"api_miss_speedup: {route['api_miss_reference_ms'] / route['api_miss_ms']:.2f}")
+        print(f"board_miss_speedup: {route['board_reference_ms'] / route['board_miss_ms']:.2f}")
     print(f"load_average: {load:.2f}")
 
 
