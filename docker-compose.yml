@@ -29,6 +29,11 @@ x-app: &app
     - ALL
   volumes:
     - blobs:/var/lib/lbd/data
+    - &allowlist
+      type: bind
+      source: ${LBD_RUNNER_ALLOWLIST_FILE:-./deploy/runner-allowlist.json}
+      target: /etc/lbd/runner-allowlist.json
+      read_only: true
   networks:
     - backend
   logging:
@@ -48,6 +53,16 @@ x-app-env: &app-env
   LBD_JANITOR_SECONDS: ${LBD_JANITOR_SECONDS:-5}
   LBD_MAX_ATTEMPTS: ${LBD_MAX_ATTEMPTS:-3}
   LBD_DRAIN_SECONDS: ${LBD_DRAIN_SECONDS:-30}
+  # which image names a submission's `metadata` may give (the same file in the api and every
+  # worker: uploads are checked against it, workers resolve images with it)
+  LBD_RUNNER_ALLOWLIST: /etc/lbd/runner-allowlist.json
+  # controller limits: passed on only when set in .env (else the settings' defaults; above the
+  # server caps they are lowered, nonsense stops the service: docs/configuration.md)
+  LBD_ROBO_MEMORY_BYTES:
+  LBD_ROBO_PIDS:
+  LBD_ROBO_CPUS:
+  LBD_ROBO_TMP_BYTES:
+  LBD_ROBO_SHM_BYTES:
 
 services:
   postgres:
@@ -175,6 +190,7 @@ services:
       TMPDIR: ${LBD_WORKER_TMP:-/var/lib/lbd-eval/worker-tmp}
     volumes:
       - blobs:/var/lib/lbd/data
+      - *allowlist
       - type: bind
         source: /var/run/docker.sock
         target: /var/run/docker.sock

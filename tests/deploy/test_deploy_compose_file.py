@@ -170,3 +170,42 @@ def test_registry_override_builds_every_image(compose: list[str]) -> None:
     for name, service in services.items():
         dockerfile = Path(service["build"]["context"]) / service["build"]["dockerfile"]
         assert dockerfile.is_file(), f"{name}: {dockerfile}"
+
+
+def test_organizer_settings_of_the_controllers_reach_api_and_workers(spec: dict[str, Any]) -> None:
+    """The ROBO limits are passed on from .env when set (and only then: unset, the settings'
+    defaults apply), and every app service reads the allowlist from one read-only mounted file."""
+    from server.settings import ROBO_LIMIT_SETTINGS
+
+    for name in APP_SERVICES:
+        service = spec["services"][name]
+        env = service["environment"]
+        for setting in ROBO_LIMIT_SETTINGS:
+            variable = f"LBD_{setting.upper()}"
+            assert variable in env, f"{name}: {variable}"
+            assert env[variable] is None, f"{name}: {variable} must come from .env only"
+        mounts = {
+            v["target"]: v for v in service["volumes"] if isinstance(v, dict) and "target" in v
+        }
+        allowlist = mounts[env["LBD_RUNNER_ALLOWLIST"]]
+        assert allowlist["read_only"] is True
+        assert allowlist["source"] == "${LBD_RUNNER_ALLOWLIST_FILE:-./deploy/runner-allowlist.json}"
+
+
+def test_the_shipped_allowlist_is_the_built_in_one() -> None:
+    """Mounting deploy/runner-allowlist.json changes nothing until an organizer edits it."""
+    from sandbox.images import ImageAllowlist
+
+    shipped = ImageAllowlist.from_file(REPO / "deploy/runner-allowlist.json")
+    assert shipped == ImageAllowlist.default()
+
+
+def test_robo_limits_in_dotenv_resolve_into_the_workers(compose: list[str]) -> None:
+    proc = _config(
+        compose,
+        {"POSTGRES_PASSWORD": "p", "REDIS_PASSWORD": "r", "LBD_ROBO_MEMORY_BYTES": "536870912"},
+    )
+    assert proc.returncode == 0, proc.stderr
+    services = json.loads(proc.stdout)["services"]
+    assert services["worker"]["environment"]["LBD_ROBO_MEMORY_BYTES"] == "536870912"
+    assert services["worker"]["environment"]["LBD_ROBO_PIDS"] is None  # unset stays unset

@@ -48,6 +48,9 @@ AJOO = REPO / "bundles/lbd2021/chem/prize_winners/1_Ajoo/submission.csv"
 ZERO_2021 = REPO / "tests/corpus/robo/zero_2021"
 PROBE = Path(__file__).parent / "controllers/probe_network.py"
 CONTROL_HOST = REPO / "deploy/compose.control-host.yml"
+#: not the sandbox's defaults (1 GiB, 128), so the limits seen prove the .env reached the workers
+STACK_ROBO_MEMORY = 768 << 20
+STACK_ROBO_PIDS = 120
 WORKER_HOST = REPO / "deploy/compose.worker-host.yml"
 
 
@@ -78,6 +81,9 @@ def stack(compose: list[str], deploy_images: dict[str, Any], runner_image: str) 
             LBD_HEARTBEAT_SECONDS="1",
             LBD_JANITOR_SECONDS="2",
             LBD_DRAIN_SECONDS="3",
+            # controller limits set by the organizer in .env reach the workers' containers
+            LBD_ROBO_MEMORY_BYTES=str(STACK_ROBO_MEMORY),
+            LBD_ROBO_PIDS=str(STACK_ROBO_PIDS),
             LBD_CONTROL_ADDRESS=control,
             LBD_POSTGRES_PORT=str(free_port(control)),
             LBD_REDIS_PORT=str(free_port(control)),
@@ -346,6 +352,7 @@ def test_controllers_keep_the_sandbox_s_confinement_under_a_containerised_worker
     controller's CPU time from the cgroup."""
     facts, provenance = probe_run.confinement, probe_run.submission["provenance"]
     limits, submission = provenance["limits"], provenance["submission"]
+    assert (limits["memory_bytes"], limits["pids"]) == (STACK_ROBO_MEMORY, STACK_ROBO_PIDS)
     uid = str(CONTROLLER_UID)
     assert facts["uid"] == facts["gid"] == [uid] * 4
     assert facts["groups"] in ([], [uid])
