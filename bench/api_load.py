@@ -12,6 +12,13 @@ clients with 10,000 submissions in the phase.
 * **leaderboard**: ``--board-submissions`` scored submissions (``--board-teams`` teams) are
   written straight into the database, then ``--clients`` clients GET the public leaderboard JSON
   ``--board-requests`` times; p50/p99 of the per-request latency.
+* **leaderboard misses**: ``--board-misses`` times, one new scored result is recorded into the
+  board's phase (as a worker records it, generation bumped) and one client GETs the board: the
+  first request after a change, computed by the server (``leaderboard_miss_ms``, median).
+  In this process, on the same database, the service's board alone after a new result
+  (``board_miss_ms``) and the same board computed the straightforward way
+  (``server.services.board_reference``, the code before it was made fast:
+  ``board_reference_ms``), both minima of a few runs.
 * **baseline, same run**: the same server started with ``LBD_API_PROCESSES=1`` and
   ``LBD_LEADERBOARD_CACHE=false`` (one API process, every board computed per request), measured
   the same way (fewer requests); ``*_ratio`` lines compare the two.
@@ -403,6 +410,10 @@ class Figures:
     board_rows: int
     board_bytes: int
     board_wire_bytes: int
+    miss_ms: float = 0.0
+    miss_min_ms: float = 0.0
+    board_miss_ms: float = 0.0
+    board_reference_ms: float = 0.0
 
 
 def setup_users(server: Server, phase_id: int, clients: int) -> list[str]:
@@ -416,7 +427,13 @@ def setup_users(server: Server, phase_id: int, clients: int) -> list[str]:
 
 
 def measure(
-    args: argparse.Namespace, database_url: str, env: dict[str, str], uploads: int, gets: int
+    args: argparse.Namespace,
+    database_url: str,
+    env: dict[str, str],
+    uploads: int,
+    gets: int,
+    *,
+    misses: bool = True,
 ) -> Figures:
     data_dir = Path(tempfile.mkdtemp(prefix="lbd-api-load-"))
     try:
@@ -448,6 +465,11 @@ def measure(
             body = asyncio.run(_one(server, path, gzip=False))
             wire = asyncio.run(_one(server, path, gzip=True))
             rows = len(json.loads(body)["rows"])
+            timed = (
+                measure_misses(server, database_url, board_phase["id"], path, args)
+                if misses
+                else {}
+            )
         return Figures(
             uploads_per_second=n_ok / wall,
             accepted=n_ok,
@@ -458,9 +480,57 @@ def measure(
             board_rows=rows,
             board_bytes=len(body),
             board_wire_bytes=len(wire),
+            **timed,
         )
     finally:
         shutil.rmtree(data_dir, ignore_errors=True)
+
+
+def measure_misses(
+    server: Server, database_url: str, phase_id: int, path: str, args: argparse.Namespace
+) -> dict[str, float]:
+    """The first GET after each of ``--board-misses`` new results (through the server), and the
+    service's board after a new result against the reference computation (in this process)."""
+    if args.board_misses <= 0:
+        return {}
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import statistics
+
+    from leaderboard_render import Results, timings_after
+
+    from server.db.engine import Database
+    from server.db.models import Phase
+    from server.services import board_reference, leaderboards
+    from server.services.visibility import official_result_set
+
+    db = Database(database_url)
+    try:
+        results = Results(db, phase_id, [f"system_{s:02d}" for s in range(1, 13)])
+        latencies = []
+        for _ in range(args.board_misses):
+            results.record()
+            t0 = time.perf_counter()
+            asyncio.run(_one(server, path, gzip=True))
+            latencies.append((time.perf_counter() - t0) * 1000)
+
+        def compute(how: Any) -> Any:
+            with db.read() as session:
+                phase = session.get(Phase, phase_id)
+                return how(session, phase, official_result_set(session, phase_id))
+
+        repeat = max(3, args.board_misses // 3)
+        fast = timings_after(results.record, lambda: compute(leaderboards.board), repeat)
+        reference = timings_after(
+            results.record, lambda: compute(board_reference.reference_board), repeat
+        )
+    finally:
+        db.dispose()
+    return {
+        "miss_ms": statistics.median(latencies),
+        "miss_min_ms": min(latencies),
+        "board_miss_ms": fast[1],
+        "board_reference_ms": reference[1],
+    }
 
 
 async def _one(server: Server, path: str, *, gzip: bool) -> bytes:
@@ -506,6 +576,7 @@ def main() -> int:
     parser.add_argument("--board-submissions", type=int, default=10_000)
     parser.add_argument("--board-teams", type=int, default=1000)
     parser.add_argument("--board-requests", type=int, default=5000)
+    parser.add_argument("--board-misses", type=int, default=15, help="0: skip")
     parser.add_argument("--api-processes", type=int, default=None, help="LBD_API_PROCESSES")
     parser.add_argument("--skip-baseline", action="store_true")
     args = parser.parse_args()
@@ -525,6 +596,7 @@ def main() -> int:
                 {"LBD_API_PROCESSES": "1", "LBD_LEADERBOARD_CACHE": "false"},
                 max(args.uploads // 3, 200),
                 max(args.board_requests // 10, 200),
+                misses=False,
             )
     backend = "postgresql" if args.database_url else "sqlite"
     print(f"database: {backend}")
@@ -544,6 +616,12 @@ def main() -> int:
         print(f"baseline_lost: {base.lost}")
         print(f"uploads_ratio: {fast.uploads_per_second / base.uploads_per_second:.2f}")
         print(f"leaderboard_p99_ratio: {base.p99_ms / fast.p99_ms:.1f}")
+    if args.board_misses > 0:
+        print(f"leaderboard_miss_min_ms: {fast.miss_min_ms:.2f}")
+        print(f"board_miss_ms: {fast.board_miss_ms:.2f}")
+        print(f"board_reference_ms: {fast.board_reference_ms:.2f}")
+        print(f"board_miss_speedup: {fast.board_reference_ms / fast.board_miss_ms:.1f}")
+        print(f"leaderboard_miss_ms: {fast.miss_ms:.2f}")
     print(f"uploads_per_second: {fast.uploads_per_second:.1f}")
     print(f"leaderboard_p50_ms: {fast.p50_ms:.2f}")
     print(f"leaderboard_p99_ms: {fast.p99_ms:.2f}")

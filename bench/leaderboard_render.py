@@ -230,8 +230,9 @@ class Results:
             self.result_set = session.execute(
                 select(ResultSet.id).where(ResultSet.phase_id == phase_id, ResultSet.official)
             ).scalar_one()
+            on_board = select(Submission.team_id).where(Submission.phase_id == phase_id)
             self.members = session.execute(
-                select(User.team_id, User.id).where(User.team_id.isnot(None))
+                select(User.team_id, User.id).where(User.team_id.in_(on_board.distinct()))
             ).all()
             latest = session.execute(select(func.max(Submission.created_at))).scalar_one()
         self.now = latest
