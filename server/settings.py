@@ -336,10 +336,11 @@ class SettingsError(ValueError):
 
 
 def load_settings(**overrides: Any) -> Settings:
-    """:class:`Settings` from the environment and ``overrides`` (command-line options), or a
-    :class:`SettingsError` whose lines name each refused ``LBD_*`` variable and why."""
+    """:class:`Settings` from the environment and ``overrides`` (command-line options; one left
+    ``None`` keeps the environment's value), or a :class:`SettingsError` whose lines name each
+    refused ``LBD_*`` variable and why."""
     try:
-        return Settings(**overrides)
+        return Settings(**{name: value for name, value in overrides.items() if value is not None})
     except ValidationError as exc:
         lines = []
         for error in exc.errors():

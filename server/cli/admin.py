@@ -17,13 +17,10 @@ def admin() -> None:
 
 
 def _settings() -> Settings:
-    """The server's settings, or a usage error naming each refused ``LBD_*`` variable."""
-    from server.settings import SettingsError, load_settings
+    """The server's settings, or exit 2 naming each refused ``LBD_*`` variable."""
+    from server.cli.startup import settings_or_refuse
 
-    try:
-        return load_settings()
-    except SettingsError as exc:
-        raise click.UsageError(str(exc)) from None
+    return settings_or_refuse("admin")
 
 
 @admin.command("create-user")

@@ -17,7 +17,6 @@ from __future__ import annotations
 import gc
 import logging
 import os
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -71,6 +70,7 @@ def serve(
 
     from server.app import create_app
     from server.bootstrap import first_organizer, load_competition, open_database
+    from server.cli.startup import settings_or_refuse
     from server.db.engine import Checkpointer
     from server.queue.capabilities import detect
     from server.queue.celery_dispatch import CeleryDispatcher
@@ -78,7 +78,7 @@ def serve(
     from server.queue.embedded import EmbeddedExecutor
     from server.queue.janitor_loop import JanitorLoop
     from server.queue.wakeup import WakeupListener, socket_address
-    from server.settings import QueueMode, SettingsError, load_settings
+    from server.settings import QueueMode
 
     logging.basicConfig(
         level=log_level.upper(), format="%(asctime)s %(levelname)s %(name)s %(message)s"
@@ -92,13 +92,7 @@ def serve(
         "data_dir": data_dir.resolve() if data_dir is not None else None,
         "allow_local_runner": allow_local_runner,
     }
-    try:
-        settings = load_settings(**{k: v for k, v in overrides.items() if v is not None})
-    except SettingsError as exc:
-        click.echo(f"lbd serve: refusing to start:\n{exc}", err=True)
-        sys.exit(2)
-    for warning in settings.robo_limit_warnings():
-        click.echo(f"WARNING: {warning}", err=True)
+    settings = settings_or_refuse("serve", **overrides)
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     db = open_database(settings)
     if settings.load_competition:

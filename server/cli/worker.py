@@ -85,8 +85,9 @@ def worker(
     """
     if check:
         sys.exit(_check(tracks, database_url, data_dir, state_file))
+    from server.cli.startup import settings_or_refuse
     from server.queue.celery_worker import CeleryWorker, WorkerSetupError
-    from server.settings import QueueMode, SettingsError, load_settings
+    from server.settings import QueueMode
 
     logging.basicConfig(
         level=log_level.upper(), format="%(asctime)s %(levelname)s %(name)s %(message)s"
@@ -98,13 +99,7 @@ def worker(
         "drain_seconds": drain_seconds,
         "allow_local_runner": allow_local_runner,
     }
-    try:
-        settings = load_settings(**{k: v for k, v in overrides.items() if v is not None})
-    except SettingsError as exc:
-        click.echo(f"lbd worker: refusing to start:\n{exc}", err=True)
-        sys.exit(2)
-    for warning in settings.robo_limit_warnings():
-        click.echo(f"WARNING: {warning}", err=True)
+    settings = settings_or_refuse("worker", **overrides)
     if settings.queue is not QueueMode.CELERY:
         click.echo(
             "note: LBD_QUEUE is not 'celery' here; `lbd serve` sends this worker work only "
@@ -150,7 +145,7 @@ def _check(
 
     overrides = {"database_url": database_url, "data_dir": data_dir}
     try:
-        settings = load_settings(**{k: v for k, v in overrides.items() if v is not None})
+        settings = load_settings(**overrides)
     except SettingsError as exc:
         click.echo(f"unhealthy: settings refused: {'; '.join(str(exc).splitlines())}")
         return 1

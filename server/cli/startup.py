@@ -1,0 +1,25 @@
+"""Settings for the commands that start server processes (``lbd serve``, ``lbd worker``,
+``lbd admin``): the environment plus the options given, or a refusal naming each bad ``LBD_*``
+variable (exit status 2) before anything starts. Values lowered to the server caps are said once,
+on stderr."""
+
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+import click
+
+from server.settings import Settings, SettingsError, load_settings
+
+
+def settings_or_refuse(command: str, **options: Any) -> Settings:
+    """``options`` left ``None`` (not given on the command line) leave the environment's value."""
+    try:
+        settings = load_settings(**options)
+    except SettingsError as exc:
+        click.echo(f"lbd {command}: refusing to start:\n{exc}", err=True)
+        sys.exit(2)
+    for warning in settings.robo_limit_warnings():
+        click.echo(f"WARNING: {warning}", err=True)
+    return settings
