@@ -14,7 +14,8 @@ from pathlib import Path
 from server.db.engine import Database
 from server.evaluation.bundles import cached_bundle, local_bundle_path
 from server.queue.dispatch import Dispatcher, NullDispatcher
-from server.services.board_cache import BoardCache, GenerationReader
+from server.services.board_cache import BoardCache
+from server.services.generation_reads import GenerationReads
 from server.settings import Settings
 from server.storage.blobs import BlobStore
 from simulators.bundle import Bundle
@@ -41,9 +42,9 @@ class ServiceContext:
         )
 
     @functools.cached_property
-    def generations(self) -> GenerationReader:
-        """The leaderboard route's generation reader (the event loop's own connection)."""
-        return GenerationReader(self.db.engine)
+    def generations(self) -> GenerationReads:
+        """The leaderboard route's generation reads (the event loop's own connection)."""
+        return GenerationReads(self.db.engine, self.db.url)
 
     def bundle(self, path: str, checksum: str | None = None) -> Bundle:
         """The competition's bundle: at its recorded path, or (same checksum) at ours."""

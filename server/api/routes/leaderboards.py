@@ -82,12 +82,14 @@ async def get_leaderboard(
     conditional requests (``If-None-Match`` -> 304).
 
     The route is async: a cached board costs one primary-key read on the event loop's own
-    connection (cheaper than a hop to the thread pool); computing a board runs in the pool."""
+    connection (cheaper than a hop to the thread pool; on PostgreSQL an awaited read shared by
+    the requests that arrived while the previous one was in flight, see
+    :mod:`server.services.generation_reads`); computing a board runs in the pool."""
     organizer = viewer is not None and viewer.is_organizer
     if result_set is not None and not organizer:
         raise ApiProblemError(403, "organizer_only", "only organizers may view other result sets")
     key = (phase_id, result_set, organizer)
-    current = ctx.generations.read(phase_id)  # first: what is served reflects at least this
+    current = await ctx.generations.read(phase_id)  # first: what is served reflects at least this
     entry = ctx.boards.cached(key, current)
     if entry is None:
         entry = await run_in_threadpool(
