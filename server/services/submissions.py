@@ -188,9 +188,11 @@ class Accepted:
     quota_used: int
 
 
-_PHASE_QUOTA = select(Phase.quota).where(Phase.id == bindparam("phase_id"))
-_OFFICIAL = select(ResultSet.id, ResultSet.name, ResultSet.published).where(
-    ResultSet.phase_id == bindparam("phase_id"), ResultSet.official.is_(True)
+#: the phase's quota and its official result set in one round trip (no result set: NULLs)
+_PHASE_AND_OFFICIAL = (
+    select(Phase.quota, ResultSet.id, ResultSet.name, ResultSet.published)
+    .outerjoin(ResultSet, (ResultSet.phase_id == Phase.id) & ResultSet.official.is_(True))
+    .where(Phase.id == bindparam("phase_id"))
 )
 _INSERT_SUBMISSION = insert(Submission).returning(Submission.id)
 _INSERT_EVALUATION = insert(Evaluation).returning(Evaluation.id)
@@ -204,7 +206,7 @@ def accept(session: Session, ctx: ServiceContext, upload: PreparedUpload, actor:
     """
     now = utcnow()
     conn = session.connection()
-    phase_row = conn.execute(_PHASE_QUOTA, {"phase_id": upload.phase_id}).first()
+    phase_row = conn.execute(_PHASE_AND_OFFICIAL, {"phase_id": upload.phase_id}).first()
     if phase_row is None:
         raise NotFoundError(f"no phase {upload.phase_id}", code="phase_not_found")
     charged = quota.reserve(session, upload.phase_id, phase_row[0], upload.team_id)
@@ -228,8 +230,8 @@ def accept(session: Session, ctx: ServiceContext, upload: PreparedUpload, actor:
             },
         },
     ).scalar_one()
-    official = conn.execute(_OFFICIAL, {"phase_id": upload.phase_id}).first()
-    if official is None:
+    official = phase_row[1:]
+    if official[0] is None:
         raise NotFoundError(
             f"phase {upload.phase_id} has no official result set", code="no_result_set"
         )
