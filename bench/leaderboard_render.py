@@ -390,6 +390,7 @@ def route_timings(teams: int, repeat: int, server_url: str | None = None) -> dic
                         if (p.track.name, p.name) == ("chem", "validation")
                     )
                 seed_phase(settings.resolved_database_url(), phase_id, systems, teams)
+                db.checkpoint()  # as lbd serve's checkpointer does: reads not through a big WAL
             results = Results(db, phase_id, systems)
             ctx = ServiceContext.build(settings, db=db)
             with TestClient(create_app(settings, context=ctx)) as client:
