@@ -6,17 +6,24 @@ per-system scores of the counting evaluations), computed in a way that costs ten
 milliseconds for 10,000 teams instead of most of a second, because every upload and every result
 invalidates the cached boards and the next view computes them again:
 
-* one Core statement reads only what ranking needs of each finished evaluation, in submission
-  time order as the database orders the stored times; ``summary`` is not read and no datetime
-  is parsed here;
-* one pass over those rows keeps, per team, the latest, last scored, best and last selected
-  evaluation, so the counting rules need no per-team lists and no datetime comparisons
-  (the database's order of ``(created_at, id)`` is the ranking's ``(submitted_at, order,
-  submission_id)`` order, since ``order`` is the submission id);
+* two Core statements read only what ranking needs: the result set's finished evaluations
+  (submission, id, score if scored) and the phase's non-cancelled submissions (team, id,
+  selected, disqualified, stored time) in the database's order of ``(created_at, id)``;
+  ``summary`` is not read and no datetime is parsed. That order is the ranking's
+  ``(submitted_at, order, submission_id)`` order (``order`` is the submission id): PostgreSQL
+  compares the instants, and SQLite compares SQLAlchemy's fixed-width ISO text of naive UTC
+  (``UTCDateTime``), whose text order is time order;
+* one pass over the submissions counts each team's submissions and keeps its latest, last
+  scored, best and last selected entry: the counting rules without per-team lists or datetime
+  comparisons, and no separate count query;
 * the counting evaluations' per-kind means, per-system scores and submission times never change
   once an evaluation is done, so :mod:`server.services.board_columns` reads them only for
   evaluations the previous board did not count (usually one), instead of an ``IN`` query over
-  every team's evaluation.
+  every team's evaluation; the board rows built from them are reused while their rank, count,
+  team, selection and score are unchanged.
+
+The result set must be one of ``phase``'s (every evaluation of it is of a submission of the
+phase: every path that creates evaluations makes them so).
 
 ``tests/server/test_board_fast_path.py`` checks on randomized phases (ties, NaN and missing
 scores, disqualified and cancelled submissions, the three counting rules, several result sets,
@@ -223,6 +230,8 @@ def _entries(connection: Connection, phase_id: int, result_set_id: int) -> _Entr
 def board(session: Session, phase: Phase, result_set: ResultSet) -> list[BoardRow]:
     """The ranked rows of ``result_set`` (visibility is the caller's business): those of
     :func:`server.services.board_reference.reference_board`, computed as the module says."""
+    if result_set.phase_id != phase.id:
+        raise ValueError(f"result set {result_set.id} is not one of phase {phase.id}'s")
     connection = session.connection()
     found = _entries(connection, phase.id, result_set.id)
     scores = found.score
