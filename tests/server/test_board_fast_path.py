@@ -495,3 +495,18 @@ def test_an_empty_result_set_has_an_empty_board(
             select(ResultSet).where(ResultSet.phase_id == phase.id, ResultSet.official)
         ).one()
         assert leaderboards.board(session, phase, rs) == reference_board(session, phase, rs) == []
+
+
+def test_a_result_set_of_another_phase_is_refused(
+    db: Database, competition: dict[tuple[str, str], int]
+) -> None:
+    with db.read() as session:
+        phase = session.get(Phase, competition[("chem", "validation")])
+        assert phase is not None
+        other = session.scalars(
+            select(ResultSet).where(
+                ResultSet.phase_id == competition[("chem", "final")], ResultSet.official
+            )
+        ).one()
+        with pytest.raises(ValueError, match="is not one of phase"):
+            leaderboards.board(session, phase, other)
