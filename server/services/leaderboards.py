@@ -33,6 +33,7 @@ SQLite and PostgreSQL) that both computations give equal rows.
 from __future__ import annotations
 
 import math
+from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -170,20 +171,25 @@ class _Entries:
         return out
 
 
-def _entries(connection: Connection, phase_id: int, result_set_id: int) -> _Entries:
+def _entries(connection: Connection, phase_id: int, result_set_id: int) -> _Entries | None:
     """Every finished evaluation of an eligible (non-cancelled, not disqualified) submission of
-    the result set becomes an entry; every non-cancelled submission counts for its team."""
+    the result set becomes an entry; every non-cancelled submission counts for its team.
+
+    ``None`` if a submission has more than one finished evaluation in the result set: no path
+    makes such a result set (one evaluation per submission and result set), and ranking them
+    would need the straightforward computation's per-entry comparisons."""
     evaluation_of: dict[int, int] = {}
     score_of: dict[int, Any] = {}
-    several: dict[int, list[tuple[int, Any]]] = {}  # no path makes more than one evaluation
-    for batch in connection.execute(  # per submission and result set; each would be an entry
-        _EVALUATIONS, {"result_set_id": result_set_id}
-    ).partitions(BATCH):
-        for sid, eid, score in batch:
-            if sid in evaluation_of:
-                several.setdefault(sid, [(evaluation_of[sid], score_of[sid])]).append((eid, score))
-            evaluation_of[sid] = eid
-            score_of[sid] = score
+    evaluations = 0
+    for batch in connection.execute(_EVALUATIONS, {"result_set_id": result_set_id}).partitions(
+        BATCH
+    ):
+        sids, eids, scores_ = zip(*batch, strict=True)
+        evaluation_of.update(zip(sids, eids, strict=True))
+        score_of.update(zip(sids, scores_, strict=True))
+        evaluations += len(batch)
+    if len(evaluation_of) != evaluations:
+        return None
     out = _Entries()
     submitted, latest, last_scored, best, last_selected = (
         out.submitted,
@@ -198,7 +204,8 @@ def _entries(connection: Connection, phase_id: int, result_set_id: int) -> _Entr
         out.evaluation_id.append,
         scores.append,
     )
-    position = 0
+    counted = Counter[int]()
+    first = 0
     for batch in connection.execute(_SUBMISSIONS, {"phase_id": phase_id}).partitions(BATCH):
         team_ids, teams, sids, created, selected, eligible = zip(*batch, strict=True)
         out.team_id.extend(team_ids)
@@ -206,24 +213,27 @@ def _entries(connection: Connection, phase_id: int, result_set_id: int) -> _Entr
         out.submission_id.extend(sids)
         out.stored_created.extend(created)
         out.selected.extend(selected)
-        for team_id, sid, chosen, ok in zip(team_ids, sids, selected, eligible, strict=True):
-            submitted[team_id] = submitted.get(team_id, 0) + 1
-            position += 1
-            if not ok or sid not in evaluation_of:
+        counted.update(team_ids)
+        for position, team_id, sid, chosen, ok in zip(
+            range(first, first + len(batch)), team_ids, sids, selected, eligible, strict=True
+        ):
+            eid = evaluation_of.get(sid) if ok else None
+            if eid is None:
                 continue
-            pairs = several.get(sid) if several else None
-            for eid, score in pairs or ((evaluation_of[sid], score_of[sid]),):
-                index = len(scores)
-                add_position(position - 1)
-                add_evaluation(eid)
-                add_score(score)
-                latest[team_id] = index  # time order: each entry is the latest so far
-                if score is not None and score == score:  # a score (not None, not NaN)
-                    last_scored[team_id] = index
-                    if team_id not in best or score < scores[best[team_id]]:
-                        best[team_id] = index  # strict: the earliest of equal scores
-                if chosen:
-                    last_selected[team_id] = index
+            score = score_of[sid]
+            index = len(scores)
+            add_position(position)
+            add_evaluation(eid)
+            add_score(score)
+            latest[team_id] = index  # time order: each entry is the latest so far
+            if score is not None and score == score:  # a score (not None, not NaN)
+                last_scored[team_id] = index
+                if team_id not in best or score < scores[best[team_id]]:
+                    best[team_id] = index  # strict: the earliest of equal scores
+            if chosen:
+                last_selected[team_id] = index
+        first += len(batch)
+    submitted.update(counted)
     return out
 
 
@@ -234,18 +244,22 @@ def board(session: Session, phase: Phase, result_set: ResultSet) -> list[BoardRo
         raise ValueError(f"result set {result_set.id} is not one of phase {phase.id}'s")
     connection = session.connection()
     found = _entries(connection, phase.id, result_set.id)
+    if found is None:
+        from server.services.board_reference import reference_board  # (it imports BoardRow)
+
+        return reference_board(session, phase, result_set)
     scores = found.score
     if not scores:
         return []
-    counting = found.counting(CountingRule(phase.counting_rule.value))
-
-    def key(index: int) -> tuple[bool, float, int]:
-        score = scores[index]
-        if score is None or score != score:
-            return (True, math.inf, index)
-        return (False, score, index)
-
-    counting.sort(key=key)  # the entry index is time order, the ranking's tie-break
+    # scored first, by score; then the entry index, which is time order: the ranking's tie-break
+    keyed = [
+        (True, math.inf, i)
+        if scores[i] is None or scores[i] != scores[i]
+        else (False, scores[i], i)
+        for i in found.counting(CountingRule(phase.counting_rule.value))
+    ]
+    keyed.sort()
+    counting = [i for _, _, i in keyed]
     positions, eids = found.position, found.evaluation_id
     sids, created = found.submission_id, found.stored_created
     store = board_columns.store_for(connection)

@@ -510,3 +510,40 @@ def test_a_result_set_of_another_phase_is_refused(
         ).one()
         with pytest.raises(ValueError, match="is not one of phase"):
             leaderboards.board(session, phase, other)
+
+
+def test_a_submission_evaluated_twice_in_one_result_set_gets_the_reference_board(
+    db: Database, competition: dict[tuple[str, str], int]
+) -> None:
+    """No path makes two evaluations of one submission in one result set (another evaluator
+    version would be another result set); should a result set hold them, the board is the
+    straightforward computation's."""
+    world = World(db, competition[("chem", "validation")], 9)
+    official = world.result_sets[0]
+    with db.write() as session:
+        conn = session.connection()
+        sid = conn.execute(
+            select(Evaluation.submission_id)
+            .join(Submission, Submission.id == Evaluation.submission_id)
+            .where(
+                Evaluation.result_set_id == official,
+                Evaluation.state == EvaluationState.DONE,
+                Submission.cancelled_at.is_(None),
+                Submission.disqualified_at.is_(None),
+            )
+        ).first()
+        assert sid is not None
+        for version, score in (("test-v2", 0.001), ("test-v3", 99.0)):  # the best, the worst
+            conn.execute(
+                insert(Evaluation),
+                {"submission_id": sid[0], "phase_id": world.phase_id, "result_set_id": official,
+                 "evaluator_version": version, "track": "chem", "state": EvaluationState.DONE,
+                 "verdict": "scored", "score": score, "finished_at": START, "summary": {}},
+            )  # fmt: skip
+    world.check()
+    with db.read() as session:
+        phase = session.get(Phase, world.phase_id)
+        rs = session.get(ResultSet, official)
+        assert phase is not None
+        assert rs is not None
+        assert leaderboards.board(session, phase, rs)[0].ranked.score == 0.001
