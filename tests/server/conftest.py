@@ -19,6 +19,7 @@ import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import create_engine, text
 from sqlalchemy.engine import make_url
+from tests_server_helpers import auth
 
 from server.app import create_app
 from server.bootstrap import first_organizer, load_competition
@@ -152,10 +153,6 @@ def organizer(db: Database, competition: dict[tuple[str, str], int]) -> str:
         token = first_organizer(session)
     assert token is not None
     return token
-
-
-def auth(token: str) -> dict[str, str]:
-    return {"Authorization": f"Bearer {token}"}
 
 
 @pytest.fixture

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import httpx
+from tests_server_helpers import auth
 
 LBD = Path(sys.executable).with_name("lbd")
 
@@ -217,10 +218,6 @@ def celery_stack(data_dir: Path, redis_url: str, **extra: str) -> Iterator[Stack
 
 
 # ------------------------------------------------------------------------------ API helpers
-
-
-def auth(token: str) -> dict[str, str]:
-    return {"Authorization": f"Bearer {token}"}
 
 
 def phase_id(http: httpx.Client, track: str, phase: str) -> int:
