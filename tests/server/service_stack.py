@@ -235,9 +235,27 @@ def submit(http: httpx.Client, token: str, phase: int, name: str, data: bytes) -
     return body
 
 
-def finished(http: httpx.Client, token: str, sid: int) -> dict[str, Any] | None:
+def submission(http: httpx.Client, token: str, sid: int) -> dict[str, Any]:
+    """The submission as its owner reads it."""
     body: dict[str, Any] = http.get(f"/api/v1/submissions/{sid}", headers=auth(token)).json()
+    return body
+
+
+def finished(http: httpx.Client, token: str, sid: int) -> dict[str, Any] | None:
+    body = submission(http, token, sid)
     return body if body["state"] == "done" else None
+
+
+def wait_until_running(http: httpx.Client, token: str, sid: int) -> None:
+    """Wait for the submission's evaluation to be running, so Redis can be stopped under it; an
+    evaluation that is done first fails the test (it could not be interrupted)."""
+
+    def running() -> bool:
+        state = submission(http, token, sid)
+        assert state["state"] != "done", "finished before Redis could be stopped"
+        return bool(state["state"] == "running")
+
+    wait_for(running, 60, "the evaluation to start", every=0.05)
 
 
 def audit_actions(stack: Stack, http: httpx.Client, evaluation_id: int) -> list[str]:

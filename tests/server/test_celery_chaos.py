@@ -29,8 +29,10 @@ from service_stack import (
     finished,
     phase_id,
     redis_server,
+    submission,
     submit,
     wait_for,
+    wait_until_running,
 )
 
 pytestmark = [pytest.mark.redis, pytest.mark.slow]
@@ -144,7 +146,7 @@ def test_worker_killed_mid_robo_is_finished_by_another_worker(tmp_path: Path) ->
         sub = submit(http, token, phase, "zero.zip", _zip({"controller.py": ZERO_CONTROLLER}))
 
         def busy() -> dict[str, Any] | None:
-            progress = http.get(f"/api/v1/submissions/{sub['id']}", headers=auth(token)).json()
+            progress = submission(http, token, sub["id"])
             if progress["progress"]["done"] < 20:
                 return None
             for w in http.get("/api/v1/admin/workers", headers=stack.org()).json():
@@ -196,7 +198,7 @@ def test_sigterm_drains_a_worker_and_its_evaluation_is_finished_elsewhere(
         sub = submit(http, token, phase, "controller.py", ZERO_CONTROLLER)
 
         def under_way() -> bool:
-            progress = http.get(f"/api/v1/submissions/{sub['id']}", headers=auth(token)).json()
+            progress = submission(http, token, sub["id"])
             assert progress["state"] != "done", f"finished before the drain: {progress}"
             return bool(progress["progress"]["done"] >= 5)
 
@@ -236,13 +238,7 @@ def test_a_worker_whose_ack_failed_during_a_redis_outage_keeps_evaluating(
         token = stack.user("acker", "Acker")
         phase = phase_id(http, "chem", "validation")
         first = submit(http, token, phase, "s.csv", chem_files.ajoo)
-
-        def running() -> bool:
-            state = http.get(f"/api/v1/submissions/{first['id']}", headers=auth(token)).json()
-            assert state["state"] != "done", "finished before Redis could be stopped"
-            return bool(state["state"] == "running")
-
-        wait_for(running, 60, "the evaluation to start", every=0.05)
+        wait_until_running(http, token, first["id"])
         redis.kill()  # the task finishes while Redis is down: its acknowledgement fails
         wait_for(lambda: finished(http, token, first["id"]), 120, "the first evaluation")
         redis.start()

@@ -19,7 +19,6 @@ from conftest import ChemFiles
 from service_stack import (
     LBD,
     Stack,
-    auth,
     celery_stack,
     finished,
     phase_id,
@@ -27,6 +26,7 @@ from service_stack import (
     stop_process,
     submit,
     wait_for,
+    wait_until_running,
 )
 
 pytestmark = [pytest.mark.redis, pytest.mark.slow]
@@ -77,13 +77,7 @@ def test_the_probe_follows_the_worker_s_consumer(tmp_path: Path, chem_files: Che
         token = stack.user("prober", "Prober")
         phase = phase_id(http, "chem", "validation")
         first = submit(http, token, phase, "s.csv", chem_files.ajoo)
-
-        def running() -> bool:
-            state = http.get(f"/api/v1/submissions/{first['id']}", headers=auth(token)).json()
-            assert state["state"] != "done", "finished before Redis could be stopped"
-            return bool(state["state"] == "running")
-
-        wait_for(running, 60, "the evaluation to start", every=0.05)
+        wait_until_running(http, token, first["id"])
         redis.kill()  # the evaluation finishes while Redis is down: its acknowledgement fails
         wait_for(lambda: finished(http, token, first["id"]), 120, "the first evaluation")
         redis.start()
