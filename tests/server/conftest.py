@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import uuid
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,7 +17,6 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 from sqlalchemy import create_engine, text
-from sqlalchemy.engine import make_url
 from tests_server_helpers import auth
 
 from server.app import create_app
@@ -26,6 +24,7 @@ from server.bootstrap import first_organizer, load_competition
 from server.db import migrate
 from server.db.base import Base
 from server.db.engine import Database
+from server.db.scratch import scratch_database
 from server.queue.capabilities import Capabilities
 from server.queue.dispatch import RecordingDispatcher
 from server.queue.worker import Worker
@@ -51,20 +50,11 @@ def postgres_url() -> Iterator[str]:
     base = os.environ.get("LBD_TEST_POSTGRES_URL")
     if not base:
         pytest.skip("LBD_TEST_POSTGRES_URL is not set")
-    name = f"lbd_test_{uuid.uuid4().hex[:12]}"
-    admin = create_engine(base, isolation_level="AUTOCOMMIT")
-    with admin.connect() as conn:
-        conn.execute(text(f'CREATE DATABASE "{name}"'))
-    url = make_url(base).set(database=name).render_as_string(hide_password=False)
-    db = Database(url)
-    migrate.upgrade(db.engine)
-    db.dispose()
-    try:
+    with scratch_database(base, "lbd_test") as url:
+        db = Database(url)
+        migrate.upgrade(db.engine)
+        db.dispose()
         yield url
-    finally:
-        with admin.connect() as conn:
-            conn.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
-        admin.dispose()
 
 
 def _empty_postgres(url: str) -> None:
@@ -196,6 +186,22 @@ def upload(
         files={"file": (filename, data, "text/csv")},
         headers=auth(token),
     )
+
+
+def accepted(
+    client: TestClient, token: str, phase_id: int, data: bytes, filename: str = "submission.csv"
+) -> dict[str, Any]:
+    """Upload through the API, which must accept it (201); returns the new submission."""
+    response = upload(client, token, phase_id, data, filename)
+    assert response.status_code == 201, response.text
+    body: dict[str, Any] = response.json()
+    return body
+
+
+def submission(client: TestClient, token: str, sid: int) -> dict[str, Any]:
+    """The submission as ``token``'s user reads it through the API."""
+    body: dict[str, Any] = client.get(f"/api/v1/submissions/{sid}", headers=auth(token)).json()
+    return body
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import pytest
-from conftest import ChemFiles, run_queue, upload
+from conftest import ChemFiles, run_queue, submission, upload
 from fastapi.testclient import TestClient
 from tests_server_helpers import auth
 
@@ -99,7 +99,7 @@ def test_unscored_team_ranks_last_and_queue_shows_active(
         (1, "Good", False),
         (2, "Bad", True),
     ]
-    failed = client.get(f"/api/v1/submissions/{bad_id}", headers=auth(bad)).json()
+    failed = submission(client, bad, bad_id)
     assert (failed["verdict"], failed["charged"]) == ("platform_error", False)  # refunded
     assert failed["evaluations"] is None  # participants do not see the evaluation list
     assert client.get(f"/api/v1/phases/{phase}", headers=auth(bad)).json()["quota_used"] == 0

@@ -13,7 +13,7 @@ from datetime import UTC, datetime, timedelta
 from pathlib import Path
 
 import pytest
-from conftest import ChemFiles, run_queue, upload
+from conftest import ChemFiles, accepted, run_queue, submission, upload
 from fastapi.testclient import TestClient
 from sqlalchemy import select
 from tests_server_helpers import PROBLEM, auth
@@ -52,9 +52,7 @@ def test_ajoo_upload_is_queued_evaluated_and_reported(
 ) -> None:
     token = make_user("ajoo", "Ajoo")
     phase = competition[("chem", "validation")]
-    created = upload(client, token, phase, chem_files.ajoo)
-    assert created.status_code == 201, created.text
-    sub = created.json()
+    sub = accepted(client, token, phase, chem_files.ajoo)
     assert (sub["state"], sub["verdict"], sub["score"]) == ("queued", None, None)
     assert sub["charged"] is True
     assert len(dispatcher.dispatched) == 1  # dispatched once, after the commit
@@ -64,7 +62,7 @@ def test_ajoo_upload_is_queued_evaluated_and_reported(
 
     assert [str(r) for r in run_queue(db, settings)] == ["recorded"]
     assert [p.name for p in blobs(settings)] == [sub["sha256"]]  # the worker's cached copy
-    got = client.get(f"/api/v1/submissions/{sub['id']}", headers=auth(token)).json()
+    got = submission(client, token, sub["id"])
     assert (got["state"], got["verdict"]) == ("done", "scored")
     assert got["score"] == pytest.approx(AJOO_VALIDATION, abs=5e-7)
     assert got["progress"] == {"done": 300, "total": 300}
@@ -105,7 +103,7 @@ def test_final_phase_score_reproduces_acceptance(
     token = make_user("ajoo", "Ajoo")
     sub = upload(client, token, competition[("chem", "final")], chem_files.ajoo).json()
     run_queue(db, settings)
-    got = client.get(f"/api/v1/submissions/{sub['id']}", headers=auth(organizer)).json()
+    got = submission(client, organizer, sub["id"])
     assert got["verdict"] == "scored"
     assert abs(got["score"] - AJOO_FINAL) < 1e-9
 
@@ -352,9 +350,8 @@ def test_upload_is_stored_under_the_client_file_name_without_its_directories(
     stored: str,
 ) -> None:
     token = make_user("n", "N")
-    created = upload(client, token, competition[("chem", "validation")], chem_files.ajoo, sent)
-    assert created.status_code == 201, created.text
-    assert created.json()["filename"] == stored
+    created = accepted(client, token, competition[("chem", "validation")], chem_files.ajoo, sent)
+    assert created["filename"] == stored
 
 
 def test_cancel_refunds_and_is_never_evaluated(
@@ -429,15 +426,11 @@ def test_robo_upload_says_how_it_will_run(
         b"    def get_input(self, state, position, target):\n"
         b"        return [0.0] * self.p\n"
     )
-    first = upload(client, token, phase, controller, "controller.py")
-    assert first.status_code == 201, first.text
-    assert "never runs unisolated" in first.json()["notices"][0]
+    first = accepted(client, token, phase, controller, "controller.py")
+    assert "never runs unisolated" in first["notices"][0]
     # a CHEM-only worker leaves it queued
     assert run_queue(db, settings) == []
-    assert (
-        client.get(f"/api/v1/submissions/{first.json()['id']}", headers=auth(token)).json()["state"]
-        == "queued"
-    )
+    assert submission(client, token, first["id"])["state"] == "queued"
 
     from server.queue.capabilities import Capabilities
     from server.queue.worker import Worker
@@ -447,7 +440,7 @@ def test_robo_upload_says_how_it_will_run(
     second = upload(client, token, phase, controller, "controller.py")
     assert "WITHOUT isolation" in second.json()["notices"][0]
     # the notice is kept with the submission
-    again = client.get(f"/api/v1/submissions/{second.json()['id']}", headers=auth(token)).json()
+    again = submission(client, token, second.json()["id"])
     assert again["notices"] == second.json()["notices"]
 
 
@@ -465,16 +458,17 @@ def test_upload_and_evaluation_warnings_name_rule_and_place(
     cells = lines[3].split(",")
     cells[header.index("U2")] = ""  # an empty U value counts as 0, with a warning
     lines[3] = ",".join(cells)
-    created = upload(client, token, competition[("chem", "validation")], "\n".join(lines).encode())
-    assert created.status_code == 201, created.text
-    [warning] = created.json()["upload_warnings"]
+    created = accepted(
+        client, token, competition[("chem", "validation")], "\n".join(lines).encode()
+    )
+    [warning] = created["upload_warnings"]
     assert (warning["rule"], warning["count"]) == ("chem.empty_value", 1)
     assert (warning["locations"][0]["row"], warning["locations"][0]["column"]) == (4, "U2")
     run_queue(db, settings)
-    got = client.get(f"/api/v1/submissions/{created.json()['id']}", headers=auth(token)).json()
+    got = submission(client, token, created["id"])
     assert got["verdict"] == "scored"
     assert [w["rule"] for w in got["warnings"]] == ["chem.empty_value"]
-    assert got["upload_warnings"] == created.json()["upload_warnings"]
+    assert got["upload_warnings"] == created["upload_warnings"]
 
 
 def test_a_failing_controller_shows_its_verdict_place_and_a_bounded_log_tail(
@@ -485,7 +479,6 @@ def test_a_failing_controller_shows_its_verdict_place_and_a_bounded_log_tail(
     make_user: Callable[..., str],
 ) -> None:
     from server.queue.capabilities import Capabilities
-    from server.queue.worker import Worker
 
     token = make_user("noisy", "Noisy")
     controller = (
@@ -496,12 +489,14 @@ def test_a_failing_controller_shows_its_verdict_place_and_a_bounded_log_tail(
         b"    def get_input(self, state, position, target):\n"
         b"        raise RuntimeError('broken on purpose')\n"
     )
-    sid = upload(client, token, competition[("robo", "validation")], controller, "controller.py")
-    assert sid.status_code == 201, sid.text
+    created = accepted(
+        client, token, competition[("robo", "validation")], controller, "controller.py"
+    )
     small = settings.model_copy(update={"log_tail_bytes": 600})
-    worker = Worker(db, small, Capabilities("local", "tests: trusted"), worker_id="local-worker")
-    assert [str(r) for r in iter(worker.process, None)] == ["recorded"]
-    got = client.get(f"/api/v1/submissions/{sid.json()['id']}", headers=auth(token)).json()
+    local = Capabilities("local", "tests: trusted")
+    results = run_queue(db, small, worker_id="local-worker", capabilities=local)
+    assert [str(r) for r in results] == ["recorded"]
+    got = submission(client, token, created["id"])
     assert got["verdict"] == "runtime_error", got["message"]
     assert got["location"]["trajectory"] is not None
     assert got["location"]["step"] == 0

@@ -6,7 +6,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from conftest import ChemFiles, run_queue, upload
+from conftest import ChemFiles, run_queue, submission, upload
 from fastapi.testclient import TestClient
 from tests_server_helpers import auth
 
@@ -104,7 +104,7 @@ def test_validation_scores_are_public_at_once(
     phase = competition[("chem", "validation")]
     sid = upload(client, token, phase, chem_files.ajoo).json()["id"]
     run_queue(db, settings)
-    assert client.get(f"/api/v1/submissions/{sid}", headers=auth(token)).json()["score"] is not None
+    assert submission(client, token, sid)["score"] is not None
     board = client.get(f"/api/v1/phases/{phase}/leaderboard").json()
     assert board["hidden"] is False
     assert board["rows"][0]["team"] == "V"

@@ -16,7 +16,7 @@ from typing import Any
 
 import pytest
 from celery.exceptions import Reject
-from conftest import ChemFiles, upload
+from conftest import ChemFiles, accepted
 from fastapi.testclient import TestClient
 from service_stack import free_port, redis_server, wait_for
 from sqlalchemy import select, update
@@ -60,9 +60,8 @@ def queued(
     def make(n: int = 1) -> list[int]:
         out = []
         for _ in range(n):
-            response = upload(client, token, competition[("chem", "validation")], chem_files.ajoo)
-            assert response.status_code == 201, response.text
-            out.append(int(response.json()["id"]))
+            created = accepted(client, token, competition[("chem", "validation")], chem_files.ajoo)
+            out.append(int(created["id"]))
         return out
 
     return make

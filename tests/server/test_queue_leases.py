@@ -13,7 +13,7 @@ from datetime import timedelta
 from typing import Any
 
 import pytest
-from conftest import CHEM_ONLY, ChemFiles, upload
+from conftest import CHEM_ONLY, ChemFiles, accepted
 from fastapi.testclient import TestClient
 from sqlalchemy import func, select, update
 from tests_server_helpers import auth
@@ -52,9 +52,9 @@ def queued(
     def make(n: int = 1) -> list[int]:
         ids = []
         for _ in range(n):
-            response = upload(client, token, competition[("chem", "validation")], chem_files.ajoo)
-            assert response.status_code == 201
-            ids.append(response.json()["id"])
+            ids.append(
+                accepted(client, token, competition[("chem", "validation")], chem_files.ajoo)["id"]
+            )
         return ids
 
     return make
@@ -370,14 +370,13 @@ def test_a_robo_run_deadline_covers_the_phase_budget(
 ) -> None:
     token = make_user("r", "R")
     phase = competition[("robo", "final")]
-    created = upload(client, token, phase, b"class controller:\n    pass\n", "controller.py")
-    assert created.status_code == 201, created.text
+    created = accepted(client, token, phase, b"class controller:\n    pass\n", "controller.py")
     total = client.get(f"/api/v1/phases/{phase}").json()["budgets"]["total_s"]
     now = utcnow()
     with db.write() as session:
         got = leases.claim(session, settings, worker_id="w", tracks=("robo",), now=now)
     assert got is not None
-    deadline = evaluation(db, created.json()["id"]).deadline_at
+    deadline = evaluation(db, created["id"]).deadline_at
     assert deadline is not None
     assert deadline - now > timedelta(seconds=total)  # the controller may use all its budget
     assert deadline - now < timedelta(seconds=2 * total + settings.robo_run_slack_seconds)

@@ -6,7 +6,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from conftest import ChemFiles, run_queue, upload
+from conftest import ChemFiles, run_queue, submission, upload
 from fastapi.testclient import TestClient
 from sqlalchemy import select
 from tests_server_helpers import auth
@@ -116,9 +116,7 @@ def test_final_phase_rerun_is_deterministic_and_promotion_controls_visibility(
         client.get(f"/api/v1/phases/{phase}/leaderboard", headers=auth(zero)).json()["hidden"]
         is True
     )
-    assert (
-        client.get(f"/api/v1/submissions/{zid}", headers=auth(zero)).json()["scores_hidden"] is True
-    )
+    assert submission(client, zero, zid)["scores_hidden"] is True
     # ... and publishing it shows the same board again
     client.post(f"/api/v1/phases/{phase}/publish", headers=auth(organizer))
     board_after = client.get(f"/api/v1/phases/{phase}/leaderboard", headers=auth(zero)).json()
@@ -188,6 +186,6 @@ def test_partial_rerun_with_a_changed_evaluator_shows_in_diff_and_after_promotio
     ).json()[0]["id"]
     unrelated = client.get(url, params={"against": other}, headers=auth(organizer))
     assert (unrelated.status_code, unrelated.json()["code"]) == (409, "result_sets_unrelated")
-    assert client.get(f"/api/v1/submissions/{aid}", headers=auth(ajoo)).json()["score"] is not None
-    organizer_view = client.get(f"/api/v1/submissions/{zid}", headers=auth(organizer)).json()
+    assert submission(client, ajoo, aid)["score"] is not None
+    organizer_view = submission(client, organizer, zid)
     assert [e["result_set"] for e in organizer_view["evaluations"]] == ["initial", "fix"]

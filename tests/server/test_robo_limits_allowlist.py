@@ -14,10 +14,9 @@ import os
 import zipfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
 
 import pytest
-from conftest import make_settings, upload
+from conftest import accepted, make_settings, run_queue, submission, upload
 from fastapi.testclient import TestClient
 from tests_server_helpers import PROBLEM, auth
 
@@ -25,7 +24,6 @@ from server.app import create_app
 from server.db.engine import Database
 from server.db.models import Submission
 from server.queue.capabilities import Capabilities
-from server.queue.worker import Worker
 from server.settings import Settings
 
 CORPUS = Path(__file__).resolve().parents[1] / "corpus" / "robo"
@@ -109,14 +107,9 @@ def default_client(
 
 
 def _evaluate(db: Database, settings: Settings, capabilities: Capabilities) -> None:
-    worker = Worker(db, settings, capabilities, worker_id=f"{capabilities.robo_runner}-worker")
-    worker.register()
-    assert [str(r) for r in iter(worker.process, None)] == ["recorded"]
-
-
-def _result(client: TestClient, token: str, sid: int) -> dict[str, Any]:
-    got: dict[str, Any] = client.get(f"/api/v1/submissions/{sid}", headers=auth(token)).json()
-    return got
+    worker_id = f"{capabilities.robo_runner}-worker"
+    results = run_queue(db, settings, worker_id=worker_id, capabilities=capabilities)
+    assert [str(r) for r in results] == ["recorded"]
 
 
 def test_the_worker_runs_controllers_under_the_configured_limits(
@@ -127,10 +120,9 @@ def test_the_worker_runs_controllers_under_the_configured_limits(
     make_user: Callable[..., str],
 ) -> None:
     token = make_user("lim", "Limited")
-    created = upload(client, token, competition[("robo", "validation")], CRASH, "controller.py")
-    assert created.status_code == 201, created.text
+    created = accepted(client, token, competition[("robo", "validation")], CRASH, "controller.py")
     _evaluate(db, settings, LOCAL)
-    got = _result(client, token, created.json()["id"])
+    got = submission(client, token, created["id"])
     assert got["verdict"] == "runtime_error", got["message"]
     limits = got["provenance"]["limits"]
     assert limits == settings.robo_limits().as_dict()
@@ -168,11 +160,10 @@ def test_a_memory_hog_under_a_lowered_limit_ends_memory_limit_in_docker(
     low = 128 << 20
     hog = PROBE + (CORPUS / "memory_hog" / "controller.py").read_bytes()
     token = make_user("hog", "Hogs")
-    created = upload(client, token, competition[("robo", "validation")], hog, "controller.py")
-    assert created.status_code == 201, created.text
+    created = accepted(client, token, competition[("robo", "validation")], hog, "controller.py")
     docker = Capabilities("docker", None)
     _evaluate(db, settings.model_copy(update={"robo_memory_bytes": low}), docker)
-    got = _result(client, token, created.json()["id"])
+    got = submission(client, token, created["id"])
     assert got["verdict"] == "memory_limit", got["message"]
     assert (got["location"]["trajectory"] is not None, got["location"]["step"]) == (True, 0)
     assert got["provenance"]["runner"]["isolated"] is True
@@ -193,10 +184,9 @@ def test_the_allowlist_decides_the_profile_recorded_at_upload(
 ) -> None:
     token = make_user("acme", "Acme")
     data = _zip({"controller.py": ZERO, "metadata": f"{image}\n".encode()})
-    created = upload(client, token, competition[("robo", "validation")], data, "robo.zip")
-    assert created.status_code == 201, created.text
+    created = accepted(client, token, competition[("robo", "validation")], data, "robo.zip")
     with db.read() as session:
-        info = session.get(Submission, created.json()["id"]).upload_info  # type: ignore[union-attr]
+        info = session.get(Submission, created["id"]).upload_info  # type: ignore[union-attr]
     assert (info["image_name"], info["profile"]) == (image, profile)
 
 
@@ -225,10 +215,9 @@ def test_a_worker_without_the_allowlist_finds_the_upload_invalid_naming_the_imag
 ) -> None:
     """A deployment whose API and worker disagree: the worker's own list decides, and says so."""
     token = make_user("acme", "Acme")
-    created = upload(client, token, competition[("robo", "validation")], ACME, "robo.zip")
-    assert created.status_code == 201, created.text
+    created = accepted(client, token, competition[("robo", "validation")], ACME, "robo.zip")
     _evaluate(db, default_settings, LOCAL)
-    got = _result(client, token, created.json()["id"])
+    got = submission(client, token, created["id"])
     assert got["verdict"] == "invalid_submission"
     assert got["message"].startswith("unknown_image: ")
     assert "'acme/robo:1'" in got["message"]
@@ -245,12 +234,11 @@ def test_an_allowlisted_image_name_is_accepted_and_scored(
     make_user: Callable[..., str],
 ) -> None:
     token = make_user("acme", "Acme")
-    created = upload(client, token, competition[("robo", "validation")], ACME, "robo.zip")
-    assert created.status_code == 201, created.text
+    created = accepted(client, token, competition[("robo", "validation")], ACME, "robo.zip")
     _evaluate(db, settings, LOCAL)
-    got = _result(client, token, created.json()["id"])
+    got = submission(client, token, created["id"])
     assert got["verdict"] == "scored", got["message"]
     assert got["score"] is not None
-    submission = got["provenance"]["submission"]
-    assert (submission["image_name"], submission["profile"]) == ("acme/robo:1", "current")
+    uploaded = got["provenance"]["submission"]
+    assert (uploaded["image_name"], uploaded["profile"]) == ("acme/robo:1", "current")
     assert got["provenance"]["n_trajectories"] == 240

@@ -7,10 +7,9 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import pytest
-from conftest import ChemFiles, run_queue, upload
+from conftest import ChemFiles, accepted, run_queue, submission, upload
 from fastapi.testclient import TestClient
 from sqlalchemy import update
-from tests_server_helpers import auth
 
 from server.db.engine import Database
 from server.db.models import Competition
@@ -32,7 +31,7 @@ def test_a_worker_elsewhere_finds_the_bundle_by_checksum(
         session.execute(update(Competition).values(bundle_path="/elsewhere/bundles/lbd2021"))
     sub = upload(client, token, competition[("chem", "validation")], chem_files.ajoo).json()
     assert [str(r) for r in run_queue(db, settings)] == ["recorded"]
-    got = client.get(f"/api/v1/submissions/{sub['id']}", headers=auth(token)).json()
+    got = submission(client, token, sub["id"])
     assert got["verdict"] == "scored"
     assert got["score"] == pytest.approx(AJOO_VALIDATION, abs=1e-12)
 
@@ -46,14 +45,13 @@ def test_a_different_bundle_is_never_used(
     chem_files: ChemFiles,
 ) -> None:
     token = make_user("ajoo", "Ajoo")
-    sub = upload(client, token, competition[("chem", "validation")], chem_files.ajoo)
-    assert sub.status_code == 201, sub.text
+    sub = accepted(client, token, competition[("chem", "validation")], chem_files.ajoo)
     with db.write() as session:  # recorded elsewhere, and not the bundle this worker has
         session.execute(
             update(Competition).values(bundle_path="/elsewhere/x", bundle_checksum="0" * 64)
         )
     run_queue(db, settings)
-    got = client.get(f"/api/v1/submissions/{sub.json()['id']}", headers=auth(token)).json()
+    got = submission(client, token, sub["id"])
     assert got["verdict"] == "platform_error"  # retried, then failed and refunded
     assert "bundle" in (got["message"] or "")
     assert got["charged"] is False
