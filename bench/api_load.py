@@ -550,19 +550,10 @@ def fresh_database(url: str | None) -> Iterator[str]:
         finally:
             shutil.rmtree(root, ignore_errors=True)
         return
-    from sqlalchemy import create_engine, text
-    from sqlalchemy.engine import make_url
+    from server.db.scratch import scratch_database as postgres_scratch
 
-    name = f"lbd_bench_{uuid.uuid4().hex[:10]}"
-    admin = create_engine(url, isolation_level="AUTOCOMMIT")
-    with admin.connect() as conn:
-        conn.execute(text(f'CREATE DATABASE "{name}"'))
-    try:
-        yield make_url(url).set(database=name).render_as_string(hide_password=False)
-    finally:
-        with admin.connect() as conn:
-            conn.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
-        admin.dispose()
+    with postgres_scratch(url, "lbd_bench") as scratch:
+        yield scratch
 
 
 def main() -> int:

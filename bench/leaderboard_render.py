@@ -40,7 +40,6 @@ import random
 import statistics
 import tempfile
 import time
-import uuid
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from datetime import UTC, datetime, timedelta
@@ -340,19 +339,10 @@ def scratch_database(server_url: str | None, root: Path) -> Iterator[str]:
     if server_url is None:
         yield f"sqlite:///{root / 'lbd.sqlite3'}"
         return
-    from sqlalchemy import create_engine, text
-    from sqlalchemy.engine import make_url
+    from server.db.scratch import scratch_database as postgres_scratch
 
-    name = f"lbd_bench_{uuid.uuid4().hex[:10]}"
-    admin = create_engine(server_url, isolation_level="AUTOCOMMIT")
-    with admin.connect() as conn:
-        conn.execute(text(f'CREATE DATABASE "{name}"'))
-    try:
-        yield make_url(server_url).set(database=name).render_as_string(hide_password=False)
-    finally:
-        with admin.connect() as conn:
-            conn.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
-        admin.dispose()
+    with postgres_scratch(server_url, "lbd_bench") as scratch:
+        yield scratch
 
 
 def route_timings(teams: int, repeat: int, server_url: str | None = None) -> dict[str, float]:
