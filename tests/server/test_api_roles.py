@@ -12,56 +12,13 @@ from typing import Any
 import pytest
 from conftest import ChemFiles, run_queue, upload
 from fastapi.testclient import TestClient
-from tests_server_helpers import PROBLEM, auth
+from tests_server_helpers import ORGANIZER, PROBLEM, PUBLIC, SIGNED_IN, api_operations, auth
 
 from sandbox.verdicts import Verdict
 from server.db.engine import Database
 from server.evaluation.job import EvaluationJob
 from server.evaluation.outcome import Outcome
 from server.settings import Settings
-
-PUBLIC = {
-    ("get", "/healthz"),
-    ("get", "/metrics"),
-    ("get", "/api/v1/competitions"),
-    ("get", "/api/v1/competitions/{slug}"),
-    ("get", "/api/v1/competitions/{slug}/tracks/{track}/phases/{phase}"),
-    ("get", "/api/v1/competitions/{slug}/tracks/{track}/downloads"),
-    ("get", "/api/v1/competitions/{slug}/tracks/{track}/downloads/{name}"),
-    ("get", "/api/v1/phases/{phase_id}"),
-    ("get", "/api/v1/phases/{phase_id}/leaderboard"),
-}
-SIGNED_IN = {
-    ("get", "/api/v1/me"),
-    ("post", "/api/v1/phases/{phase_id}/submissions"),
-    ("get", "/api/v1/phases/{phase_id}/submissions"),
-    ("get", "/api/v1/submissions/{submission_id}"),
-    ("get", "/api/v1/submissions/{submission_id}/items"),
-    ("get", "/api/v1/submissions/{submission_id}/items/{item}/series"),
-    ("post", "/api/v1/submissions/{submission_id}/select"),
-}
-ORGANIZER = {
-    ("get", "/api/v1/teams"),
-    ("post", "/api/v1/teams"),
-    ("get", "/api/v1/users"),
-    ("post", "/api/v1/users"),
-    ("get", "/api/v1/users/{user_id}/tokens"),
-    ("post", "/api/v1/users/{user_id}/tokens"),
-    ("post", "/api/v1/tokens/{token_id}/revoke"),
-    ("patch", "/api/v1/phases/{phase_id}"),
-    ("post", "/api/v1/submissions/{submission_id}/cancel"),
-    ("post", "/api/v1/submissions/{submission_id}/disqualify"),
-    ("get", "/api/v1/admin/queue"),
-    ("get", "/api/v1/admin/workers"),
-    ("get", "/api/v1/admin/audit"),
-    ("post", "/api/v1/phases/{phase_id}/quota-grants"),
-    ("get", "/api/v1/phases/{phase_id}/result-sets"),
-    ("post", "/api/v1/phases/{phase_id}/reruns"),
-    ("get", "/api/v1/result-sets/{result_set_id}"),
-    ("get", "/api/v1/result-sets/{result_set_id}/diff"),
-    ("post", "/api/v1/result-sets/{result_set_id}/promote"),
-    ("post", "/api/v1/phases/{phase_id}/publish"),
-}
 
 #: a valid JSON body per operation that takes one (so only the caller's role can be refused)
 BODIES: dict[tuple[str, str], dict[str, Any]] = {
@@ -76,20 +33,10 @@ BODIES: dict[tuple[str, str], dict[str, Any]] = {
 }
 
 
-def _operations(client: TestClient) -> set[tuple[str, str]]:
-    spec = client.get("/openapi.json").json()
-    return {
-        (method, path)
-        for path, item in spec["paths"].items()
-        for method in item
-        if method in {"get", "post", "patch", "put", "delete"}
-        and (path.startswith("/api/") or path in {"/healthz", "/metrics"})
-    }
-
-
 def test_every_operation_has_exactly_one_audience(client: TestClient) -> None:
     assert len(PUBLIC) + len(SIGNED_IN) + len(ORGANIZER) == len(PUBLIC | SIGNED_IN | ORGANIZER)
-    assert _operations(client) == PUBLIC | SIGNED_IN | ORGANIZER  # a new endpoint must be placed
+    operations = api_operations(client.get("/openapi.json").json())
+    assert operations == PUBLIC | SIGNED_IN | ORGANIZER  # a new endpoint must be placed
 
 
 @dataclass

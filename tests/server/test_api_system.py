@@ -8,67 +8,19 @@ from collections.abc import Callable, Iterator
 
 from conftest import BUNDLE, ChemFiles, run_queue, upload
 from fastapi.testclient import TestClient
-from tests_server_helpers import PROBLEM, auth
+from tests_server_helpers import OPERATIONS, PROBLEM, api_operations, auth
 
 from server.db.engine import Database
 from server.settings import Settings
-
-EXPECTED_OPERATIONS = {
-    ("get", "/healthz"),
-    ("get", "/metrics"),
-    ("get", "/api/v1/me"),
-    ("get", "/api/v1/teams"),
-    ("post", "/api/v1/teams"),
-    ("get", "/api/v1/users"),
-    ("post", "/api/v1/users"),
-    ("get", "/api/v1/users/{user_id}/tokens"),
-    ("post", "/api/v1/users/{user_id}/tokens"),
-    ("post", "/api/v1/tokens/{token_id}/revoke"),
-    ("get", "/api/v1/competitions"),
-    ("get", "/api/v1/competitions/{slug}"),
-    ("get", "/api/v1/competitions/{slug}/tracks/{track}/phases/{phase}"),
-    ("get", "/api/v1/competitions/{slug}/tracks/{track}/downloads"),
-    ("get", "/api/v1/competitions/{slug}/tracks/{track}/downloads/{name}"),
-    ("get", "/api/v1/phases/{phase_id}"),
-    ("patch", "/api/v1/phases/{phase_id}"),
-    ("post", "/api/v1/phases/{phase_id}/submissions"),
-    ("get", "/api/v1/phases/{phase_id}/submissions"),
-    ("get", "/api/v1/submissions/{submission_id}"),
-    ("get", "/api/v1/submissions/{submission_id}/items"),
-    ("get", "/api/v1/submissions/{submission_id}/items/{item}/series"),
-    ("post", "/api/v1/submissions/{submission_id}/select"),
-    ("post", "/api/v1/submissions/{submission_id}/cancel"),
-    ("post", "/api/v1/submissions/{submission_id}/disqualify"),
-    ("get", "/api/v1/phases/{phase_id}/leaderboard"),
-    ("get", "/api/v1/admin/queue"),
-    ("get", "/api/v1/admin/workers"),
-    ("get", "/api/v1/admin/audit"),
-    ("post", "/api/v1/phases/{phase_id}/quota-grants"),
-    ("get", "/api/v1/phases/{phase_id}/result-sets"),
-    ("post", "/api/v1/phases/{phase_id}/reruns"),
-    ("get", "/api/v1/result-sets/{result_set_id}"),
-    ("get", "/api/v1/result-sets/{result_set_id}/diff"),
-    ("post", "/api/v1/result-sets/{result_set_id}/promote"),
-    ("post", "/api/v1/phases/{phase_id}/publish"),
-}
 
 
 def test_openapi_documents_every_operation_and_problem_errors(client: TestClient) -> None:
     spec = client.get("/openapi.json").json()
     assert spec["openapi"].startswith("3.")
-    operations = {
-        (method, path)
-        for path, item in spec["paths"].items()
-        for method in item
-        if method in {"get", "post", "patch", "put", "delete"}
-    }
-    api_only = {
-        op for op in operations if op[1].startswith("/api/") or op[1] in {"/healthz", "/metrics"}
-    }
-    assert api_only == EXPECTED_OPERATIONS
+    assert api_operations(spec) == OPERATIONS
     problem = spec["components"]["schemas"]["Problem"]
     assert {"type", "title", "status", "detail", "code"} <= set(problem["properties"])
-    for method, path in EXPECTED_OPERATIONS:
+    for method, path in OPERATIONS:
         responses = spec["paths"][path][method]["responses"]
         for status, response in responses.items():
             if status.startswith(("4", "5")) and status != "422":
