@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -17,12 +18,13 @@ from htmlcheck import check_html
 from server.app import create_app
 from server.bootstrap import load_competition, open_database
 from server.context import ServiceContext
-from server.db.models import Role
+from server.db.models import ItemResult, Role
 from server.queue.capabilities import Capabilities
 from server.queue.worker import Worker
 from server.services import accounts
 from server.services.audit import SYSTEM
 from server.settings import Settings
+from server.web import queries
 from simulators.bundle import default_bundle_path
 
 AJOO = default_bundle_path() / "chem" / "prize_winners" / "1_Ajoo" / "submission.csv"
@@ -50,6 +52,17 @@ class Site:
         client = TestClient(create_app(self.settings, context=self.ctx))
         self.clients.append(client)
         return client
+
+    @contextmanager
+    def recorded_items(self, sid: int) -> Iterator[list[ItemResult]]:
+        """The per-item rows, series loaded, of the evaluation a submission's team sees; usable
+        inside the ``with`` (they are read in one read-only session)."""
+        with self.ctx.db.read() as session:
+            submission = queries.submission_with_context(session, sid)
+            assert submission is not None
+            evaluation = queries.evaluation_for(session, submission, organizer=False)
+            assert evaluation is not None
+            yield queries.item_results(session, evaluation.id, with_series=True)
 
     def run_queue(self) -> int:
         """Evaluate every queued row now; returns how many were recorded."""

@@ -22,7 +22,7 @@ from server.evaluation.job import EvaluationJob
 from server.evaluation.outcome import ItemOutcome, Outcome, SystemOutcome
 from server.queue.capabilities import Capabilities
 from server.queue.worker import Worker
-from server.web import plot_data, queries
+from server.web import plot_data
 from simulators.bundle import KIND_NICKNAMES, default_bundle_path, load_bundle
 
 CONTROLLER = b"class controller:\n    def __init__(self, system, d_control):\n        self.p = d_control\n    def get_input(self, state, position, target):\n        return [0.0] * self.p\n"
@@ -127,12 +127,7 @@ def test_robo_result_pages(site: Site) -> None:
         image = Image.open(io.BytesIO(response.content))
         assert image.size == (int(width), int(height))
     # what the plots draw is what was recorded, against the bundle's target
-    with site.ctx.db.read() as session:
-        submission = queries.submission_with_context(session, sid)
-        assert submission is not None
-        evaluation = queries.evaluation_for(session, submission, organizer=False)
-        assert evaluation is not None
-        rows = queries.item_results(session, evaluation.id, with_series=True)
+    with site.recorded_items(sid) as rows:
         traces = {r.item: plot_data.robo_trace(bundle, r) for r in rows}
     assert sorted(traces) == sorted(t.key for t in chosen)
     for i, t in enumerate(chosen):

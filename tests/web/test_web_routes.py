@@ -142,12 +142,7 @@ def test_plotted_curves_are_the_scored_ones(site: Site) -> None:
     bundle = load_bundle(default_bundle_path())
     grid = plot_data.chem_grid(bundle.chem)
     i0 = deviation_start_index(grid)
-    with site.ctx.db.read() as session:
-        submission = queries.submission_with_context(session, sid)
-        assert submission is not None
-        evaluation = queries.evaluation_for(session, submission, organizer=False)
-        assert evaluation is not None
-        rows = queries.item_results(session, evaluation.id, with_series=True)
+    with site.recorded_items(sid) as rows:
         assert len(rows) == 300
         for row in rows[::37]:
             trace = plot_data.chem_trace(bundle, row, with_curve=True)
