@@ -15,7 +15,6 @@ janitor, and the wake-up listener that carries the API processes' dispatches to 
 from __future__ import annotations
 
 import gc
-import logging
 import os
 from pathlib import Path
 from typing import Any
@@ -70,7 +69,7 @@ def serve(
 
     from server.app import create_app
     from server.bootstrap import first_organizer, load_competition, open_database
-    from server.cli.startup import settings_or_refuse
+    from server.cli.startup import configure_logging, settings_or_refuse
     from server.db.engine import Checkpointer
     from server.queue.capabilities import detect
     from server.queue.celery_dispatch import CeleryDispatcher
@@ -80,9 +79,7 @@ def serve(
     from server.queue.wakeup import WakeupListener, socket_address
     from server.settings import QueueMode
 
-    logging.basicConfig(
-        level=log_level.upper(), format="%(asctime)s %(levelname)s %(name)s %(message)s"
-    )
+    configure_logging(log_level)
     overrides: dict[str, Any] = {
         "host": host,
         "port": port,

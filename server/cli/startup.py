@@ -1,16 +1,24 @@
-"""Settings for the commands that start server processes (``lbd serve``, ``lbd worker``,
-``lbd admin``): the environment plus the options given, or a refusal naming each bad ``LBD_*``
-variable (exit status 2) before anything starts. Values lowered to the server caps are said once,
-on stderr."""
+"""Start-up of the commands that run server processes (``lbd serve``, ``lbd worker``,
+``lbd admin``): settings from the environment plus the options given, or a refusal naming each bad
+``LBD_*`` variable (exit status 2) before anything starts; values lowered to the server caps are
+said once, on stderr. ``lbd serve`` and ``lbd worker`` log in one format."""
 
 from __future__ import annotations
 
+import logging
 import sys
 from typing import Any
 
 import click
 
 from server.settings import Settings, SettingsError, load_settings
+
+
+def configure_logging(level: str) -> None:
+    """Root logging at ``level`` (``--log-level``), one format for every server process's lines."""
+    logging.basicConfig(
+        level=level.upper(), format="%(asctime)s %(levelname)s %(name)s %(message)s"
+    )
 
 
 def settings_or_refuse(command: str, **options: Any) -> Settings:

@@ -18,7 +18,6 @@ not (:mod:`server.queue.health`): it reads the worker's state file and its heart
 
 from __future__ import annotations
 
-import logging
 import sys
 from pathlib import Path
 from typing import Any
@@ -85,13 +84,11 @@ def worker(
     """
     if check:
         sys.exit(_check(tracks, database_url, data_dir, state_file))
-    from server.cli.startup import settings_or_refuse
+    from server.cli.startup import configure_logging, settings_or_refuse
     from server.queue.celery_worker import CeleryWorker, WorkerSetupError
     from server.settings import QueueMode
 
-    logging.basicConfig(
-        level=log_level.upper(), format="%(asctime)s %(levelname)s %(name)s %(message)s"
-    )
+    configure_logging(log_level)
     overrides: dict[str, Any] = {
         "database_url": database_url,
         "redis_url": redis_url,
