@@ -22,8 +22,6 @@ import contextlib
 import functools
 import gzip
 import hashlib
-import threading
-from collections import OrderedDict
 from collections.abc import Callable, Hashable
 from dataclasses import dataclass
 from typing import Any
@@ -33,6 +31,7 @@ from sqlalchemy.dialects import postgresql, sqlite
 from sqlalchemy.orm import Session
 
 from server.db.models import BoardGeneration
+from server.services.generation_cache import GenerationCache
 
 
 @functools.cache
@@ -130,48 +129,28 @@ class BoardCache:
     """Serialized boards by key, with the generation each was computed at (LRU-bounded)."""
 
     def __init__(self, max_entries: int = 256, *, enabled: bool = True) -> None:
-        self.max_entries = max_entries
-        self.enabled = enabled
-        self._entries: OrderedDict[Hashable, CachedBody] = OrderedDict()
-        self._locks: dict[Hashable, threading.Lock] = {}
-        self._guard = threading.Lock()
-        self.hits = 0
-        self.misses = 0
+        self._cache: GenerationCache[CachedBody] = GenerationCache(max_entries, enabled=enabled)
 
-    def _fresh(self, key: Hashable, at_least: int) -> CachedBody | None:
-        with self._guard:
-            entry = self._entries.get(key)
-            if entry is None or entry.generation < at_least:
-                return None
-            self._entries.move_to_end(key)
-            self.hits += 1
-            return entry
+    @property
+    def enabled(self) -> bool:
+        return self._cache.enabled
+
+    @enabled.setter
+    def enabled(self, value: bool) -> None:
+        self._cache.enabled = value
+
+    @property
+    def hits(self) -> int:
+        return self._cache.hits
+
+    @property
+    def misses(self) -> int:
+        return self._cache.misses
 
     def cached(self, key: Hashable, current: int) -> CachedBody | None:
         """The cached board for ``key`` if computed at generation ``current`` or later."""
-        return self._fresh(key, current) if self.enabled else None
+        return self._cache.cached(key, current)
 
     def get(self, key: Hashable, current: int, build: Callable[[], bytes]) -> CachedBody:
         """The board for ``key`` at generation ``current`` or later; ``build`` computes it."""
-        if not self.enabled:
-            return CachedBody.of(current, build())
-        entry = self._fresh(key, current)
-        if entry is not None:
-            return entry
-        with self._guard:
-            lock = self._locks.setdefault(key, threading.Lock())
-        with lock:
-            entry = self._fresh(key, current)  # computed meanwhile by a concurrent request?
-            if entry is not None:
-                return entry
-            entry = CachedBody.of(current, build())
-            with self._guard:
-                self.misses += 1
-                existing = self._entries.get(key)
-                if existing is None or existing.generation <= current:
-                    self._entries[key] = entry
-                self._entries.move_to_end(key)
-                while len(self._entries) > self.max_entries:
-                    old, _ = self._entries.popitem(last=False)
-                    self._locks.pop(old, None)
-        return entry
+        return self._cache.get(key, current, lambda: CachedBody.of(current, build()))

@@ -11,13 +11,12 @@ is never older than the request. Concurrent misses for one board wait for a sing
 from __future__ import annotations
 
 import threading
-from collections import OrderedDict
-from collections.abc import Callable, Hashable
 from dataclasses import dataclass
 
 from markupsafe import Markup
 
 from leaderboard.board import Board
+from server.services.generation_cache import GenerationCache
 
 
 @dataclass(frozen=True)
@@ -29,52 +28,11 @@ class BoardPage:
     region: Markup
 
 
-class BoardPages:
+class BoardPages(GenerationCache[BoardPage]):
     """Board pages by key (phase, viewer class), LRU-bounded; ``enabled=False`` computes every time."""
 
     def __init__(self, max_entries: int = 64, *, enabled: bool = True) -> None:
-        self.max_entries = max_entries
-        self.enabled = enabled
-        self._entries: OrderedDict[Hashable, BoardPage] = OrderedDict()
-        self._locks: dict[Hashable, threading.Lock] = {}
-        self._guard = threading.Lock()
-        self.hits = 0
-        self.misses = 0
-
-    def _fresh(self, key: Hashable, current: int) -> BoardPage | None:
-        with self._guard:
-            entry = self._entries.get(key)
-            if entry is None or entry.generation < current:
-                return None
-            self._entries.move_to_end(key)
-            self.hits += 1
-            return entry
-
-    def get(self, key: Hashable, current: int, build: Callable[[], BoardPage]) -> BoardPage:
-        """The entry for ``key`` computed at generation ``current`` or later; ``build`` makes one
-        (it must tag it with ``current``, read before the board was)."""
-        if not self.enabled:
-            return build()
-        entry = self._fresh(key, current)
-        if entry is not None:
-            return entry
-        with self._guard:
-            lock = self._locks.setdefault(key, threading.Lock())
-        with lock:
-            entry = self._fresh(key, current)  # computed meanwhile by a concurrent request?
-            if entry is not None:
-                return entry
-            entry = build()
-            with self._guard:
-                self.misses += 1
-                existing = self._entries.get(key)
-                if existing is None or existing.generation <= entry.generation:
-                    self._entries[key] = entry
-                self._entries.move_to_end(key)
-                while len(self._entries) > self.max_entries:
-                    old, _ = self._entries.popitem(last=False)
-                    self._locks.pop(old, None)
-        return entry
+        super().__init__(max_entries, enabled=enabled)
 
 
 _attach = threading.Lock()
