@@ -26,7 +26,7 @@ from sqlalchemy.engine import make_url
 
 from server.services.board_cache import GenerationReader
 
-_SQL = "SELECT generation FROM board_generations WHERE phase_id = %s"
+_SQL = GenerationReader.SQL.format(mark="%s")  # psycopg's placeholder
 
 
 def _conninfo(sqlalchemy_url: str) -> str:
