@@ -25,6 +25,14 @@ def docker_engine_problem() -> str | None:
     return None
 
 
+def requested_tracks(setting: str) -> tuple[str, ...] | None:
+    """The tracks a worker's ``--tracks``/``LBD_WORKER_TRACKS`` names, in order and without
+    repeats, or None for ``auto`` (every track it can evaluate)."""
+    if setting.strip().lower() in ("", "auto"):
+        return None
+    return tuple(dict.fromkeys(t.strip().lower() for t in setting.split(",") if t.strip()))
+
+
 @dataclass(frozen=True)
 class Capabilities:
     robo_runner: RunnerName | None

@@ -43,7 +43,7 @@ from server.db.base import utcnow
 from server.db.engine import Database
 from server.db.migrate import current_revision, head_revision
 from server.db.models import Evaluation, EvaluationState
-from server.queue.capabilities import Capabilities, detect
+from server.queue.capabilities import Capabilities, detect, requested_tracks
 from server.queue.celery_app import TASK, TRACKS, make_celery, queue_name
 from server.queue.celery_dispatch import CeleryDispatcher
 from server.queue.recording import Recorded
@@ -59,9 +59,9 @@ class WorkerSetupError(RuntimeError):
 
 def resolve_tracks(setting: str, caps: Capabilities) -> tuple[Capabilities, tuple[str, ...]]:
     """Tracks this worker takes, and capabilities narrowed to them (what it claims)."""
-    if setting.strip().lower() in ("", "auto"):
+    wanted = requested_tracks(setting)
+    if wanted is None:
         return caps, caps.tracks
-    wanted = tuple(dict.fromkeys(t.strip().lower() for t in setting.split(",") if t.strip()))
     unknown = [t for t in wanted if t not in TRACKS]
     if unknown:
         raise WorkerSetupError(f"unknown tracks {unknown}; choose among {list(TRACKS)}")

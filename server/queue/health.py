@@ -288,8 +288,10 @@ def _read_row(url: str, worker_id: str) -> Any:
 
 
 def _wants_robo(tracks: str) -> bool:
-    names = {t.strip().lower() for t in tracks.split(",") if t.strip()}
-    return not names or names == {"auto"} or "robo" in names
+    from server.queue.capabilities import requested_tracks
+
+    wanted = requested_tracks(tracks)
+    return wanted is None or "robo" in wanted
 
 
 def probe(
