@@ -1,18 +1,19 @@
 #!/bin/bash
 # Base of the lbd-eval application image, built from Debian packages and PyPI wheels only:
 # Debian's python3 (3.11) in a minimal bookworm rootfs plus the pinned manylinux cp311 wheels of
-# requirements-app.txt (installed by the host's pip with --target, hashes required), the user
+# requirements/runtime.txt (the project's runtime lock, installed by the host's pip with --target,
+# hashes required), the user
 # lbd (10001), the console-script launchers and the image's runtime configuration. It changes only
 # when the pins or this recipe change; app.sh adds lbd-eval itself on top in seconds.
 #
 # Environment: IMG, RECIPE_HASH (see common.sh); PIP (default: python3 -m pip);
-# LOCK (default: requirements-app.txt beside this script).
+# LOCK (default: requirements/runtime.txt of the checkout).
 set -euo pipefail
 HERE=$(cd "$(dirname "$0")" && pwd)
 # shellcheck source=common.sh
 . "$HERE/common.sh"
 PIP=${PIP:-python3 -m pip}
-LOCK=$(realpath "${LOCK:-$HERE/requirements-app.txt}")
+LOCK=$(realpath "${LOCK:-$HERE/../../requirements/runtime.txt}")
 SP=/usr/local/lib/python3.11/dist-packages
 APP=/opt/lbd-eval
 PIP_TARGET_FLAGS="--quiet --no-compile --no-warn-script-location --disable-pip-version-check --only-binary=:all: --python-version 3.11 --implementation cp --abi cp311"

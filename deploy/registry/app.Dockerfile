@@ -1,6 +1,6 @@
 # The lbd-eval application image (api, worker, migrate) for hosts that reach a container registry
 # and PyPI. Same layout and contract as the offline build (deploy/offline/app.sh): the pinned
-# wheels of deploy/offline/requirements-app.txt (hashes required), lbd-eval under /opt/lbd-eval
+# wheels of requirements/runtime.txt (the runtime lock, hashes required), lbd-eval under /opt/lbd-eval
 # with the bundles beside its packages, user lbd (10001), entry point `lbd`.
 # Build from the repository root:
 #   docker compose -f docker-compose.yml -f deploy/compose.registry.yml build
@@ -22,8 +22,8 @@ RUN apt-get update \
     && apt-get install -y --no-install-recommends tzdata \
     && rm -rf /var/lib/apt/lists/*
 
-COPY deploy/offline/requirements-app.txt /tmp/requirements-app.txt
-RUN pip install --no-deps --require-hashes -r /tmp/requirements-app.txt && rm /tmp/requirements-app.txt
+COPY requirements/runtime.txt /tmp/requirements-runtime.txt
+RUN pip install --no-deps --require-hashes -r /tmp/requirements-runtime.txt && rm /tmp/requirements-runtime.txt
 
 COPY pyproject.toml README.md /src/
 COPY simulators /src/simulators

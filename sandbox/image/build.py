@@ -1,7 +1,7 @@
 """Build a runner image offline: a minimal Debian rootfs plus pinned wheels, ``docker import``-ed.
 
 No container registry is reachable from our machines, so nothing is pulled (see
-``/work/shared/recipes/build-runner.sh``, which this follows). The steps, as root on Debian:
+``../shared/recipes/build-runner.sh`` of the project's workspace, which this follows). The steps, as root on Debian:
 
 1. ``mmdebstrap --variant=extract`` unpacks the dependency closure of a few packages (the C/C++
    runtime, and for ``current`` Debian's python3.11) into a directory: no maintainer scripts, ~10 s.
@@ -9,7 +9,8 @@ No container registry is reachable from our machines, so nothing is pulled (see
    release (pyenv's, ``/root/.pyenv/versions/3.8.*``) into ``/opt/python3.8`` together with its
    ``libpython`` (so it resolves against the rootfs's bookworm libraries).
 3. The host's pip installs the pinned manylinux wheels for that interpreter into the rootfs with
-   ``--target --no-deps`` (the pins are the complete closure: ``sandbox/image/requirements-*.txt``).
+   ``--target --no-deps`` (the pins are the complete closure, hash-checked: ``sandbox/image/requirements-*.txt``,
+   generated from the ``.in`` files by ``scripts/lock.sh``).
 4. ``compileall --invalidation-mode unchecked-hash`` in a chroot (a read-only root cannot write
    ``.pyc`` files later, and timestamp-based ones would be checked at every import), an import
    check, then shells and package caches are removed: the image has no ``/bin/sh``.
@@ -303,6 +304,7 @@ def _pip_install(rootfs: Path, spec: RunnerProfile) -> None:
         "--quiet",
         "--no-compile",
         "--no-deps",
+        "--require-hashes",
         "--no-warn-script-location",
         "--disable-pip-version-check",
         "--only-binary=:all:",

@@ -41,9 +41,10 @@ def follow_result_set(
         done, total = _finished(rs)
         return f"result set {result_set_id}: {done}/{total} after {timeout:.0f} s"
 
-    return poll(
+    last: dict[str, Any] = poll(
         lambda: api.get(f"/api/v1/result-sets/{result_set_id}"), read, gave_up, interval, timeout
     )
+    return last
 
 
 def describe_diff(diff: dict[str, Any]) -> str:

@@ -74,9 +74,10 @@ def watch(api: Api, submission_id: int, interval: float, timeout: float | None) 
     def gave_up(sub: dict[str, Any]) -> str:
         return f"submission {submission_id} still {sub['state']} after {timeout:.0f} s"
 
-    return poll(
+    last: dict[str, Any] = poll(
         lambda: api.get(f"/api/v1/submissions/{submission_id}"), read, gave_up, interval, timeout
     )
+    return last
 
 
 def _finish(sub: dict[str, Any], as_json: bool, waited: bool) -> None:

@@ -88,10 +88,10 @@ def read(connection: Connection, wanted: Mapping[int, tuple[int, Any]]) -> dict[
     systems: dict[int, dict[str, float | None]] = defaultdict(dict)
     for first in range(0, len(ids), CHUNK):
         chunk = ids[first : first + CHUNK]
-        for batch in connection.execute(_SUMMARIES, {"ids": chunk}).partitions(BATCH):
-            summaries.update(batch)
-        for batch in connection.execute(_SYSTEMS, {"ids": chunk}).partitions(BATCH):
-            for eid, system, score in batch:
+        for summary_rows in connection.execute(_SUMMARIES, {"ids": chunk}).partitions(BATCH):
+            summaries.update(summary_rows)
+        for system_rows in connection.execute(_SYSTEMS, {"ids": chunk}).partitions(BATCH):
+            for eid, system, score in system_rows:
                 systems[eid][system] = score
     out = {}
     for eid in ids:

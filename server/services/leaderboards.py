@@ -206,8 +206,8 @@ def _entries(connection: Connection, phase_id: int, result_set_id: int) -> _Entr
     )
     counted = Counter[int]()
     first = 0
-    for batch in connection.execute(_SUBMISSIONS, {"phase_id": phase_id}).partitions(BATCH):
-        team_ids, teams, sids, created, selected, eligible = zip(*batch, strict=True)
+    for subs in connection.execute(_SUBMISSIONS, {"phase_id": phase_id}).partitions(BATCH):
+        team_ids, teams, sids, created, selected, eligible = zip(*subs, strict=True)
         out.team_id.extend(team_ids)
         out.team.extend(teams)
         out.submission_id.extend(sids)
@@ -215,7 +215,7 @@ def _entries(connection: Connection, phase_id: int, result_set_id: int) -> _Entr
         out.selected.extend(selected)
         counted.update(team_ids)
         for position, team_id, sid, chosen, ok in zip(
-            range(first, first + len(batch)), team_ids, sids, selected, eligible, strict=True
+            range(first, first + len(subs)), team_ids, sids, selected, eligible, strict=True
         ):
             eid = evaluation_of.get(sid) if ok else None
             if eid is None:
@@ -232,7 +232,7 @@ def _entries(connection: Connection, phase_id: int, result_set_id: int) -> _Entr
                     best[team_id] = index  # strict: the earliest of equal scores
             if chosen:
                 last_selected[team_id] = index
-        first += len(batch)
+        first += len(subs)
     submitted.update(counted)
     return out
 

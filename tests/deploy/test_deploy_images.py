@@ -10,11 +10,9 @@ from __future__ import annotations
 
 import json
 import os
-import re
 import shutil
 import stat
 import subprocess
-import tomllib
 from pathlib import Path
 
 import pytest
@@ -65,7 +63,7 @@ def test_caches_and_bytecode_are_not_inputs(tmp_path: Path) -> None:
 
 def test_app_inputs_cover_sources_bundles_and_pins() -> None:
     files = images.recipe_files(REPO, images.RECIPES["app"])
-    assert "deploy/offline/requirements-app.txt" in files
+    assert "requirements/runtime.txt" in files
     assert "deploy/offline/common.sh" in files
     assert "bundles/lbd2021/MANIFEST.sha256" in files
     assert "server/cli/images.py" in files
@@ -182,45 +180,6 @@ def test_failed_recipe_reports_its_log_tail(
     recipe = images.Recipe("bad", "deploy/offline/bad.sh", ("deploy/offline/bad.sh",))
     with pytest.raises(images.ImageBuildError, match=r"failed \(exit 3\)[\s\S]*broken step"):
         images.build(root, recipe)
-
-
-# -- the wheel lock ------------------------------------------------------------------------------
-
-
-def _canonical(name: str) -> str:
-    return re.sub(r"[-_.]+", "-", name).lower()
-
-
-def test_lock_pins_every_dependency_with_a_hash() -> None:
-    lock = (REPO / "deploy/offline/requirements-app.txt").read_text()
-    entries = re.findall(
-        r"^([A-Za-z0-9_.-]+)==(\S+) \\\n    --hash=sha256:([0-9a-f]{64})$", lock, re.M
-    )
-    pinned = {_canonical(name) for name, _, _ in entries}
-    assert len(entries) == len(re.findall(r"^[A-Za-z]", lock, re.M))
-    deps = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["dependencies"]
-    names = {_canonical(re.split(r"[\[<>=!~; ]", dep, maxsplit=1)[0]) for dep in deps}
-    missing = names - pinned
-    assert not missing, f"not in the image lock (run `lbd images lock`): {sorted(missing)}"
-
-
-def test_markers_are_evaluated_for_the_image_interpreter() -> None:
-    def item(name: str, requires: list[str], extras: list[str] | None = None) -> dict[str, object]:
-        out: dict[str, object] = {"metadata": {"name": name, "requires_dist": requires}}
-        if extras is not None:
-            out["requested_extras"] = extras
-        return out
-
-    resolved = [
-        item("redis", ["async-timeout>=4.0.3; python_full_version < '3.11.3'", "x; extra == 'y'"]),
-        item(
-            "celery",
-            ["kombu>=5", "pytz; python_version < '3.9'", "redis; extra == 'redis'"],
-            ["redis"],
-        ),
-        item("kombu", ["tzdata; sys_platform == 'win32'"]),
-    ]
-    assert images._missing_for_target(resolved) == ["async-timeout>=4.0.3"]
 
 
 # -- recipe syntax --------------------------------------------------------------------------------

@@ -12,6 +12,7 @@ from typing import Any
 
 import pytest
 from sandbox_testkit import CORPUS, sandbox_containers
+from support.lockfiles import read_lock
 
 from sandbox.image.build import IMAGE_DIR, IMAGE_ENV, recipe_tag
 from sandbox.images import PROFILES
@@ -251,10 +252,8 @@ def test_runner_reaps_orphans_at_start_on_its_timer_and_at_close(docker_client: 
 
 
 def _pins(profile: str) -> dict[str, str]:
-    text = (IMAGE_DIR / PROFILES[profile].requirements).read_text()  # type: ignore[index]
-    lines = [line.strip() for line in text.splitlines()]
-    pairs = [line.split("==") for line in lines if line and not line.startswith("#")]
-    return {name.lower().replace("_", "-"): version for name, version in pairs}
+    lock = read_lock(IMAGE_DIR / PROFILES[profile].requirements)  # type: ignore[index]
+    return {name: pin.version for name, pin in lock.items()}
 
 
 @pytest.mark.parametrize("profile", list(PROFILES))

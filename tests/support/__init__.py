@@ -1,0 +1,1 @@
+"""Helpers shared by tests in several folders (not part of any production package)."""
