@@ -38,6 +38,7 @@ from sandbox.runners.base import SERVER_CAPS, LaunchSpec, ResourceLimits, Runner
 from sandbox.submission import UploadInfo, UploadLimits, unpack_path
 from sandbox.verdicts import Verdict
 from sandbox.wrapper import WRAPPER_SCRIPT
+from simulators import blas
 from simulators.bundle import Bundle, PhaseName, RoboTrack, RoboTrajectory
 from simulators.errors import Location, SubmissionError
 from simulators.robo.loss import TrajectoryResult
@@ -141,6 +142,9 @@ def evaluate_robo(
         "evaluator": _evaluator_version(),
         "bundle": bundle.name,
         "bundle_checksum": bundle.checksum,
+        "numerics": blas.provenance(),
+        # what the controller's container (or subprocess) is started with
+        "controller_blas_environment": blas.pinned_environment(),
         "worker_host": socket.gethostname(),
         "worker_pid": os.getpid(),
         "phase": phase,

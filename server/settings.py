@@ -35,6 +35,8 @@ from typing import TYPE_CHECKING, Any, Final, Literal
 from pydantic import Field, PrivateAttr, ValidationError, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from simulators import blas
+
 if TYPE_CHECKING:
     from sandbox.images import ImageAllowlist
     from sandbox.runners.base import ResourceLimits
@@ -187,6 +189,23 @@ class Settings(BaseSettings):
         default=8192, ge=0, description="ROBO controller output kept with a result (the tail)"
     )
 
+    # numerics
+    openblas_coretype: str = Field(
+        default=blas.DEFAULT_CORETYPE,
+        description="the OpenBLAS kernel every score is computed with, in the worker, `lbd score` "
+        "and every controller container, whatever OPENBLAS_CORETYPE the caller has; a kernel "
+        "name as OpenBLAS reports it. The default, Haswell (AVX2 + FMA), runs on every x86-64 "
+        "worker with AVX2 and FMA; give every worker the same value, or scores differ in the "
+        "last bits. Read from the environment before numpy loads (simulators.blas), so set it "
+        "there; a worker whose CPU cannot run it refuses to start",
+    )
+    openblas_l2_size: int = Field(
+        default=int(blas.DEFAULT_L2_SIZE),
+        gt=0,
+        description="the L2 cache size (KiB) OpenBLAS is told, which sets its GEMM blocking (some "
+        "virtual machines report none); read from the environment like openblas_coretype",
+    )
+
     # ROBO controllers
     robo_memory_bytes: int = Field(
         default=1 << 30,
@@ -242,6 +261,22 @@ class Settings(BaseSettings):
         if path is not None:
             _load_allowlist(path, named=False)  # load_settings names the variable
         return path
+
+    @model_validator(mode="after")
+    def _numerics_are_the_pinned_ones(self) -> Settings:
+        """The BLAS pin was applied from the environment when simulators was imported; a value
+        given another way (a constructor argument) could not take effect, so it is refused."""
+        pinned = blas.pinned_environment()
+        wanted = {
+            "OPENBLAS_CORETYPE": self.openblas_coretype,
+            "OPENBLAS_L2_SIZE": str(self.openblas_l2_size),
+        }
+        if pinned and pinned != wanted:
+            raise ValueError(
+                f"openblas settings {wanted} differ from the pin this process applied {pinned}: "
+                f"set {blas.CORETYPE_SETTING} / {blas.L2_SIZE_SETTING} in the environment"
+            )
+        return self
 
     @model_validator(mode="after")
     def _keep_allowlist(self) -> Settings:

@@ -15,6 +15,10 @@ from pathlib import Path
 
 import pytest
 
+# Before any test module loads numpy: the suite computes with the pinned BLAS kernel, whatever
+# OPENBLAS_* the calling shell has (pytest_configure checks that it took).
+from simulators import blas
+
 SERVICE_MARKERS = ("docker", "postgres", "redis", "browser")
 REPO = Path(__file__).resolve().parent.parent
 
@@ -86,3 +90,8 @@ def pytest_runtest_setup(item: pytest.Item) -> None:
         if name in required:
             pytest.fail(f"required service {name} is missing: {problem}", pytrace=False)
         pytest.skip(f"{name}: {problem}")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Every figure the suite checks is computed with the pinned BLAS kernel."""
+    blas.check()

@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Final
 
 from sandbox.images import IMAGE_REPOSITORY, PROFILES, ProfileName, RunnerProfile
+from simulators import blas
 
 IMAGE_DIR: Final = Path(__file__).resolve().parent
 SUITE: Final = "bookworm"
@@ -85,6 +86,8 @@ IMAGE_ENV: Final[dict[str, str]] = {
     "OPENBLAS_NUM_THREADS": "1",
     "MKL_NUM_THREADS": "1",
     "ORT_DISABLE_TELEMETRY": "1",
+    # the default BLAS pin (simulators.blas); the runner sets the worker's own at every launch
+    **blas.pinned_environment({}),
 }
 SHELLS: Final = ("sh", "bash", "dash", "rbash")
 #: Parts of the Python 3.8 installation a controller never needs.

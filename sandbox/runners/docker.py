@@ -41,6 +41,7 @@ from sandbox.runners.logs import LogBuffer
 from sandbox.runners.reaper import Reaper
 from sandbox.runners.workdir import DEFAULT_TMPFS_ROOT, Workdir, create_workdir
 from sandbox.wrapper import WRAPPER_SCRIPT
+from simulators import blas
 
 log = logging.getLogger(__name__)
 
@@ -50,6 +51,7 @@ SUBMISSION_IN_CONTAINER: Final = "/submission"
 WRAPPER_IN_CONTAINER: Final = "/opt/lbd"
 PYTHON_IN_IMAGE: Final = "/usr/bin/python3"
 CFS_PERIOD_US: Final = 10_000
+#: the container environment, plus the pinned BLAS kernel (simulators.blas) of the worker's setting
 CONTAINER_ENV: Final[Mapping[str, str]] = {
     "PATH": "/usr/local/bin:/usr/bin:/bin",
     "LANG": "C.UTF-8",
@@ -180,7 +182,7 @@ class DockerRunner(Runner):
             "command": command,
             "working_dir": WORKDIR_IN_CONTAINER,
             "user": f"{CONTROLLER_UID}:{CONTROLLER_UID}",
-            "environment": dict(CONTAINER_ENV),
+            "environment": {**CONTAINER_ENV, **blas.pinned_environment()},
             "hostname": "controller",
             "network_mode": "none",
             "read_only": True,

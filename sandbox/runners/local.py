@@ -35,6 +35,7 @@ from sandbox.runners.base import (
 from sandbox.runners.logs import LogBuffer
 from sandbox.runners.workdir import Workdir, create_workdir
 from sandbox.wrapper import WRAPPER_SCRIPT
+from simulators import blas
 
 log = logging.getLogger(__name__)
 
@@ -100,7 +101,7 @@ class LocalRunner(Runner):
         workdir = create_workdir(spec, root=None, uid=None, tmpfs=False)
         try:
             argv = self._argv(spec, workdir)
-            env = {**BASE_ENV, "HOME": str(workdir.path)}
+            env = {**BASE_ENV, **blas.pinned_environment(), "HOME": str(workdir.path)}
             proc = subprocess.Popen(
                 argv,
                 cwd=workdir.path,

@@ -10,6 +10,9 @@ import importlib
 
 import click
 
+# First: importing simulators pins the BLAS kernel before anything (matplotlib, say) loads numpy.
+import simulators  # noqa: F401
+
 #: command name -> "module:attribute" of a click command or group
 COMMANDS: dict[str, str] = {
     "score": "server.cli.score:score",

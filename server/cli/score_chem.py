@@ -22,6 +22,7 @@ import click
 
 from sandbox.verdicts import Verdict
 from server.cli.score import EXIT_INTERNAL, EXIT_INVALID, EXIT_SCORED
+from simulators import blas
 from simulators.bundle import BundleError, PhaseName, default_bundle_path, load_bundle
 from simulators.chem.model import SimulationError
 from simulators.chem.scoring import METHODS, ChemScore, Method, score_controls
@@ -134,6 +135,11 @@ def _score(
         click.echo(f"error: {exc}", err=True)
         _fail(as_json, payload, Verdict.PLATFORM_ERROR, str(exc), EXIT_INTERNAL)
     payload["bundle"] = {"name": bundle.name, "checksum": bundle.checksum}
+    try:
+        payload["numerics"] = blas.provenance()
+    except blas.BlasPinError as exc:
+        click.echo(f"error: {exc}", err=True)
+        _fail(as_json, payload, Verdict.PLATFORM_ERROR, str(exc), EXIT_INTERNAL)
     try:
         path = find_submission_file(file) if file.is_dir() else file
         payload["file"] = str(path)

@@ -44,6 +44,7 @@ from server.queue.recording import Recorded
 from server.settings import Settings
 from server.storage import db_blobs
 from server.storage.blobs import BlobStore
+from simulators import blas
 
 log = logging.getLogger(__name__)
 
@@ -104,7 +105,11 @@ class Worker:
     # ---------------------------------------------------------------- registration, heartbeat
 
     def start(self) -> None:
-        """Register and start heartbeating; call once per process before :meth:`process`."""
+        """Register and start heartbeating; call once per process before :meth:`process`.
+
+        Refuses (:class:`~simulators.blas.BlasPinError`) on a process whose BLAS does not run
+        the pinned kernel: its scores would differ from every other worker's."""
+        blas.check()
         self.register()
         self.start_heartbeat()
 
@@ -314,6 +319,7 @@ class Worker:
             "limits": job.limits,
             "runner": job.runner,
             **outcome.provenance,
+            "numerics": blas.provenance(),
             "worker_id": self.worker_id,
             "timings": {
                 "claimed_at": claimed_at.isoformat(),

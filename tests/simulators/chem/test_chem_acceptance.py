@@ -2,6 +2,7 @@
 
 The expected numbers are copied from ``bundles/lbd2021/ACCEPTANCE.md``; tolerances follow it: 1e-9
 for the full-precision phase scores, half a unit of the last printed digit for printed figures.
+Ajoo's final score is also checked to the last bit as the pinned BLAS kernel computes it.
 """
 
 from __future__ import annotations
@@ -9,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from chem_data import AJOO
+from support.acceptance import AJOO_FINAL_ACCEPTANCE, AJOO_FINAL_PINNED, ZERO_FINAL_ACCEPTANCE
 
 from simulators.bundle import ChemTrack
 from simulators.chem.scoring import ChemScore, score_controls
@@ -19,12 +21,12 @@ PHASE_TOL = 1e-9
 # ACCEPTANCE.md, "CHEM": submission -> phase -> (score, decimals given; None = full precision)
 PHASE_SCORES = {
     "ajoo": {
-        "final": (0.08900573360205216, None),
+        "final": (AJOO_FINAL_ACCEPTANCE, None),
         "validation": (0.084143, 6),
         "all": (0.086575, 6),
     },
     "zero": {
-        "final": (0.9686040341278025, None),
+        "final": (ZERO_FINAL_ACCEPTANCE, None),
         "validation": (0.945252, 6),
         "all": (0.956928, 6),
     },
@@ -67,7 +69,9 @@ def test_ajoo_final_prints_and_decomposes(ajoo_scores: dict[str, ChemScore]) -> 
     assert f"{final.score:.4f}" == "0.0890"
     assert abs(final.j_dev_mean - 0.034169) <= 5e-7
     assert abs(final.j_ctrl_mean - 0.054837) <= 5e-7
-    assert final.score == 0.08900573360205216  # reproduced to the last bit, not only to 1e-9
+    # to the last bit under the pinned BLAS kernel (ACCEPTANCE.md's bits are the AVX-512 kernel's:
+    # tests/support/acceptance.py, test_chem_numerics_pin.py)
+    assert final.score == AJOO_FINAL_PINNED
 
 
 def test_zero_final_prints(zero_scores: dict[str, ChemScore]) -> None:

@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 from chem_data import AJOO, BUNDLE, TEMPLATE
 from click.testing import CliRunner
+from support.acceptance import AJOO_FINAL_PINNED
 
 from server.cli import score_chem
 from server.cli.main import cli
@@ -44,7 +45,7 @@ def test_json_output_full_precision() -> None:
     assert payload["track"] == "chem"
     assert payload["phase"] == "final"
     assert payload["verdict"] == "scored"
-    assert payload["score"] == 0.08900573360205216
+    assert payload["score"] == AJOO_FINAL_PINNED  # the pinned kernel's bits (support.acceptance)
     assert payload["score_printed"] == "0.0890"
     assert len(payload["systems"]) == 6
     assert {"score", "j_dev", "j_ctrl"} <= set(payload["systems"][0])
