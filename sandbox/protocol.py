@@ -2,8 +2,9 @@
 
 One request per control step: a JSON object whose keys come in the order ``system, init,
 d_control, state, target, position``, every number rounded to 6 decimals. The reply is a JSON list
-of ``p`` numbers, converted to float64 and rounded to 6 decimals. 2021 submissions run unchanged
-because these bytes are the ones the 2021 evaluator sent and accepted.
+of ``p`` numbers, converted to float64 and rounded to 6 decimals (a finite number stays finite: past
+~1.8e302, where numpy's rounding overflows, the number is kept as sent). 2021 submissions run
+unchanged because these bytes are the ones the 2021 evaluator sent and accepted.
 
 Where 2021 was lenient in ways that silently produced a NaN score (a ``null`` entry, a reply of the
 wrong shape), we reject the reply instead, each failure with its own rule so that the participant
@@ -135,7 +136,18 @@ def decode_reply(
         raise ReplyNotFiniteError(
             f"the reply has non-finite entries (null, NaN or infinity) at index {bad}"
         )
-    rounded: FloatArray = np.round(u, decimals)
+    return _round_finite(u, decimals)
+
+
+def _round_finite(u: FloatArray, decimals: int) -> FloatArray:
+    """``np.round(u, decimals)`` (2021's rounding, bit for bit) without turning a finite number
+    into infinity: numpy scales by ``10**decimals`` first, which overflows past ~1.8e302. A number
+    that large has no digits after the decimal point, so it is already rounded and is kept."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        rounded: FloatArray = np.round(u, decimals)
+    overflowed = ~np.isfinite(rounded)
+    if overflowed.any():
+        rounded = np.where(overflowed, u, rounded)
     return rounded
 
 

@@ -36,6 +36,7 @@ from sandbox.evaluate import RoboEvaluation, evaluate_robo
 from sandbox.runners import RUNNER_NAMES
 from sandbox.verdicts import Verdict
 from server.cli.score import EXIT_INTERNAL, EXIT_INVALID, EXIT_SCORED
+from server.services.jsonsafe import json_safe
 from simulators.bundle import BundleError, PhaseName, default_bundle_path, load_bundle
 from simulators.robo.scoring import TERMS, LossMeans
 
@@ -65,6 +66,12 @@ def _human(evaluation: RoboEvaluation) -> None:
         click.echo(line)
     for warning in evaluation.warnings:
         click.echo(f"warning: {warning}")
+
+
+def strict_json(result: Mapping[str, Any]) -> str:
+    """``result`` as one line of strict JSON: a non-finite number (a control cost that overflows,
+    e.g. under a reply of 1e200) becomes ``null``, never ``Infinity``, which JSON does not have."""
+    return json.dumps(json_safe(result), allow_nan=False)
 
 
 def _budget_override(text: str) -> tuple[str, Any]:
@@ -197,7 +204,7 @@ def robo(
             click.echo("--- controller output (end) ---", err=True)
             click.echo(evaluation.log_tail[-4000:], err=True)
     if as_json:
-        click.echo(json.dumps(result, default=str))
+        click.echo(strict_json(result))
     elif evaluation.verdict is Verdict.SCORED:
         _human(evaluation)
     if evaluation.verdict is Verdict.SCORED:

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import contextlib
 import gc
+import json
+import math
 import os
 import re
 import threading
@@ -24,6 +26,7 @@ from sandbox_testkit import CORPUS, case_settings, corpus_cases, sandbox_contain
 from sandbox.evaluate import RoboEvaluation, evaluate_robo
 from sandbox.runners.base import ResourceLimits
 from sandbox.runners.workdir import DEFAULT_TMPFS_ROOT
+from server.cli.score_robo import strict_json
 from simulators.bundle import Bundle
 
 CASES = corpus_cases()
@@ -108,6 +111,8 @@ def check_case(
         assert ev.provenance["log_bytes"] > 4 * limits.log_tail_bytes  # it did flood
     elif check == "late_resync":
         check_resync(ev)
+    elif check == "strict_json":
+        check_strict_json(ev)
     late = {(run.file, x.step) for run in ev.runs for x in run.late_steps}
     for index, step in case.get("late", []):
         assert (files[index], step) in late, (index, step, sorted(late))
@@ -150,6 +155,20 @@ def check_writes(ev: RoboEvaluation, limits: ResourceLimits) -> None:
     assert wrote["."][1] == "ENOSPC"
     for read_only in ("/", "/submission", "/opt/lbd"):
         assert wrote[read_only] == (0, "EROFS"), (read_only, wrote[read_only])
+
+
+def check_strict_json(ev: RoboEvaluation) -> None:
+    """1e305 is simulated as sent (rounding it to 6 decimals must not make it infinite); its
+    squared control cost overflows, and the JSON of `lbd score robo --json` says null for it."""
+    assert [t.controls[3][0] for t in ev.trajectories] == [1e305] * len(ev.trajectories)
+    assert all(math.isinf(t.ctrl) for t in ev.trajectories)
+
+    def refuse(name: str) -> None:
+        raise AssertionError(f"{name} in the JSON output")
+
+    data = json.loads(strict_json(ev.as_dict()), parse_constant=refuse)
+    assert [t["ctrl"] for t in data["trajectories"]] == [None] * len(ev.trajectories)
+    assert data["score"] == ev.score
 
 
 def check_resync(ev: RoboEvaluation) -> None:

@@ -49,6 +49,18 @@ def test_reply_is_rounded_float64() -> None:
     assert u.tolist() == [0.123456, -2.0, 0.0, 3.0]
 
 
+@pytest.mark.parametrize("big", [1e305, 1.7976931348623157e308, 1.8e302])
+def test_a_finite_reply_stays_finite_after_rounding(big: float) -> None:
+    """numpy's rounding scales by 1e6 first and overflows past ~1.8e302: such a number (which has
+    no decimals to round) is kept as sent instead of becoming infinity after the finiteness check."""
+    with np.errstate(over="ignore"):
+        assert not np.isfinite(np.round(np.float64(big), 6))  # the trap this guards against
+    u = decode_reply(json.dumps([big, -big, 0.1234565]).encode(), 3)
+    assert np.isfinite(u).all()
+    assert u.tolist() == [big, -big, round(0.1234565, 6)]
+    assert u[2] == np.round(0.1234565, 6)  # everything else is 2021's rounding, bit for bit
+
+
 @pytest.mark.parametrize(
     ("data", "error"),
     [
