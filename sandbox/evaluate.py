@@ -16,7 +16,6 @@ import os
 import secrets
 import shutil
 import socket
-import tempfile
 import time
 from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, field
@@ -35,6 +34,7 @@ from sandbox.harness import (
 from sandbox.images import ImageAllowlist, ProfileName
 from sandbox.runners import RunnerChoice, choose_runner
 from sandbox.runners.base import SERVER_CAPS, LaunchSpec, ResourceLimits, RunnerError
+from sandbox.scratch import create_scratch, remove_scratch
 from sandbox.submission import UploadInfo, UploadLimits, unpack_path
 from sandbox.verdicts import Verdict
 from sandbox.wrapper import WRAPPER_SCRIPT
@@ -154,9 +154,8 @@ def evaluate_robo(
         "limits": limits.as_dict(),
         "started_at": started,
     }
-    scratch = Path(tempfile.mkdtemp(prefix="lbd-robo-", dir=workdir))
+    scratch = create_scratch(workdir)  # private (0700); reaps what crashed workers left
     try:
-        scratch.chmod(0o755)
         try:
             unpacked = unpack_path(
                 submission, scratch / "submission", limits=upload_limits, allowlist=allowlist
@@ -209,7 +208,7 @@ def evaluate_robo(
                 provenance=provenance,
             )
     finally:
-        _tidy(scratch)
+        remove_scratch(scratch)
 
 
 def _run(
@@ -370,7 +369,3 @@ def _evaluator_version() -> str:
         return f"lbd-eval {metadata.version('lbd-eval')}"
     except metadata.PackageNotFoundError:
         return "lbd-eval (not installed)"
-
-
-def _tidy(path: Path) -> None:
-    shutil.rmtree(path, ignore_errors=True)
