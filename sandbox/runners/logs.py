@@ -4,6 +4,11 @@ A controller can print without end. We read its output on a thread into a ring b
 the tail (what a participant needs to see a traceback), count the bytes, and stop reading after a
 read cap: from then on the controller blocks on its own writes, which costs only its own budget,
 not the worker's CPU or disk (no Docker log driver writes anything).
+
+The tail is handed out as :func:`printable` text: a controller's output is shown to people (pages,
+``lbd status``, ``lbd score``) and stored in text columns, so control characters must not act on
+a terminal (clear the screen, recolour or rewrite a line, write the clipboard with OSC 52) and a
+NUL byte must not reach PostgreSQL, whose text columns refuse it.
 """
 
 from __future__ import annotations
@@ -12,6 +17,39 @@ import threading
 from collections.abc import Callable, Iterable
 
 TRUNCATION_NOTE = "[... earlier output dropped ...]\n"
+
+
+def _printable_table() -> dict[int, str]:
+    table = {c: chr(0x2400 + c) for c in range(0x20) if c not in (0x09, 0x0A)}  # NUL -> ␀ ...
+    table[0x7F] = "\u2421"  # DEL -> ␡
+    table.update({c: f"\\x{c:02x}" for c in range(0x80, 0xA0)})  # C1, e.g. the 8-bit CSI
+    bidi = (0x061C, 0x200E, 0x200F, *range(0x202A, 0x202F), *range(0x2066, 0x206A))
+    table.update({c: f"\\u{c:04x}" for c in bidi})  # reorderings that disguise a line
+    return table
+
+
+_PRINTABLE = _printable_table()
+
+
+def printable(text: str) -> str:
+    """``text`` with every control character shown instead of obeyed: C0 controls as their
+    Unicode symbols (ESC as ␛, NUL as ␀, a lone CR as ␍), DEL as ␡, C1 controls and bidi
+    overrides as ``\\x9b`` / ``\\u202e``. Newlines and tabs stay; CRLF becomes a newline."""
+    return text.replace("\r\n", "\n").translate(_PRINTABLE)
+
+
+def printable_log(text: str | None) -> str | None:
+    """:func:`printable`, passing None through (a log tail that was not kept)."""
+    return None if text is None else printable(text)
+
+
+def tail_bytes(text: str, max_bytes: int) -> str:
+    """The end of ``text`` within ``max_bytes`` UTF-8 bytes (a character cut at the start is
+    dropped)."""
+    encoded = text.encode("utf-8", "replace")
+    if len(encoded) <= max_bytes:
+        return text
+    return encoded[len(encoded) - max_bytes :].decode("utf-8", "ignore")
 
 
 class LogBuffer:
@@ -40,11 +78,15 @@ class LogBuffer:
         return self.total_bytes < self._read_cap
 
     def tail(self) -> str:
-        """The last ``tail_bytes`` bytes as text (undecodable bytes replaced)."""
+        """The last ``tail_bytes`` bytes as :func:`printable` text (undecodable bytes replaced),
+        still at most ``tail_bytes`` bytes of UTF-8 (a shown control takes up to 4)."""
         with self._lock:
             data = bytes(self._chunks[-self._tail_bytes :]) if self._tail_bytes else b""
             dropped = self.total_bytes > len(data)
-        text = data.decode("utf-8", errors="replace")
+        text = printable(data.decode("utf-8", errors="replace"))
+        shown = tail_bytes(text, self._tail_bytes)
+        dropped = dropped or len(shown) < len(text)
+        text = shown
         return (TRUNCATION_NOTE + text) if dropped and text else text
 
     def pump(self, chunks: Iterable[bytes], on_end: Callable[[], None] | None = None) -> None:

@@ -26,6 +26,7 @@ from typing import Any, NoReturn, TypeVar
 import click
 import httpx
 
+from sandbox.runners.logs import printable
 from server.settings import ClientSettings
 
 EXIT_VERDICT = 1
@@ -196,17 +197,22 @@ def emit_json(value: Any) -> None:
 
 
 def emit(value: T, as_json: bool, describe: Callable[[T], str]) -> None:
-    """A command's result on stdout: one JSON object with ``--json``, else lines for people."""
+    """A command's result on stdout: one JSON object with ``--json``, else lines for people.
+
+    The lines quote what participants and their controllers wrote (file names, messages, log
+    tails): control characters are shown, never obeyed (no clear screen, recoloured or rewritten
+    line, clipboard write). JSON escapes them by itself.
+    """
     if as_json:
         emit_json(value)
     else:
-        click.echo(describe(value))
+        click.echo(printable(describe(value)))
 
 
 def fail(as_json: bool, exit_code: int, message: str, body: dict[str, Any]) -> NoReturn:
     if as_json:
         emit_json({"error": body})
-    click.echo(f"error: {message}", err=True)
+    click.echo(printable(f"error: {message}"), err=True)
     sys.exit(exit_code)
 
 

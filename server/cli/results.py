@@ -11,6 +11,7 @@ from typing import Any
 
 import click
 
+from sandbox.runners.logs import printable
 from server.cli.api_client import (
     EXIT_CODES_HELP,
     Api,
@@ -117,9 +118,11 @@ def rerun(
             emit_json({"result_set": rs, "diff": diff})
             return
         done, total = _finished(rs)
-        click.echo(f"result set {rs['id']} ({rs['name']}): {done}/{total} evaluations finished")
+        click.echo(
+            printable(f"result set {rs['id']} ({rs['name']}): {done}/{total} evaluations finished")
+        )
         if diff is not None:
-            click.echo(describe_diff(diff))
+            click.echo(printable(describe_diff(diff)))
             click.echo(f"promote it with: lbd promote {rs['id']}")
 
 

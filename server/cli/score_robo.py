@@ -34,6 +34,7 @@ import click
 from sandbox.budgets import Budgets
 from sandbox.evaluate import RoboEvaluation, evaluate_robo
 from sandbox.runners import RUNNER_NAMES
+from sandbox.runners.logs import printable
 from sandbox.verdicts import Verdict
 from server.cli.score import EXIT_INTERNAL, EXIT_INVALID, EXIT_SCORED
 from server.services.jsonsafe import json_safe
@@ -65,7 +66,7 @@ def _human(evaluation: RoboEvaluation) -> None:
     for line in _table("system", score.systems):
         click.echo(line)
     for warning in evaluation.warnings:
-        click.echo(f"warning: {warning}")
+        click.echo(printable(f"warning: {warning}"))
 
 
 def strict_json(result: Mapping[str, Any]) -> str:
@@ -199,10 +200,13 @@ def robo(
     if evaluation.score is not None:
         result["score_printed"] = f"{evaluation.score:.{PRINTED_DECIMALS}f}"
     if evaluation.verdict is not Verdict.SCORED:
-        click.echo(f"{evaluation.verdict.value}: {evaluation.message}", err=True)
+        click.echo(printable(f"{evaluation.verdict.value}: {evaluation.message}"), err=True)
         if evaluation.log_tail and not as_json:
+            # the controller's own words: shown, never obeyed, and indented so that none of its
+            # lines can pass for one of ours
             click.echo("--- controller output (end) ---", err=True)
-            click.echo(evaluation.log_tail[-4000:], err=True)
+            for line in printable(evaluation.log_tail[-4000:]).split("\n"):
+                click.echo(f"  | {line}", err=True)
     if as_json:
         click.echo(strict_json(result))
     elif evaluation.verdict is Verdict.SCORED:

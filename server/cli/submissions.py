@@ -12,6 +12,7 @@ from typing import Any
 
 import click
 
+from sandbox.runners.logs import printable
 from server.cli.api_client import (
     EXIT_CODES_HELP,
     EXIT_VERDICT,
@@ -59,7 +60,8 @@ def describe_submission(sub: dict[str, Any]) -> str:
         lines.append(f"warning: {text}{rule}")
     if sub.get("log_tail"):
         lines.append("log tail:")
-        lines.extend("  " + line for line in str(sub["log_tail"]).splitlines()[-20:])
+        tail = printable(str(sub["log_tail"]))  # shown, not obeyed: a lone CR stays on its line
+        lines.extend("  " + line for line in tail.splitlines()[-20:])
     return "\n".join(lines)
 
 

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from sandbox.budgets import Budgets
+from sandbox.runners.logs import printable, tail_bytes
 from sandbox.verdicts import Verdict
 from server.evaluation import series
 from server.evaluation.bundles import cached_bundle
@@ -149,15 +150,14 @@ def _means_dict(means: Any) -> dict[str, Any]:
 
 
 def bounded_tail(output: bytes | str | None, max_bytes: int) -> str | None:
-    """The last ``max_bytes`` bytes of a controller's output as text (undecodable bytes become
-    U+FFFD; a character cut at the start is dropped), so the bound holds in UTF-8 bytes."""
+    """The last ``max_bytes`` bytes of a controller's output as printable text (undecodable bytes
+    become U+FFFD, control characters their visible symbols: a NUL would make the row
+    unrecordable on PostgreSQL; a character cut at the start is dropped), so the bound holds in
+    UTF-8 bytes."""
     if output is None:
         return None
     text = output.decode("utf-8", "replace") if isinstance(output, bytes) else output
-    encoded = text.encode("utf-8", "replace")
-    if len(encoded) <= max_bytes:
-        return text
-    return encoded[len(encoded) - max_bytes :].decode("utf-8", "ignore")
+    return tail_bytes(printable(text), max_bytes)
 
 
 def robo_outcome(result: Any, bundle: Bundle, keep_curves: bool, log_tail_bytes: int) -> Outcome:
@@ -212,6 +212,8 @@ def robo_outcome(result: Any, bundle: Bundle, keep_curves: bool, log_tail_bytes:
         for w in getattr(result, "warnings", ()) or ()
     )
     message = getattr(result, "message", None)
+    if message:  # may quote what the controller did; stored in a text column
+        message = printable(str(message))
     reason = getattr(result, "reason", None)
     if reason and message and not message.startswith(reason):
         message = f"{reason}: {message}"

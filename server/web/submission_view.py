@@ -21,6 +21,7 @@ from leaderboard.submission_page import (
     SystemLine,
     WarningLine,
 )
+from sandbox.runners.logs import printable, printable_log
 from sandbox.verdicts import VERDICT_HELP, Verdict
 from server.context import ServiceContext
 from server.db.models import Evaluation, EvaluationState, ItemResult, Submission
@@ -297,7 +298,7 @@ def build(
         unit=_unit(track),
         verdict=verdict,
         verdict_help=help_text,
-        message=(evaluation.message or "") if (done and detail and evaluation) else "",
+        message=printable(evaluation.message or "") if (done and detail and evaluation) else "",
         where=where_text(evaluation.location) if (done and detail and evaluation) else "",
         score=score,
         score_hidden=done and not seen.scores,
@@ -305,7 +306,9 @@ def build(
         term_labels=term_labels,
         systems=systems,
         warnings=_warnings(submission, evaluation if detail else None) if private else (),
-        log_tail=evaluation.log_tail if (detail and evaluation is not None) else None,
+        log_tail=printable_log(
+            evaluation.log_tail if (detail and evaluation is not None) else None
+        ),
         provenance=_provenance(submission, evaluation) if detail else (),
         plots=plots,
         picker=picker,

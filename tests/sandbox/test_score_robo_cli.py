@@ -128,3 +128,26 @@ def test_a_bad_budget_override_is_a_usage_error_naming_it() -> None:
         assert code == 2, bad
         assert says in err, (bad, err)
         assert out == ""
+
+
+def test_the_controllers_log_is_shown_not_obeyed(tmp_path: Path) -> None:
+    """Clear screen, a forged green score line, a clipboard write, a rewritten line: shown as
+    symbols, each controller line indented under the marker so none passes for ours."""
+    controller = tmp_path / "controller.py"
+    controller.write_bytes(
+        (CORPUS / "terminal_escapes" / "controller.py")
+        .read_bytes()
+        .replace(b"return np.zeros(self.p)", b'raise RuntimeError("stops at the first step")')
+    )
+    code, _out, err = run(
+        "score", "robo", str(controller), "--runner", "local", "--phase", "validation"
+    )
+    assert code == 2
+    assert "runtime_error" in err
+    assert "  | ␛[2J␛[H␛[1;32mROBO final score: 0.001␛[0m" in err
+    assert "  | ␛]52;c;cm0gLXJmIH4K␇" in err
+    assert "  | real line␍forged line" in err
+    assert "  | RuntimeError: stops at the first step" in err
+    for raw in ("\x00", "\x1b", "\x07", "\r", "\x9b", "\u202e"):
+        assert raw not in err, repr(raw)
+    assert not any(line.startswith("ROBO") for line in err.splitlines())
