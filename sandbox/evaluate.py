@@ -117,6 +117,7 @@ def evaluate_robo(
     workdir: Path | None = None,
     sandbox_dir: Path | None = None,
     pin_cpus: bool = True,
+    docker_runtime: str | None = None,
 ) -> RoboEvaluation:
     """Evaluate the submission at ``submission`` (a directory, zip or controller.py) on ``phase``.
 
@@ -125,6 +126,8 @@ def evaluate_robo(
     else local), docker, local. ``jobs``: parallel controllers (default one per core).
     ``workdir``: where the submission is unpacked (default ``$TMPDIR``); ``sandbox_dir``: where
     the Docker runner mounts each controller's tmpfs (default ``/run/lbd-sandbox``).
+    ``docker_runtime``: the container runtime of the Docker runner (``runsc``: gVisor); None, the
+    engine's default.
     """
     started = time.time()
     track = bundle.robo
@@ -174,7 +177,11 @@ def evaluate_robo(
         provenance["submission_sha256"] = info.sha256
         try:
             choice = choose_runner(
-                runner, info.profile, images=images, local_options=_local_options(bundle)
+                runner,
+                info.profile,
+                images=images,
+                local_options=_local_options(bundle),
+                docker_options={"runtime": docker_runtime} if docker_runtime else None,
             )
         except RunnerError as exc:
             return RoboEvaluation(

@@ -159,6 +159,15 @@ class Settings(BaseSettings):
         default="auto",
         description="auto: docker when an engine answers, else local only if allowed",
     )
+    robo_runtime: str | None = Field(
+        default=None,
+        pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$",
+        description="the container runtime of ROBO controllers, as the Docker engine names it; "
+        "runsc runs them under gVisor (a kernel of its own between the controller and the host; "
+        "Debian's package runsc, registered with the engine: `dockerd --add-runtime "
+        "runsc=/usr/bin/runsc` or `runtimes` in daemon.json). Unset: the engine's default (runc). "
+        "A worker whose engine lacks the runtime does not take ROBO evaluations",
+    )
     lease_seconds: float = Field(default=30.0, gt=0, description="a claim lapses without heartbeat")
     heartbeat_seconds: float = Field(
         default=5.0, gt=0, description="workers renew their lease and record progress this often"

@@ -2,9 +2,11 @@
 
 Every container gets: no network (``network_mode=none``), a read-only root, capped tmpfs /tmp and
 /dev/shm, memory limit = memory+swap limit, a pids limit, a CPU quota on a 10 ms CFS period, all
-capabilities dropped, ``no-new-privileges``, uid 65534, ``--init`` (a real PID 1 that forwards
-signals and reaps), only the environment we set, no log driver (we read stdout/stderr through
-an attach stream ourselves, capped), ``core``/``nofile`` ulimits, and labels for the reaper.
+capabilities dropped, ``no-new-privileges``, our seccomp profile (:mod:`sandbox.runners.seccomp`:
+Docker's default minus io_uring, vsock and other kernel surface), uid 65534, ``--init`` (a real
+PID 1 that forwards signals and reaps), only the environment we set, no log driver (we read
+stdout/stderr through an attach stream ourselves, capped), ``core``/``nofile`` ulimits, and
+labels for the reaper.
 
 Mounts: the submission read-only at ``/submission``; the controller's writable working directory
 ``/work`` is a per-controller host tmpfs (see :mod:`sandbox.runners.workdir`) holding a copy of the
@@ -39,6 +41,7 @@ from sandbox.runners.base import (
 from sandbox.runners.labels import container_labels, owner_container_label
 from sandbox.runners.logs import LogBuffer
 from sandbox.runners.reaper import Reaper
+from sandbox.runners.seccomp import seccomp_option
 from sandbox.runners.workdir import DEFAULT_TMPFS_ROOT, Workdir, create_workdir
 from sandbox.wrapper import WRAPPER_SCRIPT
 from simulators import blas
@@ -63,6 +66,9 @@ CONTAINER_ENV: Final[Mapping[str, str]] = {
     "MKL_NUM_THREADS": "1",
     "ORT_DISABLE_TELEMETRY": "1",
 }
+#: host threads gVisor's own kernel needs beside the controller's (measured: the scientific_stack
+#: corpus case fails at 128 pids under runsc, runs at 256)
+GVISOR_PIDS_ALLOWANCE: Final = 256
 #: how often, at most, the engine is asked for a container's state while its output is not read
 _STATE_POLL_S: Final = 0.5
 
@@ -77,6 +83,26 @@ def docker_client(timeout: float = 30.0) -> Any:
     except Exception as exc:
         raise RunnerError(f"no Docker engine answers ({type(exc).__name__}: {exc})") from exc
     return client
+
+
+def engine_runtimes(client: Any) -> dict[str, str]:
+    """The engine's container runtimes: name -> program (``{"runc": "runc", ...}``)."""
+    runtimes = client.info().get("Runtimes") or {}
+    return {str(name): str((spec or {}).get("path", "")) for name, spec in runtimes.items()}
+
+
+def runtime_problem(client: Any, runtime: str) -> str | None:
+    """Why the engine cannot run containers with ``runtime`` (e.g. ``runsc``), or None."""
+    try:
+        known = engine_runtimes(client)
+    except Exception as exc:
+        return f"cannot ask the Docker engine for its runtimes ({type(exc).__name__}: {exc})"
+    if runtime in known:
+        return None
+    return (
+        f"the Docker engine has no runtime {runtime!r} (it has {', '.join(sorted(known)) or 'none'}); "
+        f"register it (docs/operations.md, gVisor)"
+    )
 
 
 def image_id(client: Any, image: str) -> str | None:
@@ -102,9 +128,21 @@ class DockerRunner(Runner):
         tmpfs_root: Path = DEFAULT_TMPFS_ROOT,
         reap: bool = True,
         reap_interval_s: float = 60.0,
+        runtime: str | None = None,
     ) -> None:
         self._own_client = client is None
         self.client = client or docker_client()
+        self.runtime = runtime
+        #: gVisor's kernel (its Go runtime's threads) lives in the container's pids cgroup too
+        self._pids_allowance = 0
+        if runtime is not None:
+            problem = runtime_problem(self.client, runtime)
+            if problem is not None:
+                if self._own_client:
+                    self.client.close()
+                raise RunnerError(problem)
+            if Path(engine_runtimes(self.client)[runtime]).name == "runsc":
+                self._pids_allowance = GVISOR_PIDS_ALLOWANCE
         self.tmpfs_root = tmpfs_root
         self._warnings: list[str] = []
         self._owner_container = owner_container_label(self.client)
@@ -123,6 +161,8 @@ class DockerRunner(Runner):
 
     def describe(self, image: str | None = None) -> dict[str, Any]:
         out: dict[str, Any] = {"runner": self.name, "isolated": True}
+        out["runtime"] = self.runtime or "default"
+        out["seccomp"] = "lbd (Docker's default minus kernel surface)"
         if image is not None:
             out["image"] = image
             out["image_digest"] = image_id(self.client, image)
@@ -193,13 +233,14 @@ class DockerRunner(Runner):
             "memswap_limit": limits.memory_bytes,
             "mem_swappiness": 0,
             "oom_score_adj": 1000,
-            "pids_limit": limits.pids,
+            "pids_limit": limits.pids + self._pids_allowance,
             "cpu_period": CFS_PERIOD_US,
             "cpu_quota": max(1000, int(limits.cpus * CFS_PERIOD_US)),
             **({"cpuset_cpus": spec.cpuset} if spec.cpuset else {}),
             "cap_drop": ["ALL"],
-            "security_opt": ["no-new-privileges"],
+            "security_opt": ["no-new-privileges", seccomp_option()],
             "init": True,
+            **({"runtime": self.runtime} if self.runtime else {}),
             "privileged": False,
             "log_config": LogConfig(type="none"),
             "ulimits": [

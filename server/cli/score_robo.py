@@ -144,6 +144,13 @@ def _progress(enabled: bool) -> Any:
     "step_answer_s=0.2); repeatable.",
 )
 @click.option(
+    "--docker-runtime",
+    default=None,
+    metavar="NAME",
+    help="Container runtime for the Docker runner, as the engine names it (runsc: gVisor); "
+    "default: the engine's.",
+)
+@click.option(
     "--bundle",
     "bundle_dir",
     type=click.Path(file_okay=False, path_type=Path),
@@ -158,6 +165,7 @@ def robo(
     as_json: bool,
     strict_2021: bool,
     budget_overrides: tuple[str, ...],
+    docker_runtime: str | None,
     bundle_dir: Path | None,
 ) -> None:
     """Score the ROBO submission PATH (a directory, a zip or a controller.py)."""
@@ -187,6 +195,7 @@ def robo(
             jobs=jobs,
             budgets=budgets,
             progress=_progress(not as_json and sys.stderr.isatty()),
+            docker_runtime=docker_runtime,
         )
     except Exception as exc:  # an internal failure: report it, never a silent crash
         traceback.print_exc()

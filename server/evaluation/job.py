@@ -36,5 +36,7 @@ class EvaluationJob:
     robo_limits: dict[str, Any] = field(default_factory=dict)
     #: ROBO only: the organizer's image allowlist of the worker's settings; None: the default
     image_allowlist: ImageAllowlist | None = None
+    #: ROBO only: the container runtime (e.g. runsc for gVisor); None: the engine's default
+    robo_runtime: str | None = None
     worker_id: str = ""
     attempt: int = 1

@@ -262,6 +262,7 @@ def evaluate_robo(job: EvaluationJob, progress: ProgressFn, should_stop: StopFn)
             should_stop=should_stop,
             limits=limits,  # capped by the sandbox's SERVER_CAPS, recorded in the provenance
             allowlist=job.image_allowlist,
+            docker_runtime=job.robo_runtime,
         )
     return robo_outcome(result, bundle, job.keep_curves, job.log_tail_bytes)
 

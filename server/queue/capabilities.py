@@ -25,6 +25,22 @@ def docker_engine_problem() -> str | None:
     return None
 
 
+@functools.cache
+def docker_runtime_problem(runtime: str) -> str | None:
+    """Why the Docker engine cannot run controllers under ``runtime`` (e.g. runsc), or None."""
+    from sandbox.runners.base import RunnerError
+    from sandbox.runners.docker import docker_client, runtime_problem
+
+    try:
+        client = docker_client(timeout=5)
+    except RunnerError as exc:
+        return str(exc)
+    try:
+        return runtime_problem(client, runtime)
+    finally:
+        client.close()
+
+
 def requested_tracks(setting: str) -> tuple[str, ...] | None:
     """The tracks a worker's ``--tracks``/``LBD_WORKER_TRACKS`` names, in order and without
     repeats, or None for ``auto`` (every track it can evaluate)."""
@@ -57,6 +73,8 @@ class Capabilities:
 def detect(settings: Settings, *, docker_problem: str | bool | None = True) -> Capabilities:
     """This machine's capabilities under ``settings`` (``docker_problem`` overrides detection)."""
     problem = docker_engine_problem() if docker_problem is True else docker_problem or None
+    if problem is None and docker_problem is True and settings.robo_runtime:
+        problem = docker_runtime_problem(settings.robo_runtime)  # never run without it
     wants = settings.runner
     if wants in ("auto", "docker") and problem is None:
         return Capabilities("docker", None)
