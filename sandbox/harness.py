@@ -239,7 +239,7 @@ class _Driver:
             ) from None
         except SimulationDiverged as exc:
             raise self._fail(
-                Verdict.SIMULATION_DIVERGED, "simulation_diverged", str(exc), key, exc.step
+                Verdict.SIMULATION_DIVERGED, exc.rule, str(exc), key, exc.step
             ) from None
         except CancelledError as exc:
             raise self._fail(

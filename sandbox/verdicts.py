@@ -32,6 +32,6 @@ VERDICT_HELP: dict[Verdict, str] = {
     Verdict.TIMEOUT: "The controller exceeded a compute budget (first answer, per step, trajectory, total).",
     Verdict.MEMORY_LIMIT: "The controller was killed for exceeding its memory limit.",
     Verdict.PROTOCOL_ERROR: "The controller answered something that is not a list of p finite numbers.",
-    Verdict.SIMULATION_DIVERGED: "The simulation produced non-finite values under the submitted controls.",
+    Verdict.SIMULATION_DIVERGED: "The simulation produced non-finite values, or needed more work than its bounds allow, under the submitted controls.",
     Verdict.PLATFORM_ERROR: "The evaluation failed for a reason on our side; it is retried and costs no quota.",
 }

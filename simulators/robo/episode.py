@@ -18,18 +18,21 @@ from simulators.bundle import FloatArray, RoboSystem, RoboTrack, RoboTrajectory
 from simulators.robo.dynamics import generalised_force, model_for
 from simulators.robo.kinematics import observer_for
 from simulators.robo.loss import TrajectoryResult, trajectory_loss
-from simulators.robo.stepper import StepError, driver_named
+from simulators.robo.stepper import StepError, WorkLimitError, WorkMeter, driver_named
 
 #: ``policy(observation, position, target_next) -> u`` (the stock ``get_input`` signature, flat).
 Policy = Callable[[FloatArray, FloatArray, FloatArray], FloatArray]
 
 
 class SimulationDiverged(Exception):  # noqa: N818 - the name is the harness API
-    """The state stopped being finite (or LSODA gave up) during the step ``step`` (0-based)."""
+    """The state stopped being finite (or LSODA gave up) during the step ``step`` (0-based), or
+    the step needed more simulator work than its bounds allow; ``rule`` says which."""
 
-    def __init__(self, step: int, message: str) -> None:
+    def __init__(self, step: int, message: str, rule: str = "simulation_diverged") -> None:
         self.step = step
-        super().__init__(f"simulation diverged at step {step}: {message}")
+        self.rule = rule
+        what = "diverged" if rule == "simulation_diverged" else "stopped"
+        super().__init__(f"simulation {what} at step {step}: {message}")
 
 
 class Episode:
@@ -38,16 +41,23 @@ class Episode:
     ``step`` is ``k``, the index of the current grid time ``t_k`` (0..200); the episode is
     :attr:`done` when ``step == track.n_steps``. ``driver`` picks the step driver: ``fast`` (the
     low-level LSODA routine) or ``solve_ivp`` (the reference call); both give identical numbers.
+    ``work`` bounds the simulator's work on this trajectory (default: the stepper's bounds).
     """
 
     def __init__(
-        self, track: RoboTrack, trajectory: RoboTrajectory, *, driver: str = "fast"
+        self,
+        track: RoboTrack,
+        trajectory: RoboTrajectory,
+        *,
+        driver: str = "fast",
+        work: WorkMeter | None = None,
     ) -> None:
         self.track = track
         self.trajectory = trajectory
         self.system: RoboSystem = track.system(trajectory.system)
         self.step = 0
         self._driver = driver_named(driver)
+        self.work = work if work is not None else WorkMeter()
         self._model = model_for(self.system)
         self._observe = observer_for(self.system)
         self._times = [float(t) for t in track.timegrid]
@@ -94,8 +104,9 @@ class Episode:
 
         ``u`` is recorded for the control cost as given; non-finite entries are simulated as the
         reference does (NaN force -> 0, infinities clipped) and make the trajectory's loss NaN.
-        Raises ``ValueError`` for a wrong shape, :class:`SimulationDiverged` when the step fails or
-        ends in a non-finite state; in both cases the step is not taken and nothing is recorded.
+        Raises ``ValueError`` for a wrong shape, :class:`SimulationDiverged` when the step fails,
+        ends in a non-finite state or would exceed a work bound (its ``rule`` says which); in each
+        case the step is not taken and nothing is recorded.
         """
         if self.done:
             raise RuntimeError(f"{self.trajectory.file}: the episode is over")
@@ -116,7 +127,10 @@ class Episode:
                 self._rtol,
                 self._atol,
                 self._n_eval,
+                self.work,
             )
+        except WorkLimitError as exc:
+            raise SimulationDiverged(k, f"{self.trajectory.file}: {exc}", exc.rule) from None
         except StepError as exc:
             raise SimulationDiverged(k, f"{self.trajectory.file}: {exc}") from None
         if not all(math.isfinite(v) for v in state.tolist()):

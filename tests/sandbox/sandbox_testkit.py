@@ -33,12 +33,16 @@ def corpus_cases() -> list[dict[str, Any]]:
 def case_settings(
     bundle: Bundle, manifest: dict[str, Any], case: dict[str, Any]
 ) -> tuple[Budgets, ResourceLimits, list[str], str]:
-    """Budgets, limits, trajectory files and phase of a corpus case (defaults + overrides)."""
+    """Budgets, limits, trajectory files and phase of a corpus case (defaults + overrides; a
+    case's ``files`` names its trajectories instead of the phase's first ones)."""
     defaults = manifest["defaults"]
     budgets = Budgets.from_track(bundle.robo, **{**defaults["budgets"], **case.get("budgets", {})})
     limits = ResourceLimits(**{**defaults["limits"], **case.get("limits", {})})
     phase = defaults["phase"]
-    files = [t.file for t in bundle.robo.trajectories_for(phase)][: defaults["trajectories"]]
+    files = (
+        case.get("files")
+        or [t.file for t in bundle.robo.trajectories_for(phase)][: defaults["trajectories"]]
+    )
     return budgets, limits, files, phase
 
 
