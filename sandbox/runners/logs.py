@@ -20,8 +20,9 @@ TRUNCATION_NOTE = "[... earlier output dropped ...]\n"
 
 
 def _printable_table() -> dict[int, str]:
-    table = {c: chr(0x2400 + c) for c in range(0x20) if c not in (0x09, 0x0A)}  # NUL -> ␀ ...
-    table[0x7F] = "\u2421"  # DEL -> ␡
+    # ASCII escapes, legible in any font (the Unicode control pictures are missing from most)
+    table = {c: f"\\x{c:02x}" for c in (*range(0x20), 0x7F) if c not in (0x09, 0x0A)}
+    table[0x0D] = "\\r"
     table.update({c: f"\\x{c:02x}" for c in range(0x80, 0xA0)})  # C1, e.g. the 8-bit CSI
     bidi = (0x061C, 0x200E, 0x200F, *range(0x202A, 0x202F), *range(0x2066, 0x206A))
     table.update({c: f"\\u{c:04x}" for c in bidi})  # reorderings that disguise a line
@@ -32,9 +33,9 @@ _PRINTABLE = _printable_table()
 
 
 def printable(text: str) -> str:
-    """``text`` with every control character shown instead of obeyed: C0 controls as their
-    Unicode symbols (ESC as ␛, NUL as ␀, a lone CR as ␍), DEL as ␡, C1 controls and bidi
-    overrides as ``\\x9b`` / ``\\u202e``. Newlines and tabs stay; CRLF becomes a newline."""
+    """``text`` with every control character shown instead of obeyed, as the escape that names
+    it: ESC as ``\\x1b``, NUL as ``\\x00``, a lone CR as ``\\r``, the 8-bit CSI as ``\\x9b``,
+    bidi overrides as ``\\u202e``. Newlines and tabs stay; CRLF becomes a newline."""
     return text.replace("\r\n", "\n").translate(_PRINTABLE)
 
 

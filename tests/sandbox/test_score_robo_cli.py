@@ -144,9 +144,9 @@ def test_the_controllers_log_is_shown_not_obeyed(tmp_path: Path) -> None:
     )
     assert code == 2
     assert "runtime_error" in err
-    assert "  | ␛[2J␛[H␛[1;32mROBO final score: 0.001␛[0m" in err
-    assert "  | ␛]52;c;cm0gLXJmIH4K␇" in err
-    assert "  | real line␍forged line" in err
+    assert "  | \\x1b[2J\\x1b[H\\x1b[1;32mROBO final score: 0.001\\x1b[0m" in err
+    assert "  | \\x1b]52;c;cm0gLXJmIH4K\\x07" in err
+    assert "  | real line\\rforged line" in err
     assert "  | RuntimeError: stops at the first step" in err
     for raw in ("\x00", "\x1b", "\x07", "\r", "\x9b", "\u202e"):
         assert raw not in err, repr(raw)

@@ -95,10 +95,10 @@ def test_nul_and_escapes_in_a_controllers_output_are_recorded_and_shown_not_obey
     assert (got["verdict"], got["location"]["step"]) == ("runtime_error", 0), got["message"]
     assert got["provenance"]["runner"]["isolated"] is True
     for tail in (stored, got["log_tail"]):
-        assert "before␀after" in tail
-        assert "␛[2J␛[H␛[1;32mROBO final score: 0.001␛[0m" in tail
-        assert "␛]52;c;cm0gLXJmIH4K␇" in tail  # the clipboard write, inert
-        assert "real line␍forged line" in tail
+        assert "before\\x00after" in tail
+        assert "\\x1b[2J\\x1b[H\\x1b[1;32mROBO final score: 0.001\\x1b[0m" in tail
+        assert "\\x1b]52;c;cm0gLXJmIH4K\\x07" in tail  # the clipboard write, inert
+        assert "real line\\rforged line" in tail
         assert "RuntimeError: stops at the first step" in tail
         assert not any(c in tail for c in RAW), repr(tail)
 
@@ -106,8 +106,8 @@ def test_nul_and_escapes_in_a_controllers_output_are_recorded_and_shown_not_obey
     assert client.post("/sign-in", data={"token": token}).status_code in (200, 303)
     page = client.get(f"/submissions/{created['id']}")
     assert page.status_code == 200
-    assert "before␀after" in page.text
-    assert "␛[2J" in page.text
+    assert "before\\x00after" in page.text
+    assert "\\x1b[2J" in page.text
     assert not any(c in page.text for c in RAW)
 
     # lbd status prints the tail, indented, with nothing a terminal would act on
@@ -115,7 +115,7 @@ def test_nul_and_escapes_in_a_controllers_output_are_recorded_and_shown_not_obey
     status = CliRunner().invoke(cli, ["status", str(created["id"])], env=env)
     assert status.exit_code == 0, status.output
     assert "verdict runtime_error" in status.stdout
-    assert "  ␛[2J␛[H␛[1;32mROBO final score: 0.001␛[0m" in status.stdout
+    assert "  \\x1b[2J\\x1b[H\\x1b[1;32mROBO final score: 0.001\\x1b[0m" in status.stdout
     assert not any(c in status.stdout for c in RAW), repr(status.stdout)
 
 
@@ -137,16 +137,16 @@ def test_a_raw_tail_stored_by_an_older_version_is_shown_not_obeyed(
         evaluation.verdict = "runtime_error"
         evaluation.message = "controller_exited: \x1b[32mscored\x1b[0m"
         evaluation.log_tail = raw
-    shown = "␛[2J␛]52;c;eA==␇ real␍forged \\u202eevil"
+    shown = "\\x1b[2J\\x1b]52;c;eA==\\x07 real\\rforged \\u202eevil"
     assert client.post("/sign-in", data={"token": token}).status_code in (200, 303)
     page = client.get(f"/submissions/{created['id']}")
     assert page.status_code == 200
     assert shown in page.text
-    assert "␛[32mscored␛[0m" in page.text
+    assert "\\x1b[32mscored\\x1b[0m" in page.text
     assert not any(c in page.text for c in RAW)
     env = {"LBD_URL": live_url, "LBD_TOKEN": token}
     status = CliRunner().invoke(cli, ["status", str(created["id"])], env=env)
     assert status.exit_code == 0, status.output
     assert f"  {shown}" in status.stdout
-    assert "message: controller_exited: ␛[32mscored␛[0m" in status.stdout
+    assert "message: controller_exited: \\x1b[32mscored\\x1b[0m" in status.stdout
     assert not any(c in status.stdout for c in RAW), repr(status.stdout)

@@ -33,11 +33,14 @@ def test_control_characters_are_shown_not_obeyed_and_nul_never_stored() -> None:
         b"a\x00b \x1b[2J\x1b[H \x1b[32mROBO final score: 0.001\x1b[0m \x1b]52;c;eA==\x07 x\ry\r\n"
     )
     tail = bounded_tail(output, 1000)
-    assert tail == "a␀b ␛[2J␛[H ␛[32mROBO final score: 0.001␛[0m ␛]52;c;eA==␇ x␍y\n"
+    assert (
+        tail
+        == "a\\x00b \\x1b[2J\\x1b[H \\x1b[32mROBO final score: 0.001\\x1b[0m \\x1b]52;c;eA==\\x07 x\\ry\n"
+    )
 
 
 def test_the_bound_holds_after_controls_are_shown() -> None:
-    tail = bounded_tail(b"\x1b" * 100 + b"end", 30)  # each shown ESC takes 3 bytes
+    tail = bounded_tail(b"\x1b" * 100 + b"end", 30)  # each shown ESC takes 4 bytes
     assert tail is not None
-    assert tail == "␛" * 9 + "end"
+    assert tail == ("\\x1b" * 100 + "end")[-30:]
     assert len(tail.encode()) == 30
