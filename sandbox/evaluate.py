@@ -32,7 +32,7 @@ from sandbox.harness import (
     TrajectoryRun,
     run_trajectories,
 )
-from sandbox.images import ImageAllowlist, ProfileName
+from sandbox.images import ImageAllowlist, ImagePolicy, Launch
 from sandbox.runners import RunnerChoice, choose_runner
 from sandbox.runners.base import SERVER_CAPS, LaunchSpec, ResourceLimits, RunnerError
 from sandbox.submission import UploadInfo, UploadLimits, unpack_path
@@ -111,7 +111,7 @@ def evaluate_robo(
     caps: ResourceLimits = SERVER_CAPS,
     upload_limits: UploadLimits | None = None,
     allowlist: ImageAllowlist | None = None,
-    images: Mapping[ProfileName, str] | None = None,
+    images: Mapping[str, str] | None = None,
     trajectories: Collection[str] | None = None,
     episode_factory: EpisodeFactory | None = None,
     workdir: Path | None = None,
@@ -125,6 +125,7 @@ def evaluate_robo(
     else local), docker, local. ``jobs``: parallel controllers (default one per core).
     ``workdir``: where the submission is unpacked (default ``$TMPDIR``); ``sandbox_dir``: where
     the Docker runner mounts each controller's tmpfs (default ``/run/lbd-sandbox``).
+    ``allowlist``: the organizer's image allowlist, added to the bundle's image policy.
     """
     started = time.time()
     track = bundle.robo
@@ -158,8 +159,9 @@ def evaluate_robo(
     try:
         scratch.chmod(0o755)
         try:
+            policy = ImagePolicy.combine(bundle.image_policy, allowlist)
             unpacked = unpack_path(
-                submission, scratch / "submission", limits=upload_limits, allowlist=allowlist
+                submission, scratch / "submission", limits=upload_limits, policy=policy
             )
         except SubmissionError as exc:
             return RoboEvaluation(
@@ -170,12 +172,26 @@ def evaluate_robo(
                 location=exc.location,
                 provenance=provenance,
             )
+        except (OSError, ValueError) as exc:  # our disk, or a policy the organizer broke
+            log.exception("ROBO submission could not be unpacked")
+            return RoboEvaluation(
+                Verdict.PLATFORM_ERROR,
+                f"cannot unpack the submission here: {type(exc).__name__}: {exc}",
+                phase,
+                reason="unpack_failed",
+                provenance=provenance,
+            )
         info = unpacked.info
         provenance["submission"] = info.as_dict()
         provenance["submission_sha256"] = info.sha256
+        launch = policy.launch(info.profile)
         try:
             choice = choose_runner(
-                runner, info.profile, images=images, local_options=_local_options(bundle)
+                runner,
+                info.profile,
+                images={info.profile: launch.tag, **(images or {})},
+                digests={info.profile: launch.digest} if launch.digest else None,
+                local_options=_local_options(bundle),
             )
         except RunnerError as exc:
             return RoboEvaluation(
@@ -187,8 +203,8 @@ def evaluate_robo(
             )
         try:
             outcome = _run(
-                choice, info, unpacked.path, scratch, selected, track, budgets, limits, jobs,
-                episode_factory, progress, should_stop, provenance, pin_cpus,
+                choice, info, launch, unpacked.path, scratch, selected, track, budgets, limits,
+                jobs, episode_factory, progress, should_stop, provenance, pin_cpus,
             )  # fmt: skip
             return _result(outcome, choice, info, bundle, phase, selected, provenance, started)
         except RunnerError as exc:
@@ -215,6 +231,7 @@ def evaluate_robo(
 def _run(
     choice: RunnerChoice,
     info: UploadInfo,
+    launch: Launch,
     path: Path,
     scratch: Path,
     selected: list[RoboTrajectory],
@@ -247,6 +264,9 @@ def _run(
         unpacked_bytes=info.unpacked_bytes,
         files=info.files,
         wrapper_dir=wrapper_dir,
+        folders=info.folders,
+        interpreter=launch.interpreter,  # the 2021 -> current fallback keeps the runtime
+        environment=launch.environment,
     )
     runner = choice.config.create(reap=True)
     try:

@@ -1,45 +1,71 @@
 """A ROBO upload: safe inspection at upload time, safe unpacking for the worker.
 
 An upload is a zip, a directory (the CLI) or a single ``controller.py``. :func:`inspect_upload`
-runs synchronously when the server receives the bytes: it reads only the zip's directory and the
-few small files that define the entry point, runs no code, and rejects hazards before anything is
-stored: absolute paths, ``..``, symlinks, device files, encrypted or overlapping entries, too many
-files, too many unpacked bytes, suspicious compression ratios (zip bombs). :func:`unpack` repeats
-every check while extracting, counting the bytes actually written (a zip's declared sizes can lie).
+runs synchronously when the server receives the bytes: it runs no code and extracts nothing. The
+zip's hazards (absolute paths, ``..``, symlinks, device files, encrypted or overlapping entries,
+too many files and folders, too many unpacked bytes, zip bombs, a corrupt member) are the shared
+zip safety of :mod:`sandbox.archive`, the same as for CHEM zips; then the few small files that
+define the entry point are read and every member is inflated once to check it. :func:`unpack`
+repeats every check while extracting, counting the bytes actually written.
 
 Two layouts are accepted (SPEC.md 2.8):
 
 * ``2021``: the unchanged 2021 layout, ``start.sh`` + ``metadata`` + the controller code. The
   runner images carry no shell, so ``start.sh`` is read, not executed: it may change directory and
-  must run exactly one ``python <script>.py``; that script is the entry point.
+  must run exactly one ``python <script>.py`` (the Python profiles), ``Rscript <script>.R`` (the R
+  profile; Rscript's own options are accepted and ignored: R runs with our site profile) or
+  ``julia <script>.jl`` (an imported Julia image); that script is the entry point.
 * ``bare``: just ``controller.py`` with a class (or other binding) ``controller(system,
   d_control)`` offering ``get_input(state, position, target)``; we supply the wrapper.
 
-Either may sit inside one top-level folder. A ``metadata`` image name is mapped through the
-organizer's :class:`~sandbox.images.ImageAllowlist` to a runner profile. Every rejection is a
-:class:`simulators.errors.SubmissionError` naming the rule and the file.
+Either may sit inside one top-level folder. A ``metadata`` image name and the runtime ``start.sh``
+runs select a runner profile through the :class:`~sandbox.images.ImagePolicy` of the competition
+and the organizer. Every rejection is a :class:`simulators.errors.SubmissionError` naming the rule
+and the file.
 """
 
 from __future__ import annotations
 
 import ast
 import hashlib
-import io
-import itertools
 import os
 import re
 import shlex
 import stat
-import struct
-import zipfile
-import zlib
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path, PurePosixPath
-from typing import IO, Any, Final, Literal
+from typing import Any, Final, Literal, NamedTuple
 
-from sandbox.images import ImageAllowlist, ProfileName
+from sandbox.archive import (
+    Member,
+    SafeZip,
+    UploadLimits,
+    count_folders,
+    file_chunks,
+    prepare_dest,
+    safe_dir,
+    write_new,
+)
+from sandbox.images import ImagePolicy
 from simulators.errors import Location, SubmissionError
+
+__all__ = [
+    "CONTROLLER_PY",
+    "METADATA",
+    "START_SH",
+    "Layout",
+    "StartCommand",
+    "Unpacked",
+    "UploadInfo",
+    "UploadLimits",
+    "check_controller_source",
+    "inspect_path",
+    "inspect_upload",
+    "parse_start_sh",
+    "unpack",
+    "unpack_path",
+]
 
 Layout = Literal["2021", "bare"]
 #: reads up to ``cap + 1`` bytes of a member (so that "too large" can be told apart)
@@ -58,27 +84,28 @@ _PYTHON_COMMAND = re.compile(r"^python(\d+(\.\d+)?)?$")
 _PYTHON_FLAGS_WITHOUT_VALUE: Final = frozenset(
     {"-u", "-B", "-O", "-OO", "-s", "-S", "-E", "-I", "-b", "-bb", "-q", "-d", "-v"}
 )
-_ZIP_LOCAL_HEADER = struct.Struct("<4s2B4HL2L2H")
-_ZIP_METHODS: Final = frozenset(
-    {zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED, zipfile.ZIP_BZIP2, zipfile.ZIP_LZMA}
+#: Rscript options a 2021 start.sh may carry; ignored (R runs with our fixed options)
+_RSCRIPT_FLAGS: Final = frozenset(
+    {
+        "--vanilla",
+        "--no-environ",
+        "--no-site-file",
+        "--no-init-file",
+        "--no-restore",
+        "--no-save",
+        "--quiet",
+        "--silent",
+        "--slave",
+        "--no-echo",
+        "--verbose",
+    }
 )
-
-
-@dataclass(frozen=True)
-class UploadLimits:
-    """Caps on what an upload may contain; the organizer can lower them per competition."""
-
-    max_upload_bytes: int = 64 << 20
-    max_files: int = 2000
-    max_unpacked_bytes: int = 256 << 20
-    max_file_bytes: int = 128 << 20
-    #: uncompressed / compressed size, per entry (over 1 MiB) and for the whole archive
-    max_ratio: float = 200.0
-    max_path_length: int = 200
-    max_depth: int = 24
-
-    def as_dict(self) -> dict[str, Any]:
-        return asdict(self)
+_JULIA_FLAGS: Final = frozenset({"-q", "--quiet", "--startup-file=no", "--banner=no"})
+#: interpreter command -> (runtime, script suffixes, options accepted without a value)
+_INTERPRETERS: Final[dict[str, tuple[str, tuple[str, ...], frozenset[str]]]] = {
+    "Rscript": ("r", (".R", ".r"), _RSCRIPT_FLAGS),
+    "julia": ("julia", (".jl",), _JULIA_FLAGS),
+}
 
 
 @dataclass(frozen=True)
@@ -90,15 +117,20 @@ class UploadInfo:
     layout: Layout
     #: the folder inside the upload that holds the entry point ("" or "name/")
     root: str
-    #: the Python script to run, relative to ``root``
+    #: the script to run, relative to ``root``
     entry: str
     #: extra arguments ``start.sh`` passes to the script
     entry_args: tuple[str, ...]
     files: int
     unpacked_bytes: int
     image_name: str | None
-    profile: ProfileName
+    #: the runner profile it runs on (built: current, 2021, r; or an imported image's name)
+    profile: str
     warnings: tuple[str, ...] = field(default_factory=tuple)
+    #: the language start.sh runs (python, r, julia); a bare controller.py is Python
+    runtime: str = "python"
+    #: folders unpacking creates (listed or implied by a path): inodes, like the files
+    folders: int = 0
 
     def as_dict(self) -> dict[str, Any]:
         out = asdict(self)
@@ -115,11 +147,13 @@ class Unpacked:
     info: UploadInfo
 
 
-@dataclass(frozen=True)
-class _Member:
-    name: str  # normalised relative POSIX path, no trailing slash
-    size: int
-    is_dir: bool
+class StartCommand(NamedTuple):
+    """The one interpreter command of a 2021 ``start.sh``."""
+
+    script: str
+    args: tuple[str, ...]
+    warnings: list[str]
+    runtime: str = "python"
 
 
 # --------------------------------------------------------------------------------------------
@@ -131,35 +165,33 @@ def inspect_upload(
     *,
     filename: str,
     limits: UploadLimits | None = None,
-    allowlist: ImageAllowlist | None = None,
+    policy: ImagePolicy | None = None,
 ) -> UploadInfo:
     """Check an uploaded zip (or single ``controller.py``) without running or extracting anything."""
     limits = limits or UploadLimits()
     _check_upload_size(len(data), limits, filename)
     sha = hashlib.sha256(data).hexdigest()
     if _is_single_controller(data, filename):
-        members = [_Member(CONTROLLER_PY, len(data), False)]
-        return _describe(members, lambda name, cap: data, sha, filename, limits, allowlist)
-    with _open_zip(data, filename) as zf:
-        members = _zip_members(zf, data, limits)
-        return _describe(members, _zip_reader(zf, limits), sha, filename, limits, allowlist)
+        members = [Member(CONTROLLER_PY, len(data), False)]
+        return _describe(members, lambda name, cap: data, sha, filename, policy)
+    with SafeZip(data, filename=filename, limits=limits) as archive:
+        info = _describe(archive.members, archive.read, sha, filename, policy)
+        archive.verify()
+    return info
 
 
 def inspect_path(
-    path: Path, *, limits: UploadLimits | None = None, allowlist: ImageAllowlist | None = None
+    path: Path, *, limits: UploadLimits | None = None, policy: ImagePolicy | None = None
 ) -> UploadInfo:
     """Inspect a zip file, a ``controller.py`` or a submission directory on disk."""
     limits = limits or UploadLimits()
     if path.is_dir() and not path.is_symlink():
         members = _dir_members(path, limits)
         sha = _directory_sha256(path, members)
-        return _describe(members, _dir_reader(path), sha, path.name, limits, allowlist)
-    if not path.is_file():
-        raise SubmissionError(
-            "not_found", f"{path} is neither a file nor a directory", Location(file=str(path))
-        )
-    _check_upload_size(path.stat().st_size, limits, path.name)
-    return inspect_upload(path.read_bytes(), filename=path.name, limits=limits, allowlist=allowlist)
+        return _describe(members, _dir_reader(path), sha, path.name, policy)
+    return inspect_upload(
+        _read_upload(path, limits), filename=path.name, limits=limits, policy=policy
+    )
 
 
 def unpack(
@@ -168,17 +200,22 @@ def unpack(
     *,
     filename: str,
     limits: UploadLimits | None = None,
-    allowlist: ImageAllowlist | None = None,
+    policy: ImagePolicy | None = None,
 ) -> Unpacked:
-    """Inspect, then extract into the empty or new directory ``dest`` with every check repeated."""
+    """Check, then extract into the empty or new directory ``dest`` with every check repeated
+    (extracting inflates every member, which is the check :func:`inspect_upload` makes)."""
     limits = limits or UploadLimits()
-    info = inspect_upload(data, filename=filename, limits=limits, allowlist=allowlist)
-    _prepare_dest(dest)
+    _check_upload_size(len(data), limits, filename)
+    sha = hashlib.sha256(data).hexdigest()
     if _is_single_controller(data, filename):
-        _write_new(dest / CONTROLLER_PY, [data])
+        members = [Member(CONTROLLER_PY, len(data), False)]
+        info = _describe(members, lambda name, cap: data, sha, filename, policy)
+        prepare_dest(dest)
+        write_new(dest / CONTROLLER_PY, [data])
     else:
-        with _open_zip(data, filename) as zf:
-            _extract_zip(zf, data, dest, limits)
+        with SafeZip(data, filename=filename, limits=limits) as archive:
+            info = _describe(archive.members, archive.read, sha, filename, policy)
+            archive.extract(dest)
     return Unpacked(dest / info.root if info.root else dest, info)
 
 
@@ -187,21 +224,30 @@ def unpack_path(
     dest: Path,
     *,
     limits: UploadLimits | None = None,
-    allowlist: ImageAllowlist | None = None,
+    policy: ImagePolicy | None = None,
 ) -> Unpacked:
     """:func:`unpack` for a zip, ``controller.py`` or directory on disk (directories are copied)."""
     limits = limits or UploadLimits()
     if path.is_dir() and not path.is_symlink():
-        info = inspect_path(path, limits=limits, allowlist=allowlist)
-        _prepare_dest(dest)
+        info = inspect_path(path, limits=limits, policy=policy)
+        prepare_dest(dest)
         _copy_tree(path, dest, limits)
         return Unpacked(dest / info.root if info.root else dest, info)
-    info = inspect_path(path, limits=limits, allowlist=allowlist)
-    return unpack(path.read_bytes(), dest, filename=path.name, limits=limits, allowlist=allowlist)
+    data = _read_upload(path, limits)
+    return unpack(data, dest, filename=path.name, limits=limits, policy=policy)
 
 
 # --------------------------------------------------------------------------------------------
-# Members: zip
+# Members
+
+
+def _read_upload(path: Path, limits: UploadLimits) -> bytes:
+    if not path.is_file():
+        raise SubmissionError(
+            "not_found", f"{path} is neither a file nor a directory", Location(file=str(path))
+        )
+    _check_upload_size(path.stat().st_size, limits, path.name)
+    return path.read_bytes()
 
 
 def _check_upload_size(size: int, limits: UploadLimits, filename: str) -> None:
@@ -221,184 +267,8 @@ def _is_single_controller(data: bytes, filename: str) -> bool:
     )
 
 
-def _open_zip(data: bytes, filename: str) -> zipfile.ZipFile:
-    try:
-        return zipfile.ZipFile(io.BytesIO(data))
-    except (zipfile.BadZipFile, zipfile.LargeZipFile, ValueError, OSError, EOFError) as exc:
-        raise SubmissionError(
-            "not_a_zip",
-            f"the upload is not a readable zip archive ({exc}); upload a .zip or a controller.py",
-            Location(file=filename),
-        ) from None
-
-
-def _normalise_name(raw: str, limits: UploadLimits) -> tuple[str, bool]:
-    """``(relative posix path, is_dir)``, or a SubmissionError for a hazardous name."""
-    where = Location(file=raw[:200])
-    if not raw or "\x00" in raw or any(ord(c) < 32 for c in raw):
-        raise SubmissionError(
-            "bad_file_name", "a file name is empty or has control characters", where
-        )
-    name = raw.replace("\\", "/")
-    if name.startswith("/") or re.match(r"^[A-Za-z]:", name):
-        raise SubmissionError("absolute_path", f"absolute path {raw!r} in the archive", where)
-    is_dir = name.endswith("/")
-    parts = [p for p in name.split("/") if p not in ("", ".")]
-    if ".." in parts:
-        raise SubmissionError("path_traversal", f"path {raw!r} leaves the archive with '..'", where)
-    if not parts:
-        raise SubmissionError("bad_file_name", f"file name {raw!r} names no file", where)
-    if len(name) > limits.max_path_length or len(parts) > limits.max_depth:
-        raise SubmissionError(
-            "bad_file_name",
-            f"path {raw[:80]!r} is longer than {limits.max_path_length} characters "
-            f"or deeper than {limits.max_depth} folders",
-            where,
-        )
-    return "/".join(parts), is_dir
-
-
-def _zip_members(zf: zipfile.ZipFile, data: bytes, limits: UploadLimits) -> list[_Member]:
-    infos = zf.infolist()
-    if len(infos) > limits.max_files:
-        raise SubmissionError(
-            "too_many_files",
-            f"the archive has {len(infos)} entries; at most {limits.max_files} are accepted",
-        )
-    members: list[_Member] = []
-    seen: dict[str, str] = {}
-    total = 0
-    for info in infos:
-        name, is_dir = _normalise_name(info.filename, limits)
-        where = Location(file=name)
-        mode = (info.external_attr >> 16) & 0xFFFF
-        kind = stat.S_IFMT(mode)
-        if info.create_system == 3 and kind:
-            if kind == stat.S_IFLNK:
-                raise SubmissionError("symlink", f"{name} is a symbolic link", where)
-            if kind not in (stat.S_IFREG, stat.S_IFDIR):
-                raise SubmissionError(
-                    "special_file", f"{name} is a device, pipe or socket, not a file", where
-                )
-            is_dir = is_dir or kind == stat.S_IFDIR
-        if info.flag_bits & 0x1:
-            raise SubmissionError("encrypted", f"{name} is encrypted", where)
-        if info.compress_type not in _ZIP_METHODS:
-            raise SubmissionError(
-                "unsupported_compression",
-                f"{name} uses compression method {info.compress_type}",
-                where,
-            )
-        folded = name.casefold()
-        if folded in seen:
-            raise SubmissionError(
-                "duplicate_name", f"{name} appears twice in the archive (as {seen[folded]})", where
-            )
-        seen[folded] = name
-        if is_dir:
-            members.append(_Member(name, 0, True))
-            continue
-        if info.file_size > limits.max_file_bytes:
-            raise SubmissionError(
-                "file_too_large",
-                f"{name} unpacks to {info.file_size} bytes; at most {limits.max_file_bytes}",
-                where,
-            )
-        if info.file_size > (1 << 20) and info.file_size > limits.max_ratio * max(
-            info.compress_size, 1
-        ):
-            raise SubmissionError(
-                "zip_bomb",
-                f"{name} expands {info.file_size / max(info.compress_size, 1):.0f}-fold "
-                f"(at most {limits.max_ratio:.0f}-fold is accepted)",
-                where,
-            )
-        total += info.file_size
-        members.append(_Member(name, info.file_size, False))
-    if total > limits.max_unpacked_bytes:
-        raise SubmissionError(
-            "unpacked_too_large",
-            f"the archive unpacks to {total} bytes; at most {limits.max_unpacked_bytes}",
-        )
-    if total > (1 << 20) and total > limits.max_ratio * len(data):
-        raise SubmissionError(
-            "zip_bomb",
-            f"the archive expands {total / len(data):.0f}-fold "
-            f"(at most {limits.max_ratio:.0f}-fold is accepted)",
-        )
-    _check_no_overlap(infos, data)
-    _check_prefix_conflicts(members)
-    return members
-
-
-def _check_no_overlap(infos: Sequence[zipfile.ZipInfo], data: bytes) -> None:
-    """Entries must occupy disjoint byte ranges (overlapping entries are a zip-bomb technique)."""
-    spans = []
-    for info in infos:
-        start = info.header_offset
-        header = data[start : start + _ZIP_LOCAL_HEADER.size]
-        if len(header) < _ZIP_LOCAL_HEADER.size or header[:4] != b"PK\x03\x04":
-            raise SubmissionError(
-                "corrupt_zip",
-                f"{info.filename}: no local header at its offset",
-                Location(file=info.filename),
-            )
-        fields = _ZIP_LOCAL_HEADER.unpack(header)
-        end = start + _ZIP_LOCAL_HEADER.size + fields[10] + fields[11] + info.compress_size
-        if end > len(data):
-            raise SubmissionError(
-                "corrupt_zip",
-                f"{info.filename}: its data runs past the end of the archive",
-                Location(file=info.filename),
-            )
-        spans.append((start, end, info.filename))
-    spans.sort()
-    for (_, end, name), (start, _, other) in itertools.pairwise(spans):
-        if start < end:
-            raise SubmissionError(
-                "zip_bomb",
-                f"entries {name} and {other} overlap in the archive",
-                Location(file=other),
-            )
-
-
-def _check_prefix_conflicts(members: Sequence[_Member]) -> None:
-    """A file may not also be used as a folder (``a`` and ``a/b``)."""
-    files = {m.name for m in members if not m.is_dir}
-    for member in members:
-        parts = member.name.split("/")
-        for i in range(1, len(parts)):
-            parent = "/".join(parts[:i])
-            if parent in files:
-                raise SubmissionError(
-                    "duplicate_name",
-                    f"{parent} is both a file and a folder",
-                    Location(file=member.name),
-                )
-
-
-def _zip_reader(zf: zipfile.ZipFile, limits: UploadLimits) -> Reader:
-    names = {_normalise_name(info.filename, limits)[0]: info for info in zf.infolist()}
-
-    def read(name: str, cap: int) -> bytes:
-        try:
-            with zf.open(names[name]) as fh:
-                data: bytes = fh.read(cap + 1)
-        except (zipfile.BadZipFile, zlib.error, EOFError) as exc:
-            raise SubmissionError(
-                "corrupt_zip", f"{name} cannot be decompressed ({exc})", Location(file=name)
-            ) from None
-        return data
-
-    return read
-
-
-# --------------------------------------------------------------------------------------------
-# Members: directory
-
-
-def _dir_members(root: Path, limits: UploadLimits) -> list[_Member]:
-    members: list[_Member] = []
+def _dir_members(root: Path, limits: UploadLimits) -> list[Member]:
+    members: list[Member] = []
     total = 0
 
     def walk(folder: Path, rel: str, depth: int) -> None:
@@ -413,14 +283,15 @@ def _dir_members(root: Path, limits: UploadLimits) -> list[_Member]:
                 raise SubmissionError("symlink", f"{name} is a symbolic link", where)
             if len(members) >= limits.max_files:
                 raise SubmissionError(
-                    "too_many_files", f"the submission has more than {limits.max_files} files"
+                    "too_many_files",
+                    f"the submission has more than {limits.max_files} files and folders",
                 )
             if len(name) > limits.max_path_length or depth > limits.max_depth:
                 raise SubmissionError(
                     "bad_file_name", f"path {name[:80]!r} is too long or deep", where
                 )
             if stat.S_ISDIR(st.st_mode):
-                members.append(_Member(name, 0, True))
+                members.append(Member(name, 0, True))
                 walk(Path(entry.path), name + "/", depth + 1)
             elif stat.S_ISREG(st.st_mode):
                 if st.st_size > limits.max_file_bytes:
@@ -435,7 +306,7 @@ def _dir_members(root: Path, limits: UploadLimits) -> list[_Member]:
                         "unpacked_too_large",
                         f"the submission has more than {limits.max_unpacked_bytes} bytes",
                     )
-                members.append(_Member(name, st.st_size, False))
+                members.append(Member(name, st.st_size, False))
             else:
                 raise SubmissionError("special_file", f"{name} is a device, pipe or socket", where)
 
@@ -452,7 +323,7 @@ def _dir_reader(root: Path) -> Reader:
     return read
 
 
-def _directory_sha256(root: Path, members: Sequence[_Member]) -> str:
+def _directory_sha256(root: Path, members: Sequence[Member]) -> str:
     """A content hash of a directory: sha256 over (path, size, bytes) of its files in sorted order."""
     digest = hashlib.sha256(b"lbd-submission-dir-v1\0")
     for member in sorted(members, key=lambda m: m.name):
@@ -470,14 +341,13 @@ def _directory_sha256(root: Path, members: Sequence[_Member]) -> str:
 
 
 def _describe(
-    members: Sequence[_Member],
+    members: Sequence[Member],
     read: Reader,
     sha: str,
     filename: str,
-    limits: UploadLimits,
-    allowlist: ImageAllowlist | None,
+    policy: ImagePolicy | None,
 ) -> UploadInfo:
-    allowlist = allowlist or ImageAllowlist.default()
+    policy = policy or ImagePolicy.default()
     files = {m.name for m in members if not m.is_dir}
     root = _find_root(files)
     for name in RESERVED_ROOT_NAMES:
@@ -493,6 +363,7 @@ def _describe(
         image_name = _image_name(_read_text(read, root + METADATA, _SMALL_FILE_CAP))
         if image_name is None:
             warnings.append("metadata names no image; the default runner image is used")
+    runtime = "python"
     if root + START_SH in files:
         if root + METADATA not in files:
             raise SubmissionError(
@@ -501,10 +372,11 @@ def _describe(
                 Location(file=root + METADATA),
             )
         layout: Layout = "2021"
-        entry, args, notes = parse_start_sh(
+        command = parse_start_sh(
             _read_text(read, root + START_SH, _SMALL_FILE_CAP), file=root + START_SH
         )
-        warnings.extend(notes)
+        entry, args, runtime = command.script, command.args, command.runtime
+        warnings.extend(command.warnings)
         if root + entry not in files:
             raise SubmissionError(
                 "entry_point_missing",
@@ -517,7 +389,9 @@ def _describe(
         check_controller_source(
             read(root + CONTROLLER_PY, _CONTROLLER_PARSE_CAP), file=root + CONTROLLER_PY
         )
-    profile = allowlist.resolve(image_name, file=root + METADATA)
+    resolution = policy.resolve(image_name, runtime, file=root + METADATA)
+    if resolution.warning is not None:
+        warnings.append(resolution.warning)
     return UploadInfo(
         sha256=sha,
         filename=filename,
@@ -528,8 +402,10 @@ def _describe(
         files=len(files),
         unpacked_bytes=sum(m.size for m in members),
         image_name=image_name,
-        profile=profile,
+        profile=resolution.profile,
         warnings=tuple(warnings),
+        runtime=runtime,
+        folders=count_folders(members),
     )
 
 
@@ -577,14 +453,15 @@ def _image_name(text: str) -> str | None:
     return tokens[0] if tokens else None
 
 
-def parse_start_sh(text: str, *, file: str = START_SH) -> tuple[str, tuple[str, ...], list[str]]:
-    """``(script, args, warnings)`` of the one ``python <script>.py`` that ``start.sh`` runs.
+def parse_start_sh(text: str, *, file: str = START_SH) -> StartCommand:
+    """The one interpreter command that ``start.sh`` runs: script, arguments, warnings, runtime.
 
     Allowed: comments, ``cd ...`` (we always start in the submission's folder), ``set ...``,
     ``export NAME=VALUE`` (ignored, with a warning: the environment is the sandbox's), commands
-    joined by ``&&`` or ``;``, and ``exec``. Anything else needs a shell, which the sandbox lacks.
+    joined by ``&&`` or ``;``, ``exec``, and one ``python <script>.py``, ``Rscript <script>.R``
+    or ``julia <script>.jl``. Anything else needs a shell, which the sandbox lacks.
     """
-    found: list[tuple[str, tuple[str, ...]]] = []
+    found: list[tuple[str, tuple[str, ...], str]] = []
     warnings: list[str] = []
     for lineno, line in enumerate(text.splitlines(), 1):
         stripped = line.strip()
@@ -609,19 +486,29 @@ def parse_start_sh(text: str, *, file: str = START_SH) -> tuple[str, tuple[str, 
                     f"{file} line {lineno}: 'export' is ignored (the sandbox sets the environment)"
                 )
                 continue
-            if _PYTHON_COMMAND.match(PurePosixPath(head).name):
-                found.append(_python_script(words[1:], file, lineno, line))
+            program = PurePosixPath(head).name
+            if _PYTHON_COMMAND.match(program):
+                script, args = _python_script(words[1:], file, lineno, line)
+                found.append((script, args, "python"))
+                continue
+            if program in _INTERPRETERS:
+                found.append(_other_script(program, words[1:], file, lineno, line))
                 continue
             raise _start_sh_error(
-                file, lineno, line, f"runs {head!r}; the sandbox has no shell and only runs python"
+                file,
+                lineno,
+                line,
+                f"runs {head!r}; the sandbox has no shell and runs only python, Rscript or julia",
             )
     if len(found) != 1:
         raise SubmissionError(
             "unsupported_start_sh",
-            f"{file} must run exactly one 'python <script>.py' (found {len(found)})",
+            f"{file} must run exactly one 'python <script>.py', 'Rscript <script>.R' or "
+            f"'julia <script>.jl' (found {len(found)})",
             Location(file=file),
         )
-    return found[0][0], found[0][1], warnings
+    script, args, runtime = found[0]
+    return StartCommand(script, args, warnings, runtime)
 
 
 def _python_script(
@@ -632,18 +519,41 @@ def _python_script(
             continue
         if word.startswith("-"):
             raise _start_sh_error(file, lineno, line, f"python option {word!r} is not supported")
-        script = str(PurePosixPath(word))
-        if (
-            not script.endswith(".py")
-            or script.startswith("/")
-            or ".." in PurePosixPath(script).parts
-            or "$" in script
-        ):
-            raise _start_sh_error(
-                file, lineno, line, f"the script {word!r} must be a .py file inside the submission"
-            )
-        return script.removeprefix("./"), tuple(words[i + 1 :])
+        return _script_in_submission(word, (".py",), file, lineno, line), tuple(words[i + 1 :])
     raise _start_sh_error(file, lineno, line, "python is run without a script")
+
+
+def _other_script(
+    program: str, words: Sequence[str], file: str, lineno: int, line: str
+) -> tuple[str, tuple[str, ...], str]:
+    runtime, suffixes, flags = _INTERPRETERS[program]
+    for i, word in enumerate(words):
+        if word in flags:
+            continue
+        if word.startswith("-"):
+            raise _start_sh_error(file, lineno, line, f"{program} option {word!r} is not supported")
+        script = _script_in_submission(word, suffixes, file, lineno, line)
+        return script, tuple(words[i + 1 :]), runtime
+    raise _start_sh_error(file, lineno, line, f"{program} is run without a script")
+
+
+def _script_in_submission(
+    word: str, suffixes: tuple[str, ...], file: str, lineno: int, line: str
+) -> str:
+    script = str(PurePosixPath(word))
+    if (
+        not script.endswith(suffixes)
+        or script.startswith("/")
+        or ".." in PurePosixPath(script).parts
+        or "$" in script
+    ):
+        raise _start_sh_error(
+            file,
+            lineno,
+            line,
+            f"the script {word!r} must be a {'/'.join(suffixes)} file inside the submission",
+        )
+    return script.removeprefix("./")
 
 
 def _start_sh_error(file: str, lineno: int, line: str, why: str) -> SubmissionError:
@@ -706,78 +616,16 @@ def _module_bindings(tree: ast.Module) -> Iterator[str]:
 
 
 # --------------------------------------------------------------------------------------------
-# Extraction
-
-
-def _prepare_dest(dest: Path) -> None:
-    dest.mkdir(parents=True, exist_ok=True)
-    if any(dest.iterdir()):
-        raise FileExistsError(f"{dest} is not empty")
-
-
-def _file_chunks(fh: IO[bytes]) -> Iterator[bytes]:
-    while chunk := fh.read(1 << 16):
-        yield chunk
-
-
-def _write_new(path: Path, chunks: Iterable[bytes], cap: int | None = None) -> int:
-    """Create ``path`` (never following or replacing anything) from ``chunks``; bytes written."""
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o644)
-    written = 0
-    with os.fdopen(fd, "wb") as fh:
-        for chunk in chunks:
-            written += len(chunk)
-            if cap is not None and written > cap:
-                raise SubmissionError(
-                    "unpacked_too_large",
-                    f"{path.name} unpacks to more bytes than its archive entry declares",
-                    Location(file=path.name),
-                )
-            fh.write(chunk)
-    return written
-
-
-def _safe_dir(dest: Path, rel: str) -> Path:
-    target = dest
-    for part in rel.split("/"):
-        target = target / part
-        if target.is_symlink():
-            raise SubmissionError(
-                "symlink", f"{rel} passes through a symbolic link", Location(file=rel)
-            )
-        target.mkdir(mode=0o755, exist_ok=True)
-    return target
-
-
-def _extract_zip(zf: zipfile.ZipFile, data: bytes, dest: Path, limits: UploadLimits) -> None:
-    members = {m.name: m for m in _zip_members(zf, data, limits)}
-    total = 0
-    for info in zf.infolist():
-        name, _ = _normalise_name(info.filename, limits)
-        member = members[name]
-        if member.is_dir:
-            _safe_dir(dest, name)
-            continue
-        parent = _safe_dir(dest, name.rsplit("/", 1)[0]) if "/" in name else dest
-        with zf.open(info) as fh:
-            remaining = limits.max_unpacked_bytes - total
-            cap = min(info.file_size, remaining)
-
-            try:
-                total += _write_new(parent / name.rsplit("/", 1)[-1], _file_chunks(fh), cap)
-            except (zipfile.BadZipFile, zlib.error, EOFError) as exc:
-                raise SubmissionError(
-                    "corrupt_zip", f"{name} cannot be decompressed ({exc})", Location(file=name)
-                ) from None
+# Copying a directory
 
 
 def _copy_tree(src: Path, dest: Path, limits: UploadLimits) -> None:
     members = _dir_members(src, limits)
     for member in members:
         if member.is_dir:
-            _safe_dir(dest, member.name)
+            safe_dir(dest, member.name)
             continue
-        parent = _safe_dir(dest, member.name.rsplit("/", 1)[0]) if "/" in member.name else dest
+        parent = safe_dir(dest, member.name.rsplit("/", 1)[0]) if "/" in member.name else dest
         fd = os.open(src / member.name, os.O_RDONLY | os.O_NOFOLLOW)
         with os.fdopen(fd, "rb") as fh:
-            _write_new(parent / member.name.rsplit("/", 1)[-1], _file_chunks(fh), member.size)
+            write_new(parent / member.name.rsplit("/", 1)[-1], file_chunks(fh), member.size)

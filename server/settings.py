@@ -54,7 +54,7 @@ DOCKER_MIN_MEMORY_BYTES: Final = 6 << 20
 #: the Docker runner's smallest CFS quota (1 ms per 10 ms period): less would not be honoured
 MIN_CPUS: Final = 0.1
 #: what an allowlist file may hold (the format of ``sandbox.images.ImageAllowlist.from_file``)
-_ALLOWLIST_KEYS: Final = frozenset({"images", "default_profile"})
+_ALLOWLIST_KEYS: Final = frozenset({"images", "default_profile", "unknown_images", "imported"})
 
 
 class QueueMode(StrEnum):
@@ -245,12 +245,16 @@ class Settings(BaseSettings):
     )
     runner_allowlist: Path | None = Field(
         default=None,
-        description="JSON file mapping the image names ROBO submissions give in their `metadata` "
-        'to runner profiles, e.g. `{"images": {"acme/robo:*": "current"}, "default_profile": '
-        '"current"}` (fnmatch patterns; profiles current and 2021; default_profile: for uploads '
-        "without metadata). Unset: the built-in list (lbd-runner:current, :latest, :2021; "
-        "python:3.6-3.9 -> 2021; python:3.10 and later -> current). Read at start: a missing or "
-        "broken file stops lbd serve and lbd worker. Uploads are checked against it and workers "
+        description="the organizer's image allowlist: a JSON file adding to the competition's "
+        "image policy (its bundle's robo/images.json; lbd2021: the 2021 images, any other name "
+        "runs on lbd-runner:2021 with a warning) and our built-in names (lbd-runner:current, "
+        ":latest, :2021, :r; python:3.6-3.9 -> 2021; python:3.10 and later -> current; r-base, "
+        'rocker/r-ver -> r), e.g. `{"images": {"acme/robo:*": "current"}, "default_profile": '
+        '"current", "unknown_images": {"action": "refuse"}}` (fnmatch patterns, checked first; '
+        "profiles current, 2021, r or an imported one; default_profile: for uploads without "
+        "metadata; unknown_images: run on a profile with a warning, or refuse). `lbd runner "
+        "import` records imported images in it (`imported`). Read at start: a missing or broken "
+        "file stops lbd serve and lbd worker. Uploads are checked against it and workers "
         "resolve images with it, so give the API and every worker the same file",
     )
 

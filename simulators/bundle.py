@@ -25,7 +25,11 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from simulators.image_policy import CompetitionImages, ImagePolicyError, parse_image_policy
+
 MANIFEST_NAME = "MANIFEST.sha256"
+#: the competition's ROBO image policy (optional; see simulators.image_policy)
+IMAGE_POLICY_FILE = "robo/images.json"
 PHASES: tuple[str, ...] = ("validation", "final")
 PhaseName = Literal["validation", "final", "all"]
 RobotKind = Literal["Prismatic2", "Rotational2", "Rotational3"]
@@ -572,6 +576,15 @@ class Bundle:
         self._reader = _Reader(root, _read_manifest(root))
         self.checksum = hashlib.sha256(manifest_path.read_bytes()).hexdigest()
         self.name = root.name
+        #: ``robo/images.json`` (small: read at load, so a broken one fails here); None: absent
+        self.image_policy: CompetitionImages | None = None
+        if IMAGE_POLICY_FILE in self._reader.manifest:
+            try:
+                self.image_policy = parse_image_policy(
+                    self._reader.json(IMAGE_POLICY_FILE), root / IMAGE_POLICY_FILE
+                )
+            except ImagePolicyError as exc:
+                raise BundleError(str(exc)) from None
 
     @cached_property
     def chem(self) -> ChemTrack:

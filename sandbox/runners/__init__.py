@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
-from sandbox.images import PROFILES, ProfileName
+from sandbox.images import PROFILES
 from sandbox.runners.base import Runner, RunnerError
 
 log = logging.getLogger(__name__)
@@ -44,27 +44,34 @@ class RunnerConfig:
 class RunnerChoice:
     config: RunnerConfig
     image: str | None  # the docker image reference, for the docker runner
-    profile: ProfileName | None
+    profile: str | None
     warnings: tuple[str, ...]
 
 
 def choose_runner(
     requested: str,
-    profile: ProfileName,
+    profile: str,
     *,
-    images: Mapping[ProfileName, str] | None = None,
+    images: Mapping[str, str] | None = None,
+    digests: Mapping[str, str] | None = None,
     local_options: Mapping[str, Any] | None = None,
     docker_options: Mapping[str, Any] | None = None,
 ) -> RunnerChoice:
     """Resolve ``requested`` (auto, docker, local) and the submission's image profile.
 
-    Raises :class:`RunnerError` when docker is forced but unusable (no engine, no image).
+    ``images``: profile -> image tag, beside the built profiles' (imported images);
+    ``digests``: profile -> the image id it must have (an imported image the organizer vetted).
+    Raises :class:`RunnerError` when docker is forced but unusable (no engine, no image) and
+    when a profile's image is missing or not the vetted one (only the 2021 profile falls back,
+    to current: the same runtime).
     """
     if requested not in RUNNER_NAMES:
         raise ValueError(f"unknown runner {requested!r}: expected one of {RUNNER_NAMES}")
-    tags = {name: p.tag for name, p in PROFILES.items()}
+    tags: dict[str, str] = {name: p.tag for name, p in PROFILES.items()}
     if images:
         tags.update(images)
+    if profile not in tags:
+        raise RunnerError(f"no runner image is known for the profile {profile!r}")
     local = RunnerChoice(RunnerConfig("local", dict(local_options or {})), None, None, ())
     if requested == "local":
         return local
@@ -77,20 +84,32 @@ def choose_runner(
             raise
         return _fallback(local, f"no Docker engine answers ({exc})")
     warnings: list[str] = []
-    chosen: ProfileName = profile
+    chosen = profile
     try:
-        if image_id(client, tags[profile]) is None and profile != "current":
+        found = image_id(client, tags[profile])
+        if found is None and profile == "2021":
             warnings.append(
                 f"the {profile} runner image ({tags[profile]}) is not built on this worker; "
                 f"using {tags['current']} (build it with `lbd runner build --profile {profile}`)"
             )
             chosen = "current"
-        present = image_id(client, tags[chosen]) is not None
+            found = image_id(client, tags[chosen])
     finally:
         client.close()
-    if not present:
-        message = f"the runner image {tags[chosen]} is missing (build it with `lbd runner build`)"
-        if requested == "docker":
+    expected = (digests or {}).get(chosen)
+    if found is not None and expected is not None and found != expected:
+        raise RunnerError(
+            f"the image {tags[chosen]} is {found}, not the vetted {expected}: import it again "
+            "on this worker (`lbd runner import`)"
+        )
+    if found is None:
+        how = (
+            f"`lbd runner build --profile {chosen}`"
+            if chosen in PROFILES
+            else "`lbd runner import` on this worker"
+        )
+        message = f"the runner image {tags[chosen]} is missing (build it with {how})"
+        if requested == "docker" or chosen not in ("current", "2021"):
             raise RunnerError(message)
         return _fallback(local, message)
     config = RunnerConfig("docker", dict(docker_options or {}))

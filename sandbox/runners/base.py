@@ -13,10 +13,12 @@ from __future__ import annotations
 import dataclasses
 import time
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
 
+from sandbox.images import Interpreter
 from sandbox.runners.logs import LogBuffer
 from sandbox.submission import Layout
 
@@ -86,6 +88,13 @@ class LaunchSpec:
     #: a folder holding our wrapper script, on a path the Docker engine can bind-mount (a worker
     #: that itself runs in a container has its package on no host path); None: the package's
     wrapper_dir: Path | None = None
+    #: folders of the submission (each an inode of the working directory, like each file)
+    folders: int = 0
+    #: how the image runs the entry (the runner's own Python when None); the image's
+    #: ENTRYPOINT and CMD are never used
+    interpreter: Interpreter | None = None
+    #: the profile's additions to the container environment (R's paths, an import's settings)
+    environment: Mapping[str, str] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)

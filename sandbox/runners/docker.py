@@ -28,6 +28,7 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any, Final
 
+from sandbox.images import PYTHON_INTERPRETER
 from sandbox.runners.base import (
     ControllerHandle,
     ExitInfo,
@@ -49,7 +50,7 @@ CONTROLLER_UID: Final = 65534
 WORKDIR_IN_CONTAINER: Final = "/work"
 SUBMISSION_IN_CONTAINER: Final = "/submission"
 WRAPPER_IN_CONTAINER: Final = "/opt/lbd"
-PYTHON_IN_IMAGE: Final = "/usr/bin/python3"
+PYTHON_IN_IMAGE: Final = PYTHON_INTERPRETER.program[0]
 CFS_PERIOD_US: Final = 10_000
 #: the container environment, plus the pinned BLAS kernel (simulators.blas) of the worker's setting
 CONTAINER_ENV: Final[Mapping[str, str]] = {
@@ -159,10 +160,11 @@ class DockerRunner(Runner):
         from docker.types import LogConfig, Mount, Ulimit
 
         limits = spec.limits
+        interpreter = spec.interpreter or PYTHON_INTERPRETER
         if spec.layout == "bare":
-            command = [PYTHON_IN_IMAGE, "-u", f"{WRAPPER_IN_CONTAINER}/{WRAPPER_SCRIPT.name}"]
+            command = interpreter.argv(f"{WRAPPER_IN_CONTAINER}/{WRAPPER_SCRIPT.name}")
         else:
-            command = [PYTHON_IN_IMAGE, "-u", spec.entry, *spec.entry_args]
+            command = interpreter.argv(spec.entry, spec.entry_args)
         mounts = [
             Mount(WORKDIR_IN_CONTAINER, str(workdir.path), type="bind", read_only=False),
             Mount(SUBMISSION_IN_CONTAINER, str(spec.submission), type="bind", read_only=True),
@@ -179,10 +181,12 @@ class DockerRunner(Runner):
         tmpfs_opts = "nosuid,nodev,noexec,mode=1777"
         return {
             "image": spec.image,
-            "command": command,
+            # our entry, whatever the image's ENTRYPOINT and CMD say (an imported image has its own)
+            "entrypoint": command[:1],
+            "command": command[1:],
             "working_dir": WORKDIR_IN_CONTAINER,
             "user": f"{CONTROLLER_UID}:{CONTROLLER_UID}",
-            "environment": {**CONTAINER_ENV, **blas.pinned_environment()},
+            "environment": {**CONTAINER_ENV, **spec.environment, **blas.pinned_environment()},
             "hostname": "controller",
             "network_mode": "none",
             "read_only": True,

@@ -98,6 +98,11 @@ class LocalRunner(Runner):
         }
 
     def start(self, spec: LaunchSpec) -> ControllerHandle:
+        if spec.interpreter is not None and spec.interpreter.runtime != "python":
+            raise RunnerError(
+                f"the local runner runs Python controllers only; this one needs "
+                f"{spec.interpreter.runtime} (use the docker runner and its runner image)"
+            )
         workdir = create_workdir(spec, root=None, uid=None, tmpfs=False)
         try:
             argv = self._argv(spec, workdir)

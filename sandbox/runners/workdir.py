@@ -87,7 +87,8 @@ def create_workdir(spec: LaunchSpec, *, root: Path | None, uid: int | None, tmpf
             )
         if tmpfs and os.geteuid() == 0:
             size = spec.unpacked_bytes + spec.limits.workdir_extra_bytes
-            inodes = spec.files + spec.limits.workdir_extra_inodes
+            # every file and every folder of the copy is an inode (and the root itself)
+            inodes = spec.files + spec.folders + 1 + spec.limits.workdir_extra_inodes
             options = f"size={size},nr_inodes={inodes},mode=0700,{MOUNT_FLAGS}"
             if uid is not None:
                 options += f",uid={uid},gid={uid}"

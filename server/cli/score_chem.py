@@ -3,7 +3,8 @@
 Human output starts with the phase score at the 4 decimals the 2021 evaluator printed, then a
 per-system table (score, J_dev, J_ctrl) and any warnings. ``--json`` prints one JSON object on
 stdout instead (full precision). FILE may also be a submission directory: as in 2021, its first
-``*.csv`` (sorted, recursive) is scored.
+``*.csv`` (sorted, recursive) is scored; or a zip holding one CSV (the 2021 starter kit's
+``submission.zip``), which is scored like that CSV, with the upload's zip checks.
 
 Exit codes (:mod:`server.cli.score`): 0 scored; 2 invalid submission (the reason on stderr; with
 ``--json`` the JSON still goes to stdout); 1 internal failure (bundle broken, solver failure).
@@ -20,6 +21,7 @@ from typing import Any, NoReturn, cast
 
 import click
 
+from sandbox.chem_upload import chem_csv
 from sandbox.verdicts import Verdict
 from server.cli.score import EXIT_INTERNAL, EXIT_INVALID, EXIT_SCORED
 from simulators import blas
@@ -27,6 +29,7 @@ from simulators.bundle import BundleError, PhaseName, default_bundle_path, load_
 from simulators.chem.model import SimulationError
 from simulators.chem.scoring import METHODS, ChemScore, Method, score_controls
 from simulators.chem.submission import (
+    DEFAULT_MAX_BYTES,
     find_submission_file,
     parse_submission,
     read_submission_file,
@@ -111,7 +114,7 @@ def _fail(
     help="Simulator: lockstep (fast) or solve_ivp (the per-instance reference); same scores.",
 )
 def chem(file: Path, phase: PhaseName, as_json: bool, bundle_dir: Path | None, method: str) -> None:
-    """Score the CHEM submission FILE (a CSV, or a directory holding one)."""
+    """Score the CHEM submission FILE (a CSV, a zip holding one, or a directory holding one)."""
     payload: dict[str, Any] = {"track": "chem", "phase": phase, "file": str(file)}
     try:
         _score(file, phase, as_json, bundle_dir, cast(Method, method), payload)
@@ -143,11 +146,15 @@ def _score(
     try:
         path = find_submission_file(file) if file.is_dir() else file
         payload["file"] = str(path)
-        submission = parse_submission(read_submission_file(path), track, filename=path.name)
+        csv = chem_csv(read_submission_file(path), filename=path.name, max_bytes=DEFAULT_MAX_BYTES)
+        if csv.archive is not None:
+            payload["csv"] = csv.filename
+        submission = parse_submission(csv.data, track, filename=csv.filename)
     except SubmissionError as exc:
         click.echo(f"invalid submission: {exc}", err=True)
         _fail(as_json, payload, Verdict.INVALID_SUBMISSION, exc.as_dict(), EXIT_INVALID)
-    warnings = [w.as_dict() for w in submission.warnings]
+    warnings = [{"rule": "upload", "message": w} for w in csv.warnings]
+    warnings += [w.as_dict() for w in submission.warnings]
     started = time.perf_counter()
     try:
         score = score_controls(track, submission.controls, phase, method=method)
@@ -173,6 +180,8 @@ def _score(
         click.echo("")
         for line in _table(score):
             click.echo(line)
+        for note in csv.warnings:
+            click.echo(f"warning upload: {note}")
         for line in _warning_lines(submission.warnings):
             click.echo(line)
     sys.exit(EXIT_SCORED)

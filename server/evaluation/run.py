@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from sandbox.budgets import Budgets
+from sandbox.chem_upload import chem_csv
 from sandbox.verdicts import Verdict
 from server.evaluation import series
 from server.evaluation.bundles import cached_bundle
@@ -82,12 +83,17 @@ def evaluate_chem(job: EvaluationJob, progress: ProgressFn, should_stop: StopFn)
     progress(0, total)
     max_bytes = int(job.limits.get("max_upload_bytes", len(data)))
     try:
+        # an uploaded zip holding one CSV: that CSV's bytes (the upload checked it the same way)
+        csv = chem_csv(data, filename=job.filename, max_bytes=max(max_bytes, len(data)))
         parsed = parse_submission(
-            data, track, filename=job.filename, max_bytes=max(max_bytes, len(data))
+            csv.data, track, filename=csv.filename, max_bytes=max(max_bytes, len(csv.data))
         )
     except SubmissionError as exc:
         return _invalid(exc)
-    warnings = tuple(w.as_dict() for w in parsed.warnings)
+    warnings = tuple(
+        [{"rule": "upload", "message": w} for w in csv.warnings]
+        + [w.as_dict() for w in parsed.warnings]
+    )
     try:
         scored = score_controls(track, parsed.controls, job.phase, keep_curves=job.keep_curves)  # type: ignore[arg-type]
     except SimulationError as exc:

@@ -2,8 +2,12 @@
 
 CHEM: the CSV is parsed completely (header, IDs, numbers; SPEC.md Part 1) -- it is data, and
 parsing is fast; a plain file is recognised even faster by :mod:`server.evaluation.chem_precheck`
-(which can only say "accepted, no warnings" or "ask the parser"). ROBO: the zip is inspected without extracting or running anything (layout, entry
-point, zip hazards, image name). A violation raises :class:`simulators.errors.SubmissionError`.
+(which can only say "accepted, no warnings" or "ask the parser"). A zip holding one CSV (the 2021
+starter kit's ``submission.zip``) is unwrapped by :func:`sandbox.chem_upload.chem_csv`, with the
+zip safety ROBO zips get, and its CSV checked the same way; the worker unwraps it again.
+ROBO: the zip is inspected without running anything (layout, entry point, zip hazards, every
+member inflated once, image name resolved with the competition's image policy and the
+organizer's allowlist). A violation raises :class:`simulators.errors.SubmissionError`.
 """
 
 from __future__ import annotations
@@ -11,7 +15,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from sandbox.images import ImageAllowlist
+from sandbox.chem_upload import chem_csv
+from sandbox.images import ImageAllowlist, ImagePolicy
 from sandbox.submission import UploadLimits, inspect_upload
 from server.evaluation.chem_precheck import is_clean
 from simulators.bundle import Bundle
@@ -40,23 +45,34 @@ def _warning_dicts(warnings: Any) -> list[dict[str, Any]]:
 
 
 def check_chem(bundle: Bundle, data: bytes, *, filename: str, max_bytes: int) -> UploadCheck:
-    if is_clean(data, bundle.chem, max_bytes=max_bytes):
-        return UploadCheck(info={"kind": "chem_csv"}, warnings=[])
-    parsed = parse_submission(data, bundle.chem, filename=filename, max_bytes=max_bytes)
+    csv = chem_csv(data, filename=filename, max_bytes=max_bytes)
+    info: dict[str, Any] = {"kind": "chem_csv"}
+    if csv.archive is not None:
+        info = {"kind": "chem_zip", "csv": csv.filename}
+    zip_warnings = [{"rule": "upload", "message": w} for w in csv.warnings]
+    if is_clean(csv.data, bundle.chem, max_bytes=max_bytes):
+        return UploadCheck(info=info, warnings=zip_warnings)
+    parsed = parse_submission(csv.data, bundle.chem, filename=csv.filename, max_bytes=max_bytes)
     return UploadCheck(
-        info={"kind": "chem_csv"}, warnings=_warning_dicts(getattr(parsed, "warnings", ()))
+        info=info, warnings=zip_warnings + _warning_dicts(getattr(parsed, "warnings", ()))
     )
 
 
 def check_robo(
-    data: bytes, *, filename: str, max_bytes: int, allowlist: ImageAllowlist | None = None
+    data: bytes,
+    *,
+    filename: str,
+    max_bytes: int,
+    allowlist: ImageAllowlist | None = None,
+    bundle: Bundle | None = None,
 ) -> UploadCheck:
-    """``allowlist``: the one the workers resolve ``metadata`` image names with (None: default)."""
+    """``allowlist``: the organizer's, which the workers use too, added to the image policy of
+    ``bundle`` (the competition's) to resolve ``metadata`` image names."""
     info = inspect_upload(
         data,
         filename=filename,
         limits=UploadLimits(max_upload_bytes=max_bytes),
-        allowlist=allowlist,
+        policy=ImagePolicy.combine(bundle.image_policy if bundle else None, allowlist),
     )
     details = info.as_dict()
     return UploadCheck(
@@ -77,5 +93,7 @@ def check_upload(
     if track == "chem":
         return check_chem(bundle, data, filename=filename, max_bytes=max_bytes)
     if track == "robo":
-        return check_robo(data, filename=filename, max_bytes=max_bytes, allowlist=allowlist)
+        return check_robo(
+            data, filename=filename, max_bytes=max_bytes, allowlist=allowlist, bundle=bundle
+        )
     raise ValueError(f"unknown track {track!r}")

@@ -24,7 +24,7 @@ from server.web.board_view import label
 from server.web.submission_view import where_text
 
 UPLOAD_KIND = {
-    "chem": (".csv,text/csv", "a CHEM control CSV"),
+    "chem": (".csv,.zip,text/csv,application/zip", "a CHEM control CSV, or a zip holding one"),
     "robo": (".zip,.py,application/zip", "a ROBO zip or controller.py"),
 }
 
