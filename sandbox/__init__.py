@@ -5,6 +5,8 @@ Entry points: :func:`sandbox.evaluate.evaluate_robo` (the worker and ``lbd score
 and the worker), :func:`sandbox.image.build.build_runner_image` (``lbd runner build``).
 Modules: ``protocol`` (bytes of the 2021 protocol), ``channel`` (the non-blocking ZeroMQ transport),
 ``harness`` (episodes, budgets applied, parallel jobs), ``jobs`` (worker processes), ``budgets``,
-``submission``, ``images`` (profiles and the image allowlist), ``runners`` (docker, local, reaper),
-``wrapper`` (our controller-side wrapper), ``verdicts``.
+``submission`` (the ROBO layouts), ``archive`` (the zip safety of every upload, ROBO and CHEM),
+``chem_upload`` (the one CSV of a CHEM zip), ``images`` (runner profiles, runtimes, the image
+policy and the organizer's allowlist), ``image`` (building and importing runner images),
+``runners`` (docker, local, reaper), ``wrapper`` (our controller-side wrapper), ``verdicts``.
 """

@@ -30,6 +30,7 @@ def open_database(settings: Settings, *, upgrade: bool = True) -> Database:
 
 def load_competition(db: Database, settings: Settings) -> Competition:
     bundle = cached_bundle(str(settings.resolved_bundle_path().resolve()))
+    _ = bundle.image_policy  # read now: a broken robo/images.json stops the start, not an upload
     with db.write() as session:
         return ensure_competition(session, bundle)
 

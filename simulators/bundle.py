@@ -576,15 +576,6 @@ class Bundle:
         self._reader = _Reader(root, _read_manifest(root))
         self.checksum = hashlib.sha256(manifest_path.read_bytes()).hexdigest()
         self.name = root.name
-        #: ``robo/images.json`` (small: read at load, so a broken one fails here); None: absent
-        self.image_policy: CompetitionImages | None = None
-        if IMAGE_POLICY_FILE in self._reader.manifest:
-            try:
-                self.image_policy = parse_image_policy(
-                    self._reader.json(IMAGE_POLICY_FILE), root / IMAGE_POLICY_FILE
-                )
-            except ImagePolicyError as exc:
-                raise BundleError(str(exc)) from None
 
     @cached_property
     def chem(self) -> ChemTrack:
@@ -593,6 +584,19 @@ class Bundle:
     @cached_property
     def robo(self) -> RoboTrack:
         return _load_robo(self._reader)
+
+    @cached_property
+    def image_policy(self) -> CompetitionImages | None:
+        """The ROBO image policy, ``robo/images.json`` (None when the bundle has none); checked by
+        :meth:`verify` and when the server loads the competition."""
+        if IMAGE_POLICY_FILE not in self._reader.manifest:
+            return None
+        try:
+            return parse_image_policy(
+                self._reader.json(IMAGE_POLICY_FILE), self.root / IMAGE_POLICY_FILE
+            )
+        except ImagePolicyError as exc:
+            raise BundleError(str(exc)) from None
 
     def files(self) -> Iterator[str]:
         """Relative paths of every file the manifest records."""
@@ -611,6 +615,7 @@ class Bundle:
         } - set(self._reader.manifest)
         if extra:
             raise _fail(self.root, f"files not in the manifest: {sorted(extra)[:5]}")
+        _ = self.image_policy  # a policy that does not parse is a broken bundle too
 
 
 def load_bundle(path: str | Path) -> Bundle:

@@ -148,6 +148,20 @@ def test_runner_images_have_no_shell_and_run_unprivileged(docker_client: Any) ->
                     container.start()
             finally:
                 container.remove(force=True)
+        if profile.runtime == "r":
+            program = profile.interpreter.program  # R without its shell front end
+            probe = 'cat(R.version$major, Sys.info()[["effective_user"]], "\\n")'
+            out = docker_client.containers.run(
+                profile.tag,
+                entrypoint=[program[0]],
+                command=[*program[1:], "-e", probe],
+                environment=dict(profile.environment),
+                tmpfs={"/tmp": "size=8m"},
+                remove=True,
+                network_mode="none",
+            )
+            assert out.decode().split() == ["4", "nobody"]
+            continue
         out = docker_client.containers.run(
             profile.tag,
             ["python3", "-c", "import sys, os; print(sys.version.split()[0], os.getuid())"],
@@ -155,6 +169,7 @@ def test_runner_images_have_no_shell_and_run_unprivileged(docker_client: Any) ->
             network_mode="none",
         )
         version, uid = out.decode().split()
+        assert profile.python_version is not None
         assert version.startswith(profile.python_version + ".")
         assert uid == "65534"
 
@@ -256,7 +271,7 @@ def _pins(profile: str) -> dict[str, str]:
     return {name: pin.version for name, pin in lock.items()}
 
 
-@pytest.mark.parametrize("profile", list(PROFILES))
+@pytest.mark.parametrize("profile", [p.name for p in PROFILES.values() if p.requirements])
 def test_runner_images_carry_exactly_the_pinned_libraries(docker_client: Any, profile: str) -> None:
     """What the image's interpreter imports is what sandbox/image/requirements-*.txt pins."""
     script = (

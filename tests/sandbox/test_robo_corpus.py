@@ -65,6 +65,9 @@ def test_corpus_is_big_enough_and_every_case_exists() -> None:
         "stdout_flood", "socket_symlink", "socket_swap", "die_mid_trajectory", "never_bind",
         "exit_at_once", "ignore_sigterm", "background_process", "garbage_json", "wrong_shape",
         "nan_reply", "huge_reply", "memory_hog_child",
+        # the 2021 layouts, by the image their metadata names (issue 11)
+        "lbd2021_competition_image", "lbd2021_python_example", "lbd2021_r_example",
+        "lbd2021_julia_example", "own_image", "unknown_image", "r_error",
     }  # fmt: skip
     assert wanted <= set(names)
 
@@ -98,6 +101,7 @@ def check_case(
         assert text in ev.log_tail, f"{text!r} not in the log\n{context}"
     for text in case.get("log_absent", []):
         assert text not in ev.log_tail, f"{text!r} in the log\n{context}"
+    check_image_choice(ev, case, context)
     check = case.get("check")
     if check == "trap_untouched":
         assert trap.connections == [], "the worker connected to the controller's symlink target"
@@ -113,6 +117,21 @@ def check_case(
         assert (files[index], step) in late, (index, step, sorted(late))
     if "exit_code" in case:
         assert [e["exit_code"] for e in ev.provenance["controller_exit"]] == [case["exit_code"]]
+
+
+def check_image_choice(ev: RoboEvaluation, case: dict[str, Any], context: str) -> None:
+    """The profile the image name selected, the warning that says so, what a refusal names."""
+    if "profile" in case:
+        assert ev.provenance["submission"]["profile"] == case["profile"], context
+        if ev.provenance.get("runner", {}).get("runner") == "docker":
+            assert ev.provenance["image_profile"] == case["profile"], context
+    for text in case.get("warning_contains", []):
+        assert any(text in w for w in ev.warnings), (text, ev.warnings)
+    if case.get("no_warnings"):
+        about_images = [w for w in ev.warnings if "image" in w and "local runner" not in w]
+        assert about_images == [], about_images
+    for text in case.get("message_contains", []):
+        assert text in ev.message, (text, ev.message)
 
 
 def check_late_cpu(ev: RoboEvaluation, expected: str) -> None:

@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 from sandbox_testkit import CORPUS, zip_bytes
 
-from sandbox.images import ImageAllowlist
+from sandbox.images import ImageAllowlist, ImagePolicy
 from sandbox.submission import (
     UploadLimits,
     inspect_path,
@@ -158,10 +158,42 @@ def test_start_sh_forms_we_run(text: str, script: str, args: tuple[str, ...]) ->
 
 
 def test_start_sh_export_is_ignored_with_a_warning() -> None:
-    script, _, warnings = parse_start_sh("export OMP_NUM_THREADS=4\npython wrapcontroller.py\n")
-    assert script == "wrapcontroller.py"
-    assert warnings
-    assert "export" in warnings[0]
+    command = parse_start_sh("export OMP_NUM_THREADS=4\npython wrapcontroller.py\n")
+    assert (command.script, command.runtime) == ("wrapcontroller.py", "python")
+    assert command.warnings
+    assert "export" in command.warnings[0]
+
+
+@pytest.mark.parametrize(
+    ("text", "script", "args", "runtime"),
+    [
+        ('#!/bin/bash\ncd "$(dirname "$0")"\nexec python3 -u controller.py\n', "controller.py", (), "python"),
+        ('#!/bin/bash\ncd "$(dirname "$0")"\nexec Rscript controller.R\n', "controller.R", (), "r"),
+        ("Rscript --vanilla ./src/main.r fast\n", "src/main.r", ("fast",), "r"),
+        ("cd x && exec julia --startup-file=no controller.jl\n", "controller.jl", (), "julia"),
+    ],
+)  # fmt: skip
+def test_start_sh_names_the_runtime(
+    text: str, script: str, args: tuple[str, ...], runtime: str
+) -> None:
+    command = parse_start_sh(text)
+    assert (command.script, command.args, command.runtime) == (script, args, runtime)
+
+
+@pytest.mark.parametrize(
+    ("text", "why"),
+    [
+        ("Rscript controller.py\n", "must be a .R/.r file"),
+        ("Rscript -e 'print(1)'\n", "Rscript option '-e' is not supported"),
+        ("julia --project=. controller.jl\n", "julia option '--project=.' is not supported"),
+        ("octave controller.m\n", "runs only python, Rscript or julia"),
+        ("Rscript a.R\npython b.py\n", "exactly one"),
+    ],
+)
+def test_start_sh_runtime_forms_we_refuse(text: str, why: str) -> None:
+    with pytest.raises(SubmissionError, match=why) as info:
+        parse_start_sh(text)
+    assert info.value.rule == "unsupported_start_sh"
 
 
 @pytest.mark.parametrize(
@@ -199,7 +231,8 @@ def test_start_sh_needing_a_shell_is_rejected_with_the_line(text: str) -> None:
     ],
 )
 def test_default_allowlist(name: str, profile: str) -> None:
-    assert ImageAllowlist.default().resolve(name) == profile
+    """Without a competition policy or an organizer file: our built-in names."""
+    assert ImagePolicy.default().resolve(name).profile == profile
 
 
 def test_metadata_with_an_image_key_and_an_organizer_allowlist() -> None:
@@ -210,16 +243,17 @@ def test_metadata_with_an_image_key_and_an_organizer_allowlist() -> None:
     with pytest.raises(SubmissionError, match="not on this competition's allowlist"):
         inspect_upload(zip_bytes(files), filename="s.zip")
     allow = ImageAllowlist.from_mapping({"ourlab/robo:*": "2021"})
-    info = inspect_upload(zip_bytes(files), filename="s.zip", allowlist=allow)
+    policy = ImagePolicy.combine(None, allow)
+    info = inspect_upload(zip_bytes(files), filename="s.zip", policy=policy)
     assert (info.image_name, info.profile) == ("ourlab/robo:2021", "2021")
 
 
 def test_allowlist_file(tmp_path: Path) -> None:
     path = tmp_path / "allow.json"
     path.write_text('{"images": {"team/*": "current"}, "default_profile": "2021"}')
-    allow = ImageAllowlist.from_file(path)
-    assert allow.resolve("team/x:1") == "current"
-    assert allow.resolve(None) == "2021"
+    policy = ImagePolicy.combine(None, ImageAllowlist.from_file(path))
+    assert policy.resolve("team/x:1").profile == "current"
+    assert policy.resolve(None).profile == "2021"
     with pytest.raises(ValueError, match="unknown runner profile"):
         ImageAllowlist.from_mapping({"x": "gpu"})
 
@@ -334,15 +368,37 @@ def test_unpack_refuses_a_dest_in_use(tmp_path: Path) -> None:
         unpack(zip_bytes({"controller.py": CONTROLLER}), tmp_path / "out", filename="s.zip")
 
 
-def test_unpack_catches_a_lying_size(tmp_path: Path) -> None:
+def test_a_lying_size_is_caught_at_upload_and_when_unpacking(tmp_path: Path) -> None:
     raw = bytearray(zip_bytes({"controller.py": CONTROLLER, "w.txt": b"a" * 5000}))
     for signature, offset in ((b"PK\x03\x04", 22), (b"PK\x01\x02", 24)):
         at = raw.rfind(signature)  # the w.txt records
         struct.pack_into("<L", raw, at + offset, 10)  # claim 10 bytes unpacked
-    inspect_upload(bytes(raw), filename="s.zip")  # the directory alone looks fine
+    with pytest.raises(SubmissionError) as info:
+        inspect_upload(bytes(raw), filename="s.zip")  # every member is inflated once
+    assert info.value.rule == "corrupt_zip"
     with pytest.raises(SubmissionError) as info:
         unpack(bytes(raw), tmp_path / "out", filename="s.zip")
     assert info.value.rule in {"corrupt_zip", "unpacked_too_large"}
+
+
+def test_bzip2_and_lzma_members_are_bounded_by_their_own_budget() -> None:
+    data = zip_bytes(
+        {"controller.py": CONTROLLER, "model.bin": os.urandom(300_000)},
+        compression=zipfile.ZIP_BZIP2,
+    )
+    assert inspect_upload(data, filename="s.zip").layout == "bare"
+    assert rule_of(data, limits=UploadLimits(max_slow_bytes=200_000)) == "slow_compression"
+
+
+def test_folders_count_like_files() -> None:
+    """An inode each where the submission is unpacked: 1,200 folders is 1,201 entries."""
+    folders = {f"data/d{i:04d}/x.txt": b"" for i in range(20)}
+    info = inspect_upload(zip_bytes({"controller.py": CONTROLLER, **folders}), filename="s.zip")
+    assert (info.files, info.folders) == (21, 21)
+    limits = UploadLimits(max_files=40)
+    assert rule_of(zip_bytes({"controller.py": CONTROLLER, **folders}), limits=limits) == (
+        "too_many_files"
+    )
 
 
 def test_directory_with_a_symlink_or_fifo_is_rejected(tmp_path: Path) -> None:

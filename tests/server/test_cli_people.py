@@ -128,6 +128,28 @@ def test_submit_wait_in_one_command(
     assert "state done  verdict scored  score " in out.stdout
 
 
+def test_submit_a_chem_zip_as_the_2021_notebook_made_it(
+    live: Live, worker: Worker, tmp_path: Path, chem_files: ChemFiles
+) -> None:
+    """``ZipFile('submission.zip', mode='w').write('submission.csv')``: scored like the CSV."""
+    import zipfile
+
+    token = live.make_user("kit", "Starter kit")
+    (tmp_path / "submission.csv").write_bytes(chem_files.ajoo)
+    with zipfile.ZipFile(tmp_path / "submission.zip", mode="w") as archive:
+        archive.write(tmp_path / "submission.csv", "submission.csv")
+    scores = []
+    for name in ("submission.zip", "submission.csv"):
+        out = live.run(token, "submit", "--track", "chem", "--phase", "validation",
+                       str(tmp_path / name), "--wait", "--interval", "0.2", "--json")  # fmt: skip
+        assert out.exit_code == 0, out.output
+        done = as_json(out)
+        assert (done["state"], done["verdict"], done["filename"]) == ("done", "scored", name)
+        scores.append(done["score"])
+    assert scores[0] == scores[1]  # the CSV's score, to the last bit
+    assert scores[0] == pytest.approx(AJOO_VALIDATION, abs=1e-12)
+
+
 def test_a_bad_file_is_explained_with_its_rule_and_place(live: Live, tmp_path: Path) -> None:
     token = live.make_user("ann", "A")
     bad = write(tmp_path, "bad.csv", b"ID,U1\nx,1\n")

@@ -190,33 +190,72 @@ def test_the_allowlist_decides_the_profile_recorded_at_upload(
     assert (info["image_name"], info["profile"]) == (image, profile)
 
 
-def test_without_the_allowlist_the_upload_is_refused_naming_the_image(
+def test_without_the_allowlist_an_unknown_name_runs_on_the_2021_profile_with_a_warning(
     default_client: TestClient,
+    db: Database,
     competition: dict[tuple[str, str], int],
     make_user: Callable[..., str],
 ) -> None:
+    """The 2021 competition's policy (bundles/lbd2021/robo/images.json): 2021 accepted any image."""
+    token = make_user("acme", "Acme")
+    created = accepted(default_client, token, competition[("robo", "validation")], ACME, "robo.zip")
+    with db.read() as session:
+        info = session.get(Submission, created["id"]).upload_info  # type: ignore[union-attr]
+    assert (info["image_name"], info["profile"]) == ("acme/robo:1", "2021")
+    warning = "image acme/robo:1 is not available here; ran on lbd-runner:2021"
+    assert any(w["message"] == warning for w in info["warnings"]), info["warnings"]
+    assert any(w["message"] == warning for w in created["upload_warnings"]), created
+
+
+@pytest.fixture
+def refusing_file(tmp_path: Path) -> Path:
+    """An organizer who accepts no image the lists do not name."""
+    path = tmp_path / "refusing.json"
+    path.write_text(json.dumps({"images": {}, "unknown_images": {"action": "refuse"}}))
+    return path
+
+
+def test_an_organizer_who_refuses_unknown_names_gets_the_upload_refused_naming_them(
+    database_url: str,
+    tmp_path: Path,
+    refusing_file: Path,
+    db: Database,
+    competition: dict[tuple[str, str], int],
+    make_user: Callable[..., str],
+) -> None:
+    settings = make_settings(database_url, tmp_path / "data", runner_allowlist=refusing_file)
     token = make_user("acme", "Acme")
     phase = competition[("robo", "validation")]
-    refused = upload(default_client, token, phase, ACME, "robo.zip")
-    assert (refused.status_code, refused.headers["content-type"]) == (422, PROBLEM)
-    problem = refused.json()
-    assert (problem["code"], problem["location"]["file"]) == ("unknown_image", "metadata")
-    assert "'acme/robo:1'" in problem["detail"]
-    used = default_client.get(f"/api/v1/phases/{phase}", headers=auth(token)).json()
+    with TestClient(create_app(settings, database=db)) as refusing:
+        refused = upload(refusing, token, phase, ACME, "robo.zip")
+        assert (refused.status_code, refused.headers["content-type"]) == (422, PROBLEM)
+        problem = refused.json()
+        assert (problem["code"], problem["location"]["file"]) == ("unknown_image", "metadata")
+        assert "'acme/robo:1'" in problem["detail"]
+        assert (
+            "docker.io/learningbydoingdocker/codalab-competition-docker:latest"
+            in (problem["detail"])
+        )
+        assert (
+            "docker.io/learningbydoingdocker/lbd2021-r-example:latest"
+            in (problem["details"]["accepted"])
+        )
+        used = refusing.get(f"/api/v1/phases/{phase}", headers=auth(token)).json()
     assert used["quota_used"] == 0
 
 
-def test_a_worker_without_the_allowlist_finds_the_upload_invalid_naming_the_image(
+def test_a_worker_whose_allowlist_refuses_finds_the_upload_invalid_naming_the_image(
     client: TestClient,
     db: Database,
-    default_settings: Settings,
+    settings: Settings,
+    refusing_file: Path,
     competition: dict[tuple[str, str], int],
     make_user: Callable[..., str],
 ) -> None:
     """A deployment whose API and worker disagree: the worker's own list decides, and says so."""
     token = make_user("acme", "Acme")
     created = accepted(client, token, competition[("robo", "validation")], ACME, "robo.zip")
-    _evaluate(db, default_settings, LOCAL)
+    _evaluate(db, settings.model_copy(update={"runner_allowlist": refusing_file}), LOCAL)
     got = submission(client, token, created["id"])
     assert got["verdict"] == "invalid_submission"
     assert got["message"].startswith("unknown_image: ")

@@ -11,8 +11,10 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 
+from sandbox.images import ImageAllowlist, ImagePolicy
 from sandbox.runners.base import SERVER_CAPS, ResourceLimits
 from server.settings import ROBO_LIMIT_SETTINGS, Settings, SettingsError, load_settings
+from simulators.bundle import default_bundle_path, load_bundle
 from simulators.errors import SubmissionError
 
 ROBO_VARIABLES = [f"LBD_{name.upper()}" for name in [*ROBO_LIMIT_SETTINGS, "runner_allowlist"]]
@@ -112,25 +114,45 @@ def test_every_refused_value_is_listed_at_once(monkeypatch: pytest.MonkeyPatch) 
     assert named == ["LBD_ROBO_PIDS", "LBD_ROBO_TMP_BYTES", "LBD_RUNNER_ALLOWLIST"]
 
 
-def test_an_allowlist_file_maps_new_names(tmp_path: Path) -> None:
+def _profile(allowlist: ImageAllowlist, name: str | None, *, competition: bool = True) -> str:
+    """The profile ``name`` gets under ``allowlist`` added to the 2021 competition's policy."""
+    policy = load_bundle(default_bundle_path()).image_policy if competition else None
+    return ImagePolicy.combine(policy, allowlist).resolve(name).profile
+
+
+def test_an_allowlist_file_adds_names_to_the_competition_s(tmp_path: Path) -> None:
     path = _allowlist(
         tmp_path,
-        {"images": {"acme/robo:1": "current", "acme/old:*": "2021"}, "default_profile": "2021"},
+        {
+            "images": {"acme/robo:1": "current", "acme/old:*": "2021"},
+            "default_profile": "2021",
+            "unknown_images": {"action": "refuse"},
+        },
     )
     allowlist = load_settings(runner_allowlist=path).image_allowlist()
-    assert allowlist.resolve("acme/robo:1") == "current"
-    assert allowlist.resolve("docker.io/acme/old:3") == "2021"
-    assert allowlist.resolve(None) == "2021"  # no metadata: the file's default profile
+    assert _profile(allowlist, "acme/robo:1") == "current"
+    assert _profile(allowlist, "docker.io/acme/old:3") == "2021"
+    assert _profile(allowlist, None) == "2021"  # no metadata: the file's default profile
+    assert _profile(allowlist, "python:3.11") == "current"  # the built-in names stay
+    lbd2021 = "docker.io/learningbydoingdocker/lbd2021-r-example:latest"
+    assert (
+        ImagePolicy.combine(load_bundle(default_bundle_path()).image_policy, allowlist)
+        .resolve(lbd2021, "r")
+        .profile
+        == "r"
+    )  # and the competition's
     with pytest.raises(SubmissionError) as unknown:
-        allowlist.resolve("python:3.11")  # the file replaces the built-in list
+        _profile(allowlist, "someone/else:2")  # the file refuses what no list names
     assert unknown.value.rule == "unknown_image"
 
 
-def test_unset_is_the_built_in_allowlist() -> None:
+def test_unset_is_the_competition_s_policy_alone() -> None:
     allowlist = Settings().image_allowlist()
-    assert allowlist.resolve("python:3.8-slim") == "2021"
-    with pytest.raises(SubmissionError) as unknown:
-        allowlist.resolve("acme/robo:1")
+    assert allowlist == ImageAllowlist.default()
+    assert _profile(allowlist, "python:3.8-slim") == "2021"
+    assert _profile(allowlist, "acme/robo:1") == "2021"  # lbd2021: unknown names run on 2021
+    with pytest.raises(SubmissionError) as unknown:  # a bundle without a policy refuses them
+        _profile(allowlist, "acme/robo:1", competition=False)
     assert "'acme/robo:1'" in unknown.value.message
 
 
@@ -139,7 +161,12 @@ def test_unset_is_the_built_in_allowlist() -> None:
     [
         (None, "cannot read the file (No such file or directory)"),
         ('{"images": {"acme/robo:1": "current"', "not JSON (line 1"),
-        ([1, 2], "expected an object with an 'images' mapping"),
+        ([1, 2], "expected a JSON object"),
+        ({"unknown_images": {"action": "maybe"}}, "'unknown_images' must be an object whose"),
+        (
+            {"imported": {"julia": {"digest": "md5:x", "runtime": "julia"}}},
+            "'digest' must be sha256:...",
+        ),
         ({"images": {"acme/robo:1": "curent"}}, "unknown runner profile 'curent'"),
         ({"images": {}, "default_profile": "py38"}, "unknown runner profile 'py38'"),
         ({"images": {}, "default_profle": "2021"}, "unknown key(s) ['default_profle']"),
@@ -163,7 +190,7 @@ def test_embedded_workers_get_the_allowlist_read_at_start(tmp_path: Path) -> Non
     settings = load_settings(runner_allowlist=path)
     again = Settings.model_validate_json(settings.model_dump_json())
     assert again.image_allowlist() == settings.image_allowlist()
-    assert again.image_allowlist().resolve("acme/robo:1") == "2021"
+    assert _profile(again.image_allowlist(), "acme/robo:1", competition=False) == "2021"
 
 
 def test_the_allowlist_is_read_once(tmp_path: Path) -> None:
@@ -171,7 +198,7 @@ def test_the_allowlist_is_read_once(tmp_path: Path) -> None:
     path = _allowlist(tmp_path, {"images": {"acme/robo:1": "current"}})
     settings = load_settings(runner_allowlist=path)
     path.write_text("broken")
-    assert settings.image_allowlist().resolve("acme/robo:1") == "current"
+    assert _profile(settings.image_allowlist(), "acme/robo:1", competition=False) == "current"
 
 
 def _invoke(command: str, env: dict[str, str]) -> tuple[int, str]:
