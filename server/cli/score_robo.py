@@ -12,7 +12,8 @@ the Controller-Runtime and any warnings. ``--json`` prints one JSON object on st
 Budgets are the phase's 2021 defaults (first answer 16 s, later answers 80 ms, 32 s per
 trajectory); ``--budget NAME=VALUE`` overrides one field of :class:`sandbox.budgets.Budgets`
 (repeatable, e.g. ``--budget step_answer_s=0.2 --budget max_consecutive_late=20``), as a phase's
-budgets do on the server.
+budgets do on the server. The ``metadata`` image name selects the runner profile by the bundle's
+image policy, with ``--allowlist`` (default ``$LBD_RUNNER_ALLOWLIST``) added as on the server.
 
 Exit codes (:mod:`server.cli.score`): 0 scored; 2 the submission is invalid or its controller
 failed (crash, timeout, bad reply: the verdict and where on stderr); 1 internal failure
@@ -33,6 +34,7 @@ import click
 
 from sandbox.budgets import Budgets
 from sandbox.evaluate import RoboEvaluation, evaluate_robo
+from sandbox.images import ImageAllowlist
 from sandbox.runners import RUNNER_NAMES
 from sandbox.verdicts import Verdict
 from server.cli.score import EXIT_INTERNAL, EXIT_INVALID, EXIT_SCORED
@@ -142,6 +144,14 @@ def _progress(enabled: bool) -> Any:
     default=None,
     help="Competition bundle directory (default: the shipped 2021 bundle).",
 )
+@click.option(
+    "--allowlist",
+    type=click.Path(dir_okay=False, exists=True, path_type=Path),
+    envvar="LBD_RUNNER_ALLOWLIST",
+    default=None,
+    help="The organizer's image allowlist, added to the bundle's image policy (imported images "
+    "included); default: $LBD_RUNNER_ALLOWLIST, else none.",
+)
 def robo(
     path: Path,
     phase: PhaseName,
@@ -151,6 +161,7 @@ def robo(
     strict_2021: bool,
     budget_overrides: tuple[str, ...],
     bundle_dir: Path | None,
+    allowlist: Path | None,
 ) -> None:
     """Score the ROBO submission PATH (a directory, a zip or a controller.py)."""
     payload: dict[str, Any] = {"track": "robo", "phase": phase, "path": str(path)}
@@ -170,6 +181,12 @@ def robo(
         budgets = Budgets.from_track(bundle.robo, **overrides)
     except ValueError as exc:
         raise click.BadParameter(str(exc), param_hint="--budget") from None
+    organizer = None
+    if allowlist is not None:
+        try:
+            organizer = ImageAllowlist.from_file(allowlist)
+        except (ValueError, OSError) as exc:
+            raise click.BadParameter(str(exc), param_hint="--allowlist") from None
     try:
         evaluation = evaluate_robo(
             bundle,
@@ -179,6 +196,7 @@ def robo(
             jobs=jobs,
             budgets=budgets,
             progress=_progress(not as_json and sys.stderr.isatty()),
+            allowlist=organizer,
         )
     except Exception as exc:  # an internal failure: report it, never a silent crash
         traceback.print_exc()

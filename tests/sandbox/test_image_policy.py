@@ -177,3 +177,55 @@ def test_a_broken_policy_file_is_a_broken_bundle(bundle: Bundle, tmp_path: Path)
     (copy / "robo" / "images.json").unlink()
     write_manifest(copy)
     assert load_bundle(copy).image_policy is None  # no policy: the built-in names, unknown refused
+
+
+def _zip_folder(folder: Path, top: str) -> bytes:
+    """The folder zipped the way a participant would: inside one top-level folder."""
+    return zip_bytes({f"{top}/{p.name}": p.read_bytes() for p in sorted(folder.iterdir())})
+
+
+@pytest.mark.parametrize(
+    ("case", "warning"),
+    [
+        ("lbd2021_competition_image", None),
+        ("lbd2021_python_example", None),
+        ("own_image", f"image {PRIZE_WINNER} is not available here; ran on lbd-runner:2021"),
+    ],
+)
+def test_unchanged_2021_zips_score_by_the_image_they_name(
+    bundle: Bundle, tmp_path: Path, case: str, warning: str | None
+) -> None:
+    from sandbox_testkit import CORPUS
+
+    from sandbox.evaluate import evaluate_robo
+
+    path = tmp_path / "submission.zip"
+    path.write_bytes(_zip_folder(CORPUS / case, "team"))
+    files = [t.file for t in bundle.robo.trajectories_for("validation")][:1]
+    ev = evaluate_robo(bundle, path, "validation", runner="local", jobs=1, trajectories=files)
+    assert ev.verdict == "scored", ev.message
+    assert ev.score == pytest.approx(100.0)
+    assert (ev.provenance["submission"]["root"], ev.provenance["submission"]["profile"]) == (
+        "team/",
+        "2021",
+    )
+    image_warnings = [w for w in ev.warnings if "not available here" in w]
+    assert image_warnings == ([warning] if warning else [])
+
+
+def test_lbd_score_robo_takes_the_organizer_s_allowlist(tmp_path: Path) -> None:
+    from click.testing import CliRunner
+    from sandbox_testkit import CORPUS
+
+    from server.cli.main import cli
+
+    path = tmp_path / "winner.zip"
+    path.write_bytes(_zip_folder(CORPUS / "own_image", "winner"))
+    refusing = tmp_path / "allow.json"
+    refusing.write_text(json.dumps({"unknown_images": {"action": "refuse"}}))
+    result = CliRunner().invoke(
+        cli, ["score", "robo", str(path), "--runner", "local", "--allowlist", str(refusing)]
+    )
+    assert result.exit_code == 2, result.output
+    assert "unknown_image" in result.stderr
+    assert f"'{PRIZE_WINNER}'" in result.stderr
