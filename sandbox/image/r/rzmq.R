@@ -34,17 +34,17 @@ init.socket <- function(context, socket.type) {
 
 bind.socket <- function(socket, address) {
     ret <- pbdZMQ::zmq.bind(socket, address, MC = .quiet)
-    isTRUE(as.integer(ret) == 0L)
+    invisible(isTRUE(as.integer(ret) == 0L))
 }
 
 connect.socket <- function(socket, address) {
     ret <- pbdZMQ::zmq.connect(socket, address, MC = .quiet)
-    isTRUE(as.integer(ret) == 0L)
+    invisible(isTRUE(as.integer(ret) == 0L))
 }
 
 disconnect.socket <- function(socket, address) {
     ret <- pbdZMQ::zmq.disconnect(socket, address, MC = .quiet)
-    isTRUE(as.integer(ret) == 0L)
+    invisible(isTRUE(as.integer(ret) == 0L))
 }
 
 send.socket <- function(socket, data, send.more = FALSE, serialize = TRUE) {
