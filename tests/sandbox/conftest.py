@@ -52,8 +52,14 @@ def docker_client() -> Any:
     from sandbox.runners.docker import docker_client as make_client
     from sandbox.runners.docker import image_id
 
+    # A short-lived client for the checks: a Docker SDK client keeps a pooled connection per
+    # distinct URL it asked, which the corpus's leak check would count (one per profile).
+    checker = make_client()
+    try:
+        missing = [p.tag for p in PROFILES.values() if image_id(checker, p.tag) is None]
+    finally:
+        checker.close()
     client = make_client()
-    missing = [p.tag for p in PROFILES.values() if image_id(client, p.tag) is None]
     if missing:
         message = (
             f"runner images missing: {missing} (scripts/test.sh builds them: lbd runner build)"
