@@ -1,10 +1,14 @@
 """The competition bundle: the data that defines a competition's tracks, phases and hidden instances.
 
-A bundle is a directory with the layout of ``bundles/lbd2021`` (see its README.md). It records a
-sha256 for every file in ``MANIFEST.sha256`` (``sha256sum`` format); the loader checks every file it
-parses against it and validates shapes and counts, so a truncated or edited bundle fails loudly at
-load time instead of producing wrong scores. The bundle checksum (sha256 of the manifest) goes into
-the provenance of every result.
+A bundle is a directory with the layout of ``bundles/lbd2021``; every file is described in
+``docs/bundle-format.md``. It records a sha256 for every file in ``MANIFEST.sha256`` (``sha256sum``
+format); the loader checks every file it parses against it and validates shapes and counts, so a
+truncated or edited bundle fails loudly at load time instead of producing wrong scores. The bundle
+checksum (sha256 of the manifest) goes into the provenance of every result. The full structural
+and content check (every file, every error named) is :mod:`simulators.bundle_verify`.
+
+A bundle knows its own name (``competition.json``: slug, title, phases); the 2021 bundle has no such
+file and gets the 2021 defaults (:data:`DEFAULT_PHASES`), its slug being its directory name.
 
 Tracks are loaded lazily: scoring a CHEM file never parses the 480 ROBO trajectories.
 """
@@ -16,8 +20,10 @@ import hashlib
 import io
 import json
 import math
+import re
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
+from datetime import datetime
 from functools import cached_property
 from pathlib import Path
 from typing import Any, Literal
@@ -26,7 +32,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 MANIFEST_NAME = "MANIFEST.sha256"
+COMPETITION_NAME = "competition.json"
+#: the format ``competition.json`` declares (``format``); a bundle without the file is this format
+BUNDLE_FORMAT = "lbd-bundle/1"
 PHASES: tuple[str, ...] = ("validation", "final")
+TRACKS: tuple[str, ...] = ("chem", "robo")
+VISIBILITIES: tuple[str, ...] = ("public", "on_publish")
+COUNTING_RULES: tuple[str, ...] = ("best", "last", "selected")
+#: a competition's slug: what URLs and the database name it by
+SLUG_PATTERN = re.compile(r"^[a-z0-9][a-z0-9-]{0,62}[a-z0-9]$")
 PhaseName = Literal["validation", "final", "all"]
 RobotKind = Literal["Prismatic2", "Rotational2", "Rotational3"]
 ROBOT_KINDS: tuple[RobotKind, ...] = ("Prismatic2", "Rotational2", "Rotational3")
@@ -79,6 +93,156 @@ def _check_phase_name(phase: str) -> PhaseName:
 
 
 # --------------------------------------------------------------------------------------------
+# The competition: name, phases, budgets
+
+
+@dataclass(frozen=True)
+class PhaseSpec:
+    """How a phase starts out when the server loads the bundle (organizers may change it later).
+
+    ``visibility`` is one of :data:`VISIBILITIES`, ``counting`` one of :data:`COUNTING_RULES`;
+    ``quota`` is uploads per team (``None``: unlimited); ``opens``/``closes`` are timezone-aware or
+    ``None`` (always open).
+    """
+
+    title: str
+    visibility: str
+    quota: int | None
+    counting: str
+    opens: datetime | None = None
+    closes: datetime | None = None
+
+
+#: the 2021 competition's phases (a bundle without ``competition.json`` gets these)
+DEFAULT_PHASES: Mapping[str, PhaseSpec] = {
+    "validation": PhaseSpec("Validation (leaderboard)", "public", 100, "best"),
+    "final": PhaseSpec("Final (hidden systems)", "on_publish", 10, "last"),
+}
+
+
+@dataclass(frozen=True)
+class CompetitionSpec:
+    """``competition.json``: who the competition is and how its phases start out.
+
+    ``budgets`` maps a track to overrides of its phases' compute budgets (ROBO: fields of
+    ``sandbox.budgets.Budgets``; the 2021 harness values of ``robo/harness.json`` otherwise).
+    ``generator`` records how ``lbd bundle new`` made the edition (``None`` for 2021).
+    """
+
+    slug: str
+    title: str
+    phases: Mapping[str, PhaseSpec]
+    budgets: Mapping[str, Mapping[str, Any]]
+    generator: Mapping[str, Any] | None = None
+
+
+def default_title(slug: str) -> str:
+    """The title of a bundle that does not name itself (``lbd2021`` -> "Learning by Doing 2021")."""
+    return f"Learning by Doing {slug.removeprefix('lbd')}"
+
+
+def competition_problems(spec: Any) -> list[tuple[str, str]]:
+    """Every field of ``competition.json`` that breaks a rule, as ``(field, message)``."""
+    if not isinstance(spec, Mapping):
+        return [("(top level)", "expected a JSON object")]
+    problems: list[tuple[str, str]] = []
+    if spec.get("format") != BUNDLE_FORMAT:
+        problems.append(("format", f"expected {BUNDLE_FORMAT!r}, got {spec.get('format')!r}"))
+    slug = spec.get("slug")
+    if not isinstance(slug, str) or not SLUG_PATTERN.match(slug):
+        problems.append(("slug", f"2-64 lower-case letters, digits and '-', got {slug!r}"))
+    title = spec.get("title")
+    if not isinstance(title, str) or not 0 < len(title) <= 200:
+        problems.append(("title", "a text of 1 to 200 characters"))
+    raw_phases = spec.get("phases")
+    if not isinstance(raw_phases, Mapping) or set(raw_phases) != set(PHASES):
+        problems.append(("phases", f"an object with exactly the phases {list(PHASES)}"))
+    else:
+        for name in PHASES:
+            problems.extend(_phase_problems(raw_phases[name], f"phases.{name}"))
+    budgets = spec.get("budgets", {})
+    if not isinstance(budgets, Mapping) or not set(budgets) <= set(TRACKS):
+        problems.append(("budgets", f"an object keyed by track ({', '.join(TRACKS)})"))
+    else:
+        for track, values in budgets.items():
+            if not isinstance(values, Mapping):
+                problems.append((f"budgets.{track}", "an object of budget name -> value"))
+                continue
+            for key, value in values.items():
+                if value is not None and not isinstance(value, bool | int | float):
+                    problems.append((f"budgets.{track}.{key}", "a number, true/false or null"))
+    generator = spec.get("generator")
+    if generator is not None and not isinstance(generator, Mapping):
+        problems.append(("generator", "an object (how the edition was generated) or absent"))
+    return problems
+
+
+def _phase_problems(raw: Any, where: str) -> list[tuple[str, str]]:
+    if not isinstance(raw, Mapping):
+        return [(where, "expected an object")]
+    problems = []
+    title = raw.get("title")
+    if not isinstance(title, str) or not 0 < len(title) <= 200:
+        problems.append((f"{where}.title", "a text of 1 to 200 characters"))
+    if raw.get("visibility") not in VISIBILITIES:
+        problems.append((f"{where}.visibility", f"one of {list(VISIBILITIES)}"))
+    if raw.get("counting") not in COUNTING_RULES:
+        problems.append((f"{where}.counting", f"one of {list(COUNTING_RULES)}"))
+    quota = raw.get("quota")
+    if quota is not None and (isinstance(quota, bool) or not isinstance(quota, int) or quota < 1):
+        problems.append((f"{where}.quota", "a positive integer or null (unlimited)"))
+    moments = {}
+    for key in ("opens", "closes"):
+        try:
+            moments[key] = _when(raw.get(key))
+        except ValueError as exc:
+            problems.append((f"{where}.{key}", str(exc)))
+    opens, closes = moments.get("opens"), moments.get("closes")
+    if opens is not None and closes is not None and closes <= opens:
+        problems.append((f"{where}.closes", "must be after opens"))
+    return problems
+
+
+def _when(value: Any) -> datetime | None:
+    if value is None:
+        return None
+    try:
+        moment = datetime.fromisoformat(str(value))
+    except ValueError:
+        raise ValueError(f"not an ISO 8601 date and time: {value!r}") from None
+    if moment.tzinfo is None:
+        raise ValueError(f"needs a timezone (e.g. 2026-01-31T12:00:00+00:00): {value!r}")
+    return moment
+
+
+def parse_competition(spec: Any, where: str) -> CompetitionSpec:
+    """``competition.json`` as a :class:`CompetitionSpec`; raises :class:`BundleError` naming the
+    first field that is wrong (:func:`competition_problems` lists them all)."""
+    problems = competition_problems(spec)
+    if problems:
+        field_name, message = problems[0]
+        raise BundleError(f"broken bundle: {where}: {field_name}: {message}")
+    phases = {
+        name: PhaseSpec(
+            title=str(raw["title"]),
+            visibility=str(raw["visibility"]),
+            quota=raw.get("quota"),
+            counting=str(raw["counting"]),
+            opens=_when(raw.get("opens")),
+            closes=_when(raw.get("closes")),
+        )
+        for name, raw in ((n, spec["phases"][n]) for n in PHASES)
+    }
+    return CompetitionSpec(
+        slug=str(spec["slug"]),
+        title=str(spec["title"]),
+        phases=phases,
+        budgets={track: dict(values) for track, values in spec.get("budgets", {}).items()},
+        generator=spec.get("generator"),
+    )
+
+
+# --------------------------------------------------------------------------------------------
 # CHEM
 
 
@@ -122,6 +286,8 @@ class ChemTrack:
     atol: float
     training_dir: Path
     starter_kit_dir: Path
+    #: internal species (``Z1``..``Z14``) left out of what participants see (a harder edition)
+    hidden_species: tuple[str, ...] = ()
 
     @property
     def control_dim(self) -> int:
@@ -169,11 +335,44 @@ class RoboSystem:
     joint_limits: tuple[float, ...] | None
     friction: float
     gravity: float
+    #: what the controller is sent and the training CSVs show: the kind's full observation
+    #: (:func:`full_observation_columns`) minus any columns the edition hides, in that order
     observation_columns: tuple[str, ...]
 
     @property
     def nickname(self) -> str:
         return KIND_NICKNAMES[self.kind]
+
+    @property
+    def observed_indices(self) -> tuple[int, ...] | None:
+        """Positions of :attr:`observation_columns` in the full observation; ``None`` if all."""
+        full = full_observation_columns(self.num_joints)
+        if self.observation_columns == full:
+            return None
+        return tuple(full.index(c) for c in self.observation_columns)
+
+
+def full_observation_columns(num_joints: int) -> tuple[str, ...]:
+    """The observation of a robot with ``num_joints`` joints (SPEC.md 2.5): the points from the
+    end effector inwards, then their velocities in the same order."""
+    points = ["X", "Y"] + [f"{axis}{i}" for i in range(1, num_joints) for axis in "XY"]
+    return (*points, *(f"d{c}" for c in points))
+
+
+def _observation_columns(value: Any, num_joints: int, where: str) -> tuple[str, ...]:
+    """A robot's observation columns: a subsequence of the full observation that keeps ``X, Y``
+    (the end effector, which the wire protocol also sends as ``position``)."""
+    columns = tuple(str(c) for c in value)
+    full = full_observation_columns(num_joints)
+    kept = [c for c in full if c in columns]
+    if list(columns) != kept or len(set(columns)) != len(columns):
+        raise BundleError(
+            f"broken bundle: {where}: observation_columns must be {list(full)} in this order, "
+            "some of them left out"
+        )
+    if columns[:2] != ("X", "Y"):
+        raise BundleError(f"broken bundle: {where}: observation_columns must start with X, Y")
+    return columns
 
 
 @dataclass(frozen=True)
@@ -370,8 +569,11 @@ def _load_chem(reader: _Reader) -> ChemTrack:
         n_impulse = int(spec["n_impulse_intervals"])
         fine = int(spec["fine_resolution_per_interval"])
         rtol, atol = float(spec["solver"]["rtol"]), float(spec["solver"]["atol"])
+        hidden = tuple(str(z) for z in spec.get("hidden_species", ()))
     except (KeyError, TypeError, IndexError) as exc:
         raise _fail(reader.root / where, f"missing or malformed field {exc}") from None
+    if not set(hidden) <= {f"Z{i}" for i in range(1, 15)} or len(set(hidden)) != len(hidden):
+        raise _fail(reader.root / where, "hidden_species must be distinct names Z1..Z14")
     if sorted(mask) != list(range(15)):
         raise _fail(reader.root / where, "observation_mask is not a permutation of 0..14")
     if timegrid.shape != (20,) or timegrid[0] != 0.0 or not (np.diff(timegrid) > 0).all():
@@ -428,6 +630,7 @@ def _load_chem(reader: _Reader) -> ChemTrack:
         atol=atol,
         training_dir=reader.root / "chem" / "training_data",
         starter_kit_dir=reader.root / "chem" / "starter_kit",
+        hidden_species=hidden,
     )
 
 
@@ -453,7 +656,7 @@ def _load_robo_system(s: Mapping[str, Any], where: str) -> RoboSystem:
         joint_limits=None if limits is None else _floats(limits, f"{where}: joint_limits", q),
         friction=float(s["friction_viscous"]),
         gravity=float(s["gravity"]),
-        observation_columns=tuple(str(c) for c in s["observation_columns"]),
+        observation_columns=_observation_columns(s["observation_columns"], q, where),
     )
 
 
@@ -571,7 +774,29 @@ class Bundle:
         manifest_path = root / MANIFEST_NAME
         self._reader = _Reader(root, _read_manifest(root))
         self.checksum = hashlib.sha256(manifest_path.read_bytes()).hexdigest()
-        self.name = root.name
+        self.competition = self._load_competition()
+        #: the competition's slug (``competition.json``; else the directory name, e.g. lbd2021)
+        self.name = self.competition.slug
+
+    def _load_competition(self) -> CompetitionSpec:
+        if (self.root / COMPETITION_NAME).exists() or COMPETITION_NAME in self._reader.manifest:
+            return parse_competition(
+                self._reader.json(COMPETITION_NAME), str(self.root / COMPETITION_NAME)
+            )
+        slug = self.root.name
+        return CompetitionSpec(slug, default_title(slug), DEFAULT_PHASES, {})
+
+    @property
+    def title(self) -> str:
+        return self.competition.title
+
+    def data(self, rel: str) -> bytes:
+        """The bytes of the bundle file ``rel``, checked against the manifest."""
+        return self._reader.data(rel)
+
+    def json(self, rel: str) -> Any:
+        """The bundle JSON file ``rel``, checked against the manifest."""
+        return self._reader.json(rel)
 
     @cached_property
     def chem(self) -> ChemTrack:

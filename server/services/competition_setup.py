@@ -1,12 +1,13 @@
 """Load a competition bundle into the database: the competition, its tracks and phases.
 
-Idempotent: an existing competition (same slug) is left as the organizers configured it; missing
-tracks or phases are added. Every phase gets an initial official result set.
+The bundle names the competition and says how its phases start out (``competition.json``; the 2021
+bundle has none and gets :data:`simulators.bundle.DEFAULT_PHASES`). Idempotent: an existing
+competition (same slug) is left as the organizers configured it; missing tracks or phases are
+added. Every phase gets an initial official result set.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Any
 
 from sqlalchemy import select
@@ -25,20 +26,6 @@ from server.services import audit
 from server.services.audit import SYSTEM
 from simulators.bundle import Bundle
 
-
-@dataclass(frozen=True)
-class PhaseDefaults:
-    title: str
-    visibility: Visibility
-    quota: int | None
-    counting: Counting
-
-
-#: The 2021 competition's phases: the public leaderboard phase and the hidden final phase.
-PHASE_DEFAULTS: dict[str, PhaseDefaults] = {
-    "validation": PhaseDefaults("Validation (leaderboard)", Visibility.PUBLIC, 100, Counting.BEST),
-    "final": PhaseDefaults("Final (hidden systems)", Visibility.ON_PUBLISH, 10, Counting.LAST),
-}
 TRACK_TITLES = {
     "chem": "CHEM: controlling reaction networks",
     "robo": "ROBO: controlling robot arms",
@@ -47,10 +34,11 @@ UPLOAD_LIMITS = {"chem": 16 * 1024 * 1024, "robo": 64 * 1024 * 1024}
 
 
 def robo_budgets(bundle: Bundle, phase: str) -> dict[str, Any]:
-    """The 2021 harness budgets (SPEC.md 2.9) for a ROBO phase, as :class:`sandbox.budgets.Budgets`
-    fields; the total is written out (32 s x the phase's trajectories = 7680 s)."""
+    """The 2021 harness budgets (SPEC.md 2.9) for a ROBO phase with the bundle's overrides
+    (``competition.json`` ``budgets.robo``), as :class:`sandbox.budgets.Budgets` fields; the total
+    is written out (2021: 32 s x the phase's trajectories = 7680 s)."""
     n = len(bundle.robo.trajectories_for(phase))  # type: ignore[arg-type]
-    budgets = Budgets.from_track(bundle.robo)
+    budgets = Budgets.from_track(bundle.robo, **bundle.competition.budgets.get("robo", {}))
     return budgets.replace(total_s=budgets.total_for(n)).as_dict()
 
 
@@ -60,7 +48,7 @@ def ensure_competition(session: Session, bundle: Bundle) -> Competition:
     if competition is None:
         competition = Competition(
             slug=bundle.name,
-            title=f"Learning by Doing {bundle.name.removeprefix('lbd')}",
+            title=bundle.title,
             bundle_path=str(bundle.root),
             bundle_checksum=bundle.checksum,
         )
@@ -88,16 +76,18 @@ def ensure_competition(session: Session, bundle: Bundle) -> Competition:
             session.add(track)
             session.flush()
         phases = {p.name: p for p in track.phases}
-        for phase_name, defaults in PHASE_DEFAULTS.items():
+        for phase_name, spec in bundle.competition.phases.items():
             if phase_name in phases:
                 continue
             phase = Phase(
                 track=track,
                 name=phase_name,
-                title=defaults.title,
-                visibility=defaults.visibility,
-                quota=defaults.quota,
-                counting_rule=defaults.counting,
+                title=spec.title,
+                opens_at=spec.opens,
+                closes_at=spec.closes,
+                visibility=Visibility(spec.visibility),
+                quota=spec.quota,
+                counting_rule=Counting(spec.counting),
                 budgets=robo_budgets(bundle, phase_name) if track_name == "robo" else {},
                 limits={"max_upload_bytes": UPLOAD_LIMITS[track_name]},
             )

@@ -50,6 +50,8 @@ class Episode:
         self._driver = driver_named(driver)
         self._model = model_for(self.system)
         self._observe = observer_for(self.system)
+        observed = self.system.observed_indices  # None: the edition hides nothing
+        self._observed = None if observed is None else np.array(observed, dtype=np.intp)
         self._times = [float(t) for t in track.timegrid]
         self._n_eval = track.t_eval_points_per_step
         self._rtol, self._atol = track.rtol, track.atol
@@ -74,7 +76,12 @@ class Episode:
         return self._state.copy()
 
     def observation(self) -> FloatArray:
-        """The exact observation at ``t_k`` in ``observation_columns`` order (a copy; unrounded)."""
+        """The exact observation at ``t_k`` in ``observation_columns`` order (a copy; unrounded).
+
+        Columns an edition hides are left out; the loss always uses the true end effector.
+        """
+        if self._observed is not None:
+            return self._observation[self._observed]
         return self._observation.copy()
 
     def position(self) -> FloatArray:
