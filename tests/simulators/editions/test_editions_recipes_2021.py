@@ -131,23 +131,29 @@ def _as_printed(value: float) -> str:
 
 
 @pytest.mark.parametrize("every", [pytest.param(1, marks=pytest.mark.slow), 9])
-def test_robo_baselines_of_non_spline_targets_are_2021s_to_8_digits(
+def test_robo_oracle_baselines_of_non_spline_targets_are_2021s_to_8_digits(
     lbd2021: Bundle, every: int
 ) -> None:
-    """The oracle of SPEC.md 2.11 as written (last target point repeated) and the zero input give
-    the shipped .baselines of the oracle-path and shape families to all 8 printed digits."""
+    """The oracle of SPEC.md 2.11 as written (last target point repeated) gives the shipped ``lqr``
+    baselines of the oracle-path and shape families to all 8 printed digits."""
     track = lbd2021.robo
     for trajectory in _subset(track, splines=False, every=every):
         run = oracle.track_target(track, trajectory)
-        zero = oracle.zero_input(track, trajectory)
         shipped = trajectory.baselines
         assert _as_printed(run.dev2(trajectory.target)) == _as_printed(shipped.lqr_dev2), (
             trajectory.file
         )
         assert _as_printed(run.ctrl2()) == _as_printed(shipped.lqr_ctrl2), trajectory.file
-        assert _as_printed(zero.dev2(trajectory.target)) == _as_printed(shipped.zero_dev2), (
-            trajectory.file
-        )
+
+
+@pytest.mark.parametrize("every", [pytest.param(1, marks=pytest.mark.slow), 7])
+def test_robo_zero_baselines_are_2021s_to_8_digits(lbd2021: Bundle, every: int) -> None:
+    track = lbd2021.robo
+    for trajectory in track.trajectories[::every]:
+        zero = oracle.zero_input(track, trajectory)
+        assert _as_printed(zero.dev2(trajectory.target)) == _as_printed(
+            trajectory.baselines.zero_dev2
+        ), trajectory.file
 
 
 def _spline_continued(trajectory: RoboTrajectory, dt: float) -> np.ndarray:
