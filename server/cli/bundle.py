@@ -137,6 +137,8 @@ def new(
 ) -> None:
     """Generate a new edition into OUT, following the bundle --from (default lbd2021)."""
     from simulators.editions.generate import EditionError, EditionOptions, new_edition, parse_hide
+    from simulators.editions.robo_edition import RoboEditionError
+    from simulators.editions.targets import TargetError
 
     try:
         hide_chem, hide_robo = parse_hide(hide)
@@ -150,6 +152,8 @@ def new(
         made = new_edition(out, origin, options, progress=lambda m: click.echo(m, err=True))
     except EditionError as exc:
         raise click.UsageError(str(exc)) from None
+    except (RoboEditionError, TargetError) as exc:  # nothing is written in OUT then
+        raise click.ClickException(f"no edition made: {exc}") from None
     seconds = time.perf_counter() - started
     summary = {
         "path": str(out),

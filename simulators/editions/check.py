@@ -279,18 +279,31 @@ def report_lines(report: CheckReport) -> list[str]:
         d = 4 if track == "chem" else 3
         extra = "d0/dL median [min, max]" if track == "robo" else "oracle J_dev / J_ctrl"
         width = max(len(s.name) for s in rows)
-        lines += ["", f"{track.upper():<{width}} {'phase':<10} {'n':>3}  zero mean [min, max]"
-                  f"{'':>10} oracle mean [min, max]{'':>8} {extra}"]  # fmt: skip
+        cells = []
         for s in rows:
             if track == "robo":
                 r = s.extra["deviation_ratio"]
-                tail = f"{r.median:8.1f} [{r.min:.1f}, {r.max:.1f}]"
+                tail = f"{r.median:.1f} [{r.min:.1f}, {r.max:.1f}]"
             else:
                 tail = f"{s.extra['oracle_j_dev'].mean:.4f} / {s.extra['oracle_j_ctrl'].mean:.4f}"
+            cells.append(
+                (
+                    s,
+                    f"{s.zero.mean:.{d}f} [{s.zero.min:.{d}f}, {s.zero.max:.{d}f}]",
+                    f"{s.oracle.mean:.{d}f} [{s.oracle.min:.{d}f}, {s.oracle.max:.{d}f}]",
+                    tail,
+                )
+            )
+        zw = max(len("zero mean [min, max]"), *(len(c[1]) for c in cells))
+        ow = max(len("oracle mean [min, max]"), *(len(c[2]) for c in cells))
+        lines += [
+            "",
+            f"{track.upper():<{width}}  {'phase':<10} {'n':>3}  {'zero mean [min, max]':<{zw}}  "
+            f"{'oracle mean [min, max]':<{ow}}  {extra}",
+        ]
+        for s, zero, oracle_cell, tail in cells:
             lines.append(
-                f"{s.name:<{width}} {s.phase:<10} {s.n:>3}  "
-                f"{s.zero.mean:>8.{d}f} [{s.zero.min:.{d}f}, {s.zero.max:.{d}f}]  "
-                f"{s.oracle.mean:>8.{d}f} [{s.oracle.min:.{d}f}, {s.oracle.max:.{d}f}]  {tail}"
+                f"{s.name:<{width}}  {s.phase:<10} {s.n:>3}  {zero:<{zw}}  {oracle_cell:<{ow}}  {tail}"
             )
     lines.append("")
     if report.warnings:

@@ -16,7 +16,7 @@ import os
 import shutil
 import tempfile
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
 
@@ -64,7 +64,6 @@ class EditionOptions:
     slug: str | None = None
     title: str | None = None
     jobs: int = 1
-    extra: dict[str, Any] = field(default_factory=dict)
 
     @property
     def resolved_slug(self) -> str:
