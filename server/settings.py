@@ -86,6 +86,18 @@ class Settings(BaseSettings):
     max_upload_bytes: int = Field(
         default=64 * 1024 * 1024, description="hard cap on any upload body"
     )
+    session_idle_seconds: float = Field(
+        default=12 * 3600.0,
+        gt=0,
+        description="a signed-in browser not used for this long is signed out (the pages' "
+        "session; API tokens do not expire)",
+    )
+    session_absolute_seconds: float = Field(
+        default=7 * 24 * 3600.0,
+        gt=0,
+        description="a browser session ends this long after sign-in however much it is used; "
+        "also the cookie's Max-Age. Both limits apply at once to sessions already open",
+    )
 
     # competition
     bundle_path: Path | None = Field(

@@ -1,15 +1,16 @@
-"""Teams, users and tokens: creation by organizers (or ``lbd admin``), authentication by token."""
+"""Teams, users and tokens: creation by organizers (or ``lbd admin``), authentication by token,
+revocation and deactivation (which end the browser sessions of :mod:`server.services.sessions`)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from sqlalchemy import select
+from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
 from server.db.base import utcnow
 from server.db.models import ApiToken, Role, Team, User
-from server.services import audit
+from server.services import audit, sessions
 from server.services.audit import Actor
 from server.services.errors import ConflictError, NotFoundError
 from server.services.tokens import display_prefix, hash_token, new_token
@@ -57,6 +58,10 @@ def create_user(
 
 
 def issue_token(session: Session, user: User, label: str, actor: Actor) -> tuple[ApiToken, str]:
+    if not user.active:
+        raise ConflictError(
+            f"user {user.name!r} is deactivated; activate it first", code="user_inactive"
+        )
     token = new_token()
     row = ApiToken(
         user=user, token_hash=hash_token(token), prefix=display_prefix(token), label=label
@@ -68,13 +73,77 @@ def issue_token(session: Session, user: User, label: str, actor: Actor) -> tuple
 
 
 def revoke_token(session: Session, token_id: int, actor: Actor) -> ApiToken:
+    """Revoke the token and end every browser session opened with it."""
     row = session.get(ApiToken, token_id)
     if row is None:
         raise NotFoundError(f"no token {token_id}")
     if row.revoked_at is None:
-        row.revoked_at = utcnow()
-        audit.record(session, actor, "token.revoked", f"user:{row.user_id}", token_id=row.id)
+        now = utcnow()
+        row.revoked_at = now
+        ended = sessions.end_for_token(session, row.id, now)
+        audit.record(
+            session,
+            actor,
+            "token.revoked",
+            f"user:{row.user_id}",
+            token_id=row.id,
+            sessions_ended=ended,
+        )
     return row
+
+
+def get_user(session: Session, user_id: int) -> User:
+    user = session.get(User, user_id)
+    if user is None:
+        raise NotFoundError(f"no user {user_id}", code="user_not_found")
+    return user
+
+
+def deactivate_user(session: Session, user_id: int, actor: Actor) -> User:
+    """Deactivate the user: every token revoked, every browser session ended, no new token.
+
+    The user's submissions and results stay as they are (deactivation is about access, not
+    about the competition). Organizers cannot deactivate themselves (no lock-out by mistake).
+    """
+    user = get_user(session, user_id)
+    if actor.user_id == user.id:
+        raise ConflictError(
+            "you cannot deactivate yourself; ask another organizer", code="cannot_deactivate_self"
+        )
+    if not user.active:
+        return user
+    now = utcnow()
+    user.active = False
+    revoked = (
+        session.execute(
+            update(ApiToken)
+            .where(ApiToken.user_id == user.id, ApiToken.revoked_at.is_(None))
+            .values(revoked_at=now)
+            .returning(ApiToken.id)
+        )
+        .scalars()
+        .all()
+    )
+    ended = sessions.end_for_user(session, user.id, now)
+    audit.record(
+        session,
+        actor,
+        "user.deactivated",
+        f"user:{user.id}",
+        tokens_revoked=len(revoked),
+        token_ids=sorted(revoked),
+        sessions_ended=ended,
+    )
+    return user
+
+
+def activate_user(session: Session, user_id: int, actor: Actor) -> User:
+    """Let a deactivated user in again; their old tokens stay revoked (issue a new one)."""
+    user = get_user(session, user_id)
+    if not user.active:
+        user.active = True
+        audit.record(session, actor, "user.activated", f"user:{user.id}")
+    return user
 
 
 def authenticate(session: Session, token: str) -> User | None:

@@ -28,6 +28,7 @@ from server.services import board_cache, reruns
 from server.services import phases as phase_service
 from server.services import submissions as submission_service
 from server.services.errors import ServiceError
+from server.services.sessions import Refused
 from server.web import (
     board_pages,
     board_view,
@@ -320,19 +321,22 @@ def sign_in(
 ) -> Response:
     ctx = _ctx(request)
     session_token = web_session.sign_in(ctx, token)
-    if session_token is None:
+    if isinstance(session_token, Refused):
+        error = (
+            "This account has been deactivated by the organizers: its tokens no longer work."
+            if session_token is Refused.DEACTIVATED
+            else "That token is not valid (unknown or revoked). Check it and try again."
+        )
         with ctx.db.read() as session:
             body = pages.render_sign_in(
-                _frame(session, WebSession(None, "")),
-                error="That token is not valid (unknown or revoked). Check it and try again.",
-                next_url=_safe_next(next),
+                _frame(session, WebSession(None, "")), error=error, next_url=_safe_next(next)
             )
         return _html(body, 401)
     response = RedirectResponse(_safe_next(next), status_code=303)
     response.set_cookie(
         web_session.COOKIE,
         session_token,
-        max_age=web_session.MAX_AGE_S,
+        max_age=web_session.max_age_s(ctx),
         httponly=True,
         samesite="lax",
         secure=request.url.scheme == "https",

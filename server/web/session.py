@@ -1,10 +1,13 @@
 """Browser sessions for the pages: sign in with an API token, stay signed in with a cookie.
 
-Signing in checks the token the person pasted and issues a *separate* token labelled
-``web session`` for the cookie, so the participant's own API token never sits in a browser and
-signing out revokes only the session. The cookie is ``HttpOnly`` and ``SameSite=Lax`` (``Secure``
-behind HTTPS). Every POST form carries a CSRF token derived from the session token; a POST without
-the right one is refused, whatever the cookie says.
+Signing in checks the token the person pasted and opens a server-side session
+(:mod:`server.services.sessions`) whose random value is the cookie, so the participant's API
+token never sits in a browser and the cookie is no API token: the API refuses it as ``Bearer``,
+the sign-in form refuses it, and it ends when the token that opened it is revoked, when its user
+is deactivated, when it is not used for ``session_idle_seconds`` and ``session_absolute_seconds``
+after sign-in, whichever comes first. The cookie is ``HttpOnly`` and ``SameSite=Lax`` (``Secure``
+behind HTTPS). Every POST form carries a CSRF token derived from the session's value; a POST
+without the right one is refused, whatever the cookie says.
 """
 
 from __future__ import annotations
@@ -14,19 +17,14 @@ import hmac
 from dataclasses import dataclass
 
 from fastapi import Request
-from sqlalchemy import select
-from sqlalchemy.orm import Session
 
 from server.api.deps import Principal
 from server.context import ServiceContext
-from server.db.models import ApiToken, Team, User
-from server.services import accounts
-from server.services.audit import Actor
-from server.services.tokens import hash_token
+from server.db.base import utcnow
+from server.services import sessions
+from server.services.sessions import Refused
 
 COOKIE = "lbd_session"
-SESSION_LABEL = "web session"
-MAX_AGE_S = 14 * 24 * 3600
 
 
 @dataclass(frozen=True)
@@ -41,6 +39,11 @@ class WebSession:
         return self.principal is not None and self.principal.is_organizer
 
 
+def max_age_s(ctx: ServiceContext) -> int:
+    """The cookie's lifetime: the session's absolute limit (the server enforces both limits)."""
+    return int(ctx.settings.session_absolute_seconds)
+
+
 def csrf_token(session_token: str) -> str:
     """The form token of a session: not guessable without the cookie, stable for the session."""
     return hashlib.sha256(b"lbd-csrf\0" + session_token.encode("utf-8")).hexdigest()
@@ -52,49 +55,37 @@ def csrf_ok(session_token: str | None, submitted: str | None) -> bool:
     return hmac.compare_digest(csrf_token(session_token), submitted)
 
 
-def principal_of(user: User) -> Principal:
-    team: Team | None = user.team
-    return Principal(
-        user_id=user.id,
-        name=user.name,
-        role=user.role,
-        team_id=user.team_id,
-        team=team.name if team else None,
-    )
-
-
 def current(ctx: ServiceContext, request: Request) -> WebSession:
-    """The session of ``request`` (anonymous when the cookie is missing, unknown or revoked)."""
-    token = request.cookies.get(COOKIE)
-    if not token:
+    """The session of ``request`` (anonymous when the cookie is missing, unknown or ended)."""
+    cookie = request.cookies.get(COOKIE)
+    if not cookie:
         return WebSession(None, "")
+    now = utcnow()
     with ctx.db.read() as session:
-        user = accounts.authenticate(session, token)
-        if user is None:
-            return WebSession(None, "")
-        return WebSession(principal_of(user), csrf_token(token))
+        found = sessions.lookup(session, ctx.settings, cookie, now)
+    if found is None:
+        return WebSession(None, "")
+    if found.renew:
+        with ctx.db.write() as session:
+            sessions.touch(session, found.session_id, now)
+    principal = Principal(
+        user_id=found.user_id,
+        name=found.name,
+        role=found.role,
+        team_id=found.team_id,
+        team=found.team,
+    )
+    return WebSession(principal, csrf_token(cookie))
 
 
-def sign_in(ctx: ServiceContext, api_token: str) -> str | None:
-    """A new session token for the owner of ``api_token``, or None if that token is not valid."""
+def sign_in(ctx: ServiceContext, api_token: str) -> str | Refused:
+    """The cookie of a new session for the owner of ``api_token``, or why there is none."""
     with ctx.db.write() as session:
-        user = accounts.authenticate(session, api_token.strip())
-        if user is None:
-            return None
-        actor = Actor(label=f"user:{user.id}:{user.name}", user_id=user.id)
-        _, token = accounts.issue_token(session, user, SESSION_LABEL, actor)
-        return token
+        opened = sessions.open_session(session, api_token.strip(), utcnow())
+    return opened if isinstance(opened, Refused) else opened.cookie
 
 
 def sign_out(ctx: ServiceContext, session_token: str) -> None:
-    """Revoke the session token (other tokens of the user stay valid)."""
+    """End the session (the user's tokens and other sessions stay valid)."""
     with ctx.db.write() as session:
-        row = _token_row(session, session_token)
-        if row is None or row.label != SESSION_LABEL:
-            return
-        actor = Actor(label=f"user:{row.user_id}", user_id=row.user_id)
-        accounts.revoke_token(session, row.id, actor)
-
-
-def _token_row(session: Session, token: str) -> ApiToken | None:
-    return session.scalar(select(ApiToken).where(ApiToken.token_hash == hash_token(token)))
+        sessions.sign_out(session, session_token, utcnow())

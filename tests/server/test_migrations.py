@@ -43,3 +43,34 @@ def test_audit_log_is_append_only_in_the_database(db: Database) -> None:
         assert session.execute(text("SELECT action FROM audit_events")).scalars().all() == [
             "test.event"
         ]
+
+
+def test_upgrading_past_0004_revokes_the_old_cookie_tokens(db: Database) -> None:
+    """Before 0004 a browser's cookie was an API token labelled ``web session``: the upgrade
+    revokes those (a cookie must never work as a token), and leaves every other token alone."""
+    migrate.downgrade(db.engine, "0003")
+    with db.engine.begin() as conn:
+        conn.execute(
+            text(
+                "INSERT INTO users (id, name, role, active, created_at) "
+                "VALUES (1, 'ada', 'participant', true, CURRENT_TIMESTAMP)"
+            )
+        )
+        for i, label in enumerate(["initial", "web session", "web session"], start=1):
+            conn.execute(
+                text(
+                    "INSERT INTO api_tokens (id, user_id, token_hash, prefix, label, created_at) "
+                    "VALUES (:id, 1, :hash, 'lbd_x', :label, CURRENT_TIMESTAMP)"
+                ),
+                {"id": i, "hash": f"{i:064d}", "label": label},
+            )
+    migrate.upgrade(db.engine)
+    with db.engine.connect() as conn:
+        rows = conn.execute(
+            text("SELECT label, revoked_at IS NOT NULL FROM api_tokens ORDER BY id")
+        ).all()
+    assert [tuple(r) for r in rows] == [
+        ("initial", False),
+        ("web session", True),
+        ("web session", True),
+    ]

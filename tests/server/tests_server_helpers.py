@@ -41,6 +41,8 @@ ORGANIZER = {
     ("get", "/api/v1/users/{user_id}/tokens"),
     ("post", "/api/v1/users/{user_id}/tokens"),
     ("post", "/api/v1/tokens/{token_id}/revoke"),
+    ("post", "/api/v1/users/{user_id}/deactivate"),
+    ("post", "/api/v1/users/{user_id}/activate"),
     ("patch", "/api/v1/phases/{phase_id}"),
     ("post", "/api/v1/submissions/{submission_id}/cancel"),
     ("post", "/api/v1/submissions/{submission_id}/disqualify"),

@@ -93,7 +93,7 @@ def list_tokens(user_id: int, ctx: Ctx, _: Organizer) -> list[TokenOut]:
     "/users/{user_id}/tokens",
     response_model=NewToken,
     status_code=status.HTTP_201_CREATED,
-    responses=responses(404, 422),
+    responses=responses(404, 409, 422),
 )
 def issue_token(user_id: int, body: TokenIn, ctx: Ctx, organizer: Organizer) -> NewToken:
     with ctx.db.write() as session:
@@ -106,5 +106,25 @@ def issue_token(user_id: int, body: TokenIn, ctx: Ctx, organizer: Organizer) -> 
 
 @router.post("/tokens/{token_id}/revoke", response_model=TokenOut, responses=responses(404))
 def revoke_token(token_id: int, ctx: Ctx, organizer: Organizer) -> TokenOut:
+    """Revoke the token; the browser sessions signed in with it end too."""
     with ctx.db.write() as session:
         return token_out(accounts.revoke_token(session, token_id, organizer.actor))
+
+
+@router.post("/users/{user_id}/deactivate", response_model=UserOut, responses=responses(404, 409))
+def deactivate_user(user_id: int, ctx: Ctx, organizer: Organizer) -> UserOut:
+    """Deactivate a user: every token is revoked and every browser session ends at once; no
+    token can be issued to them until they are activated again. Their submissions stay."""
+    with ctx.db.write() as session:
+        user = accounts.deactivate_user(session, user_id, organizer.actor)
+        session.flush()
+        return user_out(user)
+
+
+@router.post("/users/{user_id}/activate", response_model=UserOut, responses=responses(404))
+def activate_user(user_id: int, ctx: Ctx, organizer: Organizer) -> UserOut:
+    """Let a deactivated user in again. Their old tokens stay revoked: issue a new one."""
+    with ctx.db.write() as session:
+        user = accounts.activate_user(session, user_id, organizer.actor)
+        session.flush()
+        return user_out(user)

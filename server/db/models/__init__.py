@@ -1,6 +1,6 @@
 """All tables; importing this package registers every model on ``Base.metadata``."""
 
-from server.db.models.accounts import ApiToken, Role, Team, User
+from server.db.models.accounts import ApiToken, Role, Team, User, WebSession
 from server.db.models.audit import AuditEvent
 from server.db.models.blobs import StoredBlob
 from server.db.models.boards import BoardGeneration
@@ -43,5 +43,6 @@ __all__ = [
     "Track",
     "User",
     "Visibility",
+    "WebSession",
     "WorkerRecord",
 ]

@@ -1,4 +1,5 @@
-"""People: teams, users (participant or organizer) and their API tokens (stored hashed)."""
+"""People: teams, users (participant or organizer), their API tokens (stored hashed) and the
+browser sessions opened with those tokens (stored hashed too)."""
 
 from __future__ import annotations
 
@@ -56,3 +57,26 @@ class ApiToken(Base):
     revoked_at: Mapped[datetime | None]
 
     user: Mapped[User] = relationship(back_populates="tokens")
+
+
+class WebSession(Base):
+    """A signed-in browser: the cookie's sha256, the API token it was opened with, its times.
+
+    Not an API token: the API never looks here, and this table is never searched for a token
+    pasted into the sign-in form. A session is valid while it has not ended, its token is not
+    revoked, its user is active and it is younger than the idle and absolute limits of the
+    settings (``session_idle_seconds`` from ``last_seen_at``, ``session_absolute_seconds`` from
+    ``created_at``), so changing a limit applies to every open session at once.
+    """
+
+    __tablename__ = "web_sessions"
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    token_hash: Mapped[str] = mapped_column(String(64), unique=True)
+    user_id: Mapped[int] = mapped_column(ForeignKey("users.id"), index=True)
+    api_token_id: Mapped[int] = mapped_column(ForeignKey("api_tokens.id"), index=True)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    last_seen_at: Mapped[datetime] = mapped_column(default=utcnow)
+    ended_at: Mapped[datetime | None]
+    #: why it ended: signed_out, token_revoked, user_deactivated
+    ended_why: Mapped[str | None] = mapped_column(String(32))
