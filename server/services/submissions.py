@@ -331,9 +331,22 @@ def get_submission(session: Session, submission_id: int) -> Submission:
 
 
 def cancel(session: Session, submission: Submission, *, refund: bool, actor: Actor) -> int:
-    """Cancel every queued or running evaluation of the submission; returns how many."""
+    """Cancel every queued or running evaluation of the submission; returns how many.
+
+    The submission is marked cancelled by a conditional UPDATE (``cancelled_at IS NULL``), which
+    takes its row lock on PostgreSQL (SQLite: the write lock): of concurrent calls exactly one
+    cancels, and only it refunds; the others wait for its commit and get ``already_cancelled``.
+    """
     now = utcnow()
-    if submission.cancelled_at is not None:
+    won = session.execute(
+        update(Submission)
+        .where(Submission.id == submission.id, Submission.cancelled_at.is_(None))
+        .values(cancelled_at=now)
+        .returning(Submission.charged)
+        .execution_options(synchronize_session=False)
+    ).first()
+    session.refresh(submission)
+    if won is None:
         raise ConflictError("the submission is already cancelled", code="already_cancelled")
     result = session.execute(
         update(Evaluation)
@@ -346,9 +359,8 @@ def cancel(session: Session, submission: Submission, *, refund: bool, actor: Act
             deadline_at=None,
         )
     )
-    submission.cancelled_at = now
     refunded = False
-    if refund and submission.charged:
+    if refund and won.charged:
         submission.charged = False
         quota.refund(session, submission.phase_id, submission.team_id)
         refunded = True
@@ -377,10 +389,36 @@ def disqualify(session: Session, submission: Submission, reason: str, actor: Act
 
 
 def select_for_ranking(session: Session, submission: Submission, actor: Actor) -> None:
-    """Mark the one submission of the team that counts under the ``selected`` rule."""
+    """Mark the one submission of the team that counts under the ``selected`` rule.
+
+    Only while the phase is open and its results are not published, for organizers too: a
+    choice made later would rewrite a ranking already closed or already announced (withdraw the
+    publication first to change one)."""
     if submission.cancelled_at is not None:
         raise ConflictError(
             "a cancelled submission cannot be selected", code="submission_cancelled"
+        )
+    phase = session.get(Phase, submission.phase_id)
+    assert phase is not None  # a foreign key
+    if phase.closes_at is not None and utcnow() >= phase.closes_at:
+        raise ConflictError(
+            f"the phase closed at {phase.closes_at.isoformat()}: the submission that counts can "
+            "no longer be chosen",
+            code="phase_closed",
+            closes_at=phase.closes_at,
+        )
+    published = session.scalar(
+        select(ResultSet.id).where(
+            ResultSet.phase_id == phase.id,
+            ResultSet.official.is_(True),
+            ResultSet.published.is_(True),
+        )
+    )
+    if published is not None:
+        raise ConflictError(
+            "the phase's results are published: the submission that counts can no longer be chosen",
+            code="phase_published",
+            result_set=published,
         )
     session.execute(
         update(Submission)

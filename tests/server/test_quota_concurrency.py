@@ -1,5 +1,6 @@
-"""Quota under concurrency: 50 simultaneous uploads against a quota of 10 create exactly 10
-submissions (PostgreSQL row locks; SQLite write serialisation), through a real HTTP server."""
+"""Quota under concurrency, through a real HTTP server (PostgreSQL row locks; SQLite write
+serialisation): 50 simultaneous uploads against a quota of 10 create exactly 10 submissions, and
+10 simultaneous cancel-with-refund calls of one submission cancel it and refund it once."""
 
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ from tests_server_helpers import auth
 
 from server.app import create_app
 from server.db.engine import Database
-from server.db.models import Evaluation, QuotaCounter, Submission
+from server.db.models import AuditEvent, Evaluation, QuotaCounter, Submission
 from server.queue.dispatch import RecordingDispatcher
 from server.settings import Settings
 
@@ -87,3 +88,58 @@ def test_fifty_concurrent_uploads_against_quota_ten_make_exactly_ten(
         )
         used = session.scalar(select(QuotaCounter.used).where(QuotaCounter.phase_id == phase))
     assert (submissions, evaluations, used) == (10, 10, 10)
+
+
+def test_ten_concurrent_cancels_with_refund_cancel_once_and_refund_once(
+    live_url: str,
+    client: TestClient,
+    db: Database,
+    competition: dict[tuple[str, str], int],
+    organizer: str,
+    make_user: Callable[..., str],
+    chem_files: ChemFiles,
+) -> None:
+    """Ten organizers' cancel-with-refund calls of one submission at the same instant: one
+    cancels and refunds one upload, the nine others are told it is already cancelled."""
+    phase = competition[("chem", "validation")]
+    token = make_user("twice", "Twice")
+    ids = [
+        client.post(
+            f"/api/v1/phases/{phase}/submissions",
+            files={"file": (f"s{i}.csv", chem_files.ajoo, "text/csv")},
+            headers=auth(token),
+        ).json()["id"]
+        for i in range(4)
+    ]
+    victim = ids[1]
+    barrier = threading.Barrier(10)
+
+    def one(_: int) -> tuple[int, str]:
+        with httpx.Client(base_url=live_url, timeout=120) as http:
+            barrier.wait()
+            response = http.post(
+                f"/api/v1/submissions/{victim}/cancel",
+                json={"refund": True},
+                headers=auth(organizer),
+            )
+            return response.status_code, response.json().get("code", "")
+
+    with ThreadPoolExecutor(max_workers=10) as pool:
+        answers = Counter(pool.map(one, range(10)))
+    assert answers == {(200, ""): 1, (409, "already_cancelled"): 9}
+    with db.read() as session:
+        used = session.scalar(select(QuotaCounter.used).where(QuotaCounter.phase_id == phase))
+        charged = dict(
+            session.execute(
+                select(Submission.id, Submission.charged).where(Submission.phase_id == phase)
+            ).all()
+        )
+        cancelled = session.scalar(
+            select(func.count(AuditEvent.id)).where(
+                AuditEvent.action == "submission.cancelled",
+                AuditEvent.subject == f"submission:{victim}",
+            )
+        )
+    assert used == 3
+    assert charged == {i: i != victim for i in ids}
+    assert cancelled == 1

@@ -169,7 +169,10 @@ def get_series(submission_id: int, item: str, ctx: Ctx, user: CurrentUser) -> Se
     "/submissions/{submission_id}/select", response_model=SubmissionOut, responses=responses(409)
 )
 def select_submission(submission_id: int, ctx: Ctx, user: CurrentUser) -> SubmissionOut:
-    """Make this the team's submission that counts (phases with the ``selected`` rule)."""
+    """Make this the team's submission that counts (phases with the ``selected`` rule).
+
+    Only while the phase is open and its results unpublished: afterwards a 409 problem
+    (``phase_closed``, ``phase_published``) and the ranking stays as it is."""
     with ctx.db.write() as session:
         submission = _visible_submission(session, submission_id, user)
         submission_service.select_for_ranking(session, submission, user.actor)
@@ -181,7 +184,10 @@ def select_submission(submission_id: int, ctx: Ctx, user: CurrentUser) -> Submis
     "/submissions/{submission_id}/cancel", response_model=SubmissionOut, responses=responses(409)
 )
 def cancel(submission_id: int, body: CancelIn, ctx: Ctx, organizer: Organizer) -> SubmissionOut:
-    """Cancel the submission's queued or running evaluations (organizers; audited)."""
+    """Cancel the submission's queued or running evaluations (organizers; audited).
+
+    With ``refund`` the upload is given back to the team's quota. Exactly one of concurrent
+    calls cancels (and refunds); the others get a 409 ``already_cancelled``."""
     with ctx.db.write() as session:
         submission = submission_service.get_submission(session, submission_id)
         submission_service.cancel(session, submission, refund=body.refund, actor=organizer.actor)
