@@ -47,12 +47,25 @@ def follow_result_set(
     return last
 
 
+def _membership(diff: dict[str, Any]) -> list[str]:
+    """Lines on the uploads a rerun took in while it ran, and the submissions it lacks."""
+    lines = []
+    if diff.get("joined"):
+        ids = ", ".join(str(i) for i in diff["joined"])
+        lines.append(f"  uploaded after the rerun began, evaluated into it too: {ids}")
+    if diff.get("missing"):
+        ids = ", ".join(str(i) for i in diff["missing"])
+        lines.append(f"  not in result set {diff['after']} (lbd promote queues them first): {ids}")
+    return lines
+
+
 def describe_diff(diff: dict[str, Any]) -> str:
     head = f"diff of result set {diff['after']} against {diff['before']}"
     if not diff["ranks"] and not diff["submissions"]:
-        return f"{head}: no rank or score changed" + (
+        first = f"{head}: no rank or score changed" + (
             f" ({diff['pending']} evaluations still pending)" if diff.get("pending") else ""
         )
+        return "\n".join([first, *_membership(diff)])
     lines = [f"{head}:"]
     for r in diff["ranks"]:
         lines.append(
@@ -66,6 +79,7 @@ def describe_diff(diff: dict[str, Any]) -> str:
         )
     if diff.get("pending"):
         lines.append(f"  ({diff['pending']} evaluations still pending)")
+    lines.extend(_membership(diff))
     return "\n".join(lines)
 
 
@@ -165,4 +179,11 @@ def promote(
     """Make a finished result set its phase's official one (organizers): the leaderboard shows it."""
     with make_api(url, token, competition) as api:
         rs = api.post(f"/api/v1/result-sets/{result_set_id}/promote")
-        emit(rs, as_json, lambda rs: f"result set {rs['id']} ({rs['name']}) is now official")
+        emit(
+            rs,
+            as_json,
+            lambda rs: (
+                f"result set {rs['id']} ({rs['name']}) is now official"
+                + (" and published (the phase was)" if rs.get("published") else "")
+            ),
+        )

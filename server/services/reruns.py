@@ -6,6 +6,19 @@ rerun of chosen submissions carries the parent set's finished evaluations of the
 submissions over as copies, so promoting it changes only what was rerun. Reruns never charge
 quota. Exactly one result set per phase is official; publishing makes an on-publish phase's
 official scores visible to participants.
+
+A promoted result set holds every active (not cancelled) submission of its phase:
+
+* while a rerun is in progress (some of its evaluations queued or running) and its parent is
+  still the official set, every upload to the phase is evaluated into it too
+  (:func:`following`, called by the accept transaction);
+* promoting a set that still lacks some (uploaded after it finished, not finished in the parent
+  when a partial rerun was made, or the set has gone stale) first queues them into it and does
+  not promote (:func:`promote` returns them; the API answers 409 ``result_set_incomplete``):
+  promote it again once they are evaluated.
+
+Promotion keeps the phase's publication: if the official set was published, the promoted one is
+published at once (an announced ranking is corrected, not withdrawn); if it was not, it is not.
 """
 
 from __future__ import annotations
@@ -14,12 +27,13 @@ import math
 from dataclasses import dataclass
 from datetime import datetime
 
-from sqlalchemy import func, select, update
+from sqlalchemy import bindparam, exists, func, select, update
 from sqlalchemy.orm import Session
 
 from server.db.base import utcnow
 from server.db.hooks import after_commit
 from server.db.models import (
+    ACTIVE_STATES,
     Evaluation,
     EvaluationState,
     ItemResult,
@@ -141,24 +155,7 @@ def create_rerun(
     )
     session.add(result_set)
     session.flush()
-    version = evaluator_version(phase.track.name)
-    queued: list[int] = []
-    for submission in chosen:
-        evaluation = Evaluation(
-            submission_id=submission.id,
-            phase_id=phase.id,
-            result_set_id=result_set.id,
-            evaluator_version=version,
-            track=phase.track.name,
-            state=EvaluationState.QUEUED,
-            priority=RERUN_PRIORITY,
-            rerun=True,
-            queued_at=now,
-            deadline_at=dispatch_deadline(settings, now),
-        )
-        session.add(evaluation)
-        session.flush()
-        queued.append(evaluation.id)
+    queued = _queue_into(session, settings, phase, result_set.id, [s.id for s in chosen], now)
     copied = 0
     if submission_ids is not None:
         rerun_ids = {s.id for s in chosen}
@@ -188,6 +185,87 @@ def create_rerun(
     return result_set, queued
 
 
+def _queue_into(
+    session: Session,
+    settings: Settings,
+    phase: Phase,
+    result_set_id: int,
+    submission_ids: list[int],
+    now: datetime,
+) -> list[int]:
+    """Queued rerun evaluations (never charged) of ``submission_ids`` in the result set."""
+    version = evaluator_version(phase.track.name)
+    queued: list[int] = []
+    for submission_id in submission_ids:
+        evaluation = Evaluation(
+            submission_id=submission_id,
+            phase_id=phase.id,
+            result_set_id=result_set_id,
+            evaluator_version=version,
+            track=phase.track.name,
+            state=EvaluationState.QUEUED,
+            priority=RERUN_PRIORITY,
+            rerun=True,
+            queued_at=now,
+            deadline_at=dispatch_deadline(settings, now),
+        )
+        session.add(evaluation)
+        session.flush()
+        queued.append(evaluation.id)
+    return queued
+
+
+#: reruns in progress made from a phase's official set (see :func:`following`); not filtered on
+#: ``official``: a rerun promoted after the caller read the official set still gets the upload
+_FOLLOWING = select(ResultSet.id).where(
+    ResultSet.phase_id == bindparam("phase_id"),
+    ResultSet.parent_id == bindparam("official_id"),
+    exists().where(Evaluation.result_set_id == ResultSet.id, Evaluation.state.in_(ACTIVE_STATES)),
+)
+
+
+def following(session: Session, phase_id: int, official_id: int) -> list[int]:
+    """The result sets an upload to the phase is evaluated into besides the official one: the
+    reruns made from the official set that are still in progress."""
+    rows = session.connection().execute(
+        _FOLLOWING, {"phase_id": phase_id, "official_id": official_id}
+    )
+    return [int(r[0]) for r in rows]
+
+
+def missing(session: Session, result_set: ResultSet) -> list[int]:
+    """Active (not cancelled) submissions of the set's phase with no evaluation in it."""
+    evaluated = select(Evaluation.submission_id).where(Evaluation.result_set_id == result_set.id)
+    return list(
+        session.scalars(
+            select(Submission.id)
+            .where(
+                Submission.phase_id == result_set.phase_id,
+                Submission.cancelled_at.is_(None),
+                Submission.id.not_in(evaluated),
+            )
+            .order_by(Submission.id)
+        )
+    )
+
+
+def joined(session: Session, result_set: ResultSet) -> list[int]:
+    """Submissions uploaded after the set was created and evaluated into it (a rerun's
+    newcomers: they are in it because they arrived while it ran, or were added at promotion)."""
+    return list(
+        session.scalars(
+            select(Submission.id)
+            .join(Evaluation, Evaluation.submission_id == Submission.id)
+            .where(
+                Evaluation.result_set_id == result_set.id,
+                Submission.created_at > result_set.created_at,
+                Evaluation.state != EvaluationState.CANCELLED,
+            )
+            .order_by(Submission.id)
+        )
+    )
+
+
 def counts(session: Session, result_set_id: int) -> dict[str, int]:
     rows = session.execute(
         select(Evaluation.state, func.count(Evaluation.id))
@@ -197,9 +275,51 @@ def counts(session: Session, result_set_id: int) -> dict[str, int]:
     return {EvaluationState(state).value: int(n) for state, n in rows}
 
 
-def promote(session: Session, result_set: ResultSet, actor: Actor) -> ResultSet:
+@dataclass(frozen=True)
+class Promotion:
+    """What :func:`promote` did: promoted the set, or queued the submissions it lacked."""
+
+    result_set: ResultSet
+    missing: list[int]  # queued into the set instead of promoting it
+
+    @property
+    def promoted(self) -> bool:
+        return not self.missing
+
+
+def promote(
+    session: Session,
+    settings: Settings,
+    dispatcher: Dispatcher,
+    result_set: ResultSet,
+    actor: Actor,
+) -> Promotion:
+    """Make the set official if it holds every active submission of its phase, all finished.
+
+    A set lacking submissions gets them queued (the caller commits) and is not promoted; one
+    with unfinished evaluations is refused (``result_set_incomplete``). The phase's publication
+    carries over to the promoted set.
+    """
     if result_set.official:
-        return result_set
+        return Promotion(result_set, [])
+    lacking = missing(session, result_set)
+    if lacking:
+        phase = session.get(Phase, result_set.phase_id)
+        assert phase is not None  # a foreign key
+        queued = _queue_into(session, settings, phase, result_set.id, lacking, utcnow())
+        audit.record(
+            session,
+            actor,
+            "result_set.completed",
+            f"result_set:{result_set.id}",
+            phase_id=phase.id,
+            submissions=lacking,
+            evaluations=queued,
+        )
+        board_cache.bump(session, phase.id)
+        track = phase.track.name
+        after_commit(session, lambda: dispatcher.dispatch(queued, track))
+        return Promotion(result_set, lacking)
     active = leaderboards.active_count(session, result_set.id)
     if active:
         raise ConflictError(
@@ -215,6 +335,11 @@ def promote(session: Session, result_set: ResultSet, actor: Actor) -> ResultSet:
     )
     session.flush()
     result_set.official = True
+    # the phase's publication carries over (a flag left on a formerly official set does not)
+    if not previous.published:
+        result_set.published, result_set.published_at = False, None
+    elif not result_set.published:
+        result_set.published, result_set.published_at = True, utcnow()
     audit.record(
         session,
         actor,
@@ -222,10 +347,11 @@ def promote(session: Session, result_set: ResultSet, actor: Actor) -> ResultSet:
         f"result_set:{result_set.id}",
         phase_id=result_set.phase_id,
         previous=previous.id,
+        published=result_set.published,
     )
     board_cache.bump(session, result_set.phase_id)
     session.flush()
-    return result_set
+    return Promotion(result_set, [])
 
 
 def publish(session: Session, phase: Phase, actor: Actor, *, published: bool = True) -> ResultSet:

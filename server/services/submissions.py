@@ -6,7 +6,9 @@ Accepting is split so the database write lock is held as briefly as possible:
    the sha256 of the bytes;
 2. :func:`accept` in ONE write transaction: quota check-and-reserve, the bytes (content-addressed,
    in the database), the ``Submission`` row, the ``Evaluation`` row (``queued``) in the phase's
-   official result set, the audit event; dispatch happens only after that transaction commits.
+   official result set (and one in every rerun of it still in progress, so that a promoted rerun
+   holds the uploads that arrived while it ran: :func:`server.services.reruns.following`), the
+   audit event; dispatch happens only after that transaction commits.
 
 A bad upload fails in step 1: nothing stored, no quota spent. A quota race lost in step 2 rolls
 back everything, bytes included.
@@ -38,7 +40,7 @@ from server.db.models import (
 from server.evaluation.validate import check_upload
 from server.evaluation.versions import evaluator_version
 from server.queue.deadlines import dispatch_deadline
-from server.services import audit, board_cache, quota
+from server.services import audit, board_cache, quota, reruns
 from server.services.audit import Actor
 from server.services.errors import (
     ConflictError,
@@ -250,6 +252,26 @@ def accept(session: Session, ctx: ServiceContext, upload: PreparedUpload, actor:
             "deadline_at": deadline,
         },
     ).scalar_one()
+    dispatched = [evaluation_id]
+    reruns_in_progress = reruns.following(session, upload.phase_id, official[0])
+    for result_set_id in reruns_in_progress:  # never charged: the upload is charged once
+        dispatched.append(
+            conn.execute(
+                _INSERT_EVALUATION,
+                {
+                    "submission_id": submission_id,
+                    "phase_id": upload.phase_id,
+                    "result_set_id": result_set_id,
+                    "evaluator_version": version,
+                    "track": upload.track,
+                    "state": EvaluationState.QUEUED,
+                    "priority": reruns.RERUN_PRIORITY,
+                    "rerun": True,
+                    "queued_at": now,
+                    "deadline_at": deadline,
+                },
+            ).scalar_one()
+        )
     audit.record(
         session,
         actor,
@@ -260,10 +282,11 @@ def accept(session: Session, ctx: ServiceContext, upload: PreparedUpload, actor:
         size=len(upload.data),
         evaluation_id=evaluation_id,
         quota_used=charged.used,
+        **({"rerun_evaluations": dispatched[1:]} if reruns_in_progress else {}),
     )
     board_cache.bump(session, upload.phase_id)  # submission counts, pending evaluations
     track = upload.track
-    after_commit(session, lambda: ctx.dispatcher.dispatch([evaluation_id], track))
+    after_commit(session, lambda: ctx.dispatcher.dispatch(dispatched, track))
     return Accepted(
         submission_id=submission_id,
         evaluation_id=evaluation_id,

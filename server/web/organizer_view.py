@@ -157,6 +157,12 @@ def result_sets(
                     error = (
                         f"{pending} evaluations are not finished yet; the diff may still change."
                     )
+                lacking = reruns.missing(session, after)
+                if lacking:
+                    error = (
+                        f"{error} {len(lacking)} submissions of the phase are not in result set "
+                        f"{after.id} (uploaded after it finished): promoting it queues them first."
+                    ).strip()
     return ResultSetsPage(
         track=phase.track.name,
         phase=phase.name,

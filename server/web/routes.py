@@ -515,8 +515,19 @@ def result_set_action(
                     raise ServiceError(
                         "that result set belongs to another phase", code="wrong_phase"
                     )
-                reruns.promote(session, rs, web.principal.actor)
-                notice = f"Result set {rs.id} is now official."
+                done = reruns.promote(
+                    session, ctx.settings, ctx.dispatcher, rs, web.principal.actor
+                )
+                if done.promoted:
+                    notice = f"Result set {rs.id} is now official" + (
+                        " and published, as the phase was." if rs.published else "."
+                    )
+                else:
+                    notice = (
+                        f"Not promoted: {len(done.missing)} submissions of the phase were not in "
+                        f"result set {rs.id}; they are queued into it now. Promote it again when "
+                        "they are done."
+                    )
             elif action == "rerun":
                 rs, queued = reruns.create_rerun(
                     session,

@@ -107,18 +107,13 @@ def test_final_phase_rerun_is_deterministic_and_promotion_controls_visibility(
         == quota_before
     )
 
-    # participants still see the published initial set; promotion hides the (unpublished) rerun ...
+    # participants see the published initial set until the promotion, then the rerun, which is
+    # published as the phase was (promotion never silently withdraws an announced ranking)
     promoted = client.post(f"/api/v1/result-sets/{rerun['id']}/promote", headers=auth(organizer))
-    assert promoted.json()["official"] is True
+    assert (promoted.json()["official"], promoted.json()["published"]) == (True, True)
     sets = client.get(f"/api/v1/phases/{phase}/result-sets", headers=auth(organizer)).json()
     assert [s["official"] for s in sets] == [False, True]
-    assert (
-        client.get(f"/api/v1/phases/{phase}/leaderboard", headers=auth(zero)).json()["hidden"]
-        is True
-    )
-    assert submission(client, zero, zid)["scores_hidden"] is True
-    # ... and publishing it shows the same board again
-    client.post(f"/api/v1/phases/{phase}/publish", headers=auth(organizer))
+    assert submission(client, zero, zid)["scores_hidden"] is False
     board_after = client.get(f"/api/v1/phases/{phase}/leaderboard", headers=auth(zero)).json()
     assert board_after["result_set_id"] == rerun["id"]
     assert [(r["team"], r["score"]) for r in board_after["rows"]] == [

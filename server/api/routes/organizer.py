@@ -222,6 +222,8 @@ def diff(
             ranks=[RankChange(**vars(r)) for r in ranks],
             submissions=[SubmissionChange(**vars(s)) for s in submissions],
             pending=pending,
+            joined=reruns.joined(session, after),
+            missing=reruns.missing(session, after),
         )
 
 
@@ -229,10 +231,31 @@ def diff(
     "/result-sets/{result_set_id}/promote", response_model=ResultSetOut, responses=responses(409)
 )
 def promote(result_set_id: int, ctx: Ctx, organizer: Organizer) -> ResultSetOut:
-    """Make this result set the phase's official one (what the leaderboard shows)."""
+    """Make this result set the phase's official one (what the leaderboard shows).
+
+    It must hold every active submission of the phase, all finished: unfinished evaluations are
+    a 409 ``result_set_incomplete``; submissions it lacks (uploaded after the rerun finished)
+    are queued into it and answered with the same 409 naming them in ``missing``: promote it
+    again once they are evaluated. If the phase's results were published, the promoted set is
+    published too; if not, it is not."""
     with ctx.db.write() as session:
-        rs = reruns.promote(session, reruns.get_result_set(session, result_set_id), organizer.actor)
-        return result_set_out(session, rs)
+        done = reruns.promote(
+            session,
+            ctx.settings,
+            ctx.dispatcher,
+            reruns.get_result_set(session, result_set_id),
+            organizer.actor,
+        )
+        if done.promoted:
+            return result_set_out(session, done.result_set)
+    # committed: the evaluations of the missing submissions are queued
+    raise ApiProblemError(
+        409,
+        "result_set_incomplete",
+        f"{len(done.missing)} active submissions of the phase were not in result set "
+        f"{result_set_id}; they are queued into it now: promote it again when they are done",
+        missing=done.missing,
+    )
 
 
 @router.post("/phases/{phase_id}/publish", response_model=ResultSetOut)

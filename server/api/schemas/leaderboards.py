@@ -78,6 +78,16 @@ class ResultSetDiff(BaseModel):
         description="submissions whose verdict or score differ, or that are in only one set"
     )
     pending: int = Field(description="evaluations of either set not finished yet")
+    joined: list[int] = Field(
+        default_factory=list,
+        description="submissions uploaded after the `after` set was created and evaluated into "
+        "it too (uploads that arrived while the rerun ran, or added when promoting it)",
+    )
+    missing: list[int] = Field(
+        default_factory=list,
+        description="active submissions of the phase with no evaluation in the `after` set; "
+        "promoting it queues them into it first (409 result_set_incomplete)",
+    )
 
     @property
     def empty(self) -> bool:

@@ -95,6 +95,9 @@ class Evaluation(Base):
     __table_args__ = (
         UniqueConstraint("submission_id", "phase_id", "evaluator_version", "result_set_id"),
         Index("ix_evaluations_queue", "state", "priority", "queued_at"),
+        # a result set's unfinished evaluations: is a rerun in progress (every upload asks),
+        # how much of a set is pending
+        Index("ix_evaluations_result_set_state", "result_set_id", "state"),
     )
 
     id: Mapped[int] = mapped_column(primary_key=True)
