@@ -1,5 +1,10 @@
 """``/metrics`` in the Prometheus text exposition format (version 0.0.4), computed from the
-database, so every API process reports the same truth whichever worker did the work."""
+database, so every API process reports the same truth whichever worker did the work.
+
+Without an organizer's token the evaluation figures leave out the phases whose scores are
+hidden from participants (a final phase before publication): counting its evaluations by state
+would show the public when teams submit and when results come in. Give the scraper an
+organizer's token (``Authorization: Bearer``) to see every phase."""
 
 from __future__ import annotations
 
@@ -10,6 +15,7 @@ from datetime import datetime
 from sqlalchemy.orm import Session
 
 from server.services import queue_status
+from server.services.visibility import hidden_phase_ids
 from server.settings import Settings
 
 CONTENT_TYPE = "text/plain; version=0.0.4; charset=utf-8"
@@ -44,28 +50,30 @@ class _Writer:
         return "\n".join(self.lines) + "\n"
 
 
-def render(session: Session, settings: Settings, now: datetime) -> str:
+def render(session: Session, settings: Settings, now: datetime, *, organizer: bool) -> str:
+    """The metrics text; ``organizer``: every phase, else only phases with visible scores."""
     w = _Writer()
-    states = queue_status.by_state(session)
+    hidden = set() if organizer else hidden_phase_ids(session)
+    states = queue_status.by_state(session, hidden)
     w.family("lbd_queue_depth", "gauge", "Evaluations waiting for a worker.")
     w.sample("lbd_queue_depth", states.get("queued", 0))
 
     w.family("lbd_evaluations", "gauge", "Evaluations by track and state.")
-    for track, counts in sorted(queue_status.by_track_state(session).items()):
+    for track, counts in sorted(queue_status.by_track_state(session, hidden).items()):
         for state, n in sorted(counts.items()):
             w.sample("lbd_evaluations", n, track=track, state=state)
 
     w.family("lbd_evaluations_finished", "gauge", "Finished evaluations by track and verdict.")
-    for (track, verdict), n in sorted(queue_status.by_track_verdict(session).items()):
+    for (track, verdict), n in sorted(queue_status.by_track_verdict(session, hidden).items()):
         w.sample("lbd_evaluations_finished", n, track=track, verdict=verdict)
 
-    oldest = queue_status.oldest_queued(session)
+    oldest = queue_status.oldest_queued(session, hidden)
     w.family("lbd_oldest_queued_age_seconds", "gauge", "Age of the oldest queued evaluation.")
     w.sample("lbd_oldest_queued_age_seconds", (now - oldest).total_seconds() if oldest else 0.0)
 
     w.family("lbd_evaluation_duration_seconds", "histogram", "Run time of finished evaluations.")
     per_track: dict[str, list[float]] = defaultdict(list)
-    for track, seconds in queue_status.durations(session):
+    for track, seconds in queue_status.durations(session, hidden):
         per_track[track].append(seconds)
     for track, values in sorted(per_track.items()):
         for bound in DURATION_BUCKETS:

@@ -1,9 +1,16 @@
-"""The queue and the workers as organizers and ``/metrics`` see them."""
+"""The queue and the workers as organizers and ``/metrics`` see them.
+
+The evaluation counts take ``hidden``: phase ids whose evaluations are left out (the public
+``/metrics`` leaves out phases whose scores participants cannot see yet, see
+:func:`server.services.visibility.hidden_phase_ids`); organizers see every phase.
+"""
 
 from __future__ import annotations
 
+from collections.abc import Collection
 from dataclasses import dataclass
 from datetime import datetime, timedelta
+from typing import Any
 
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
@@ -19,21 +26,28 @@ class WorkerView:
     alive: bool
 
 
-def by_state(session: Session) -> dict[str, int]:
+def _visible(query: Any, hidden: Collection[int]) -> Any:
+    """``query`` without the evaluations of the ``hidden`` phases."""
+    return query.where(Evaluation.phase_id.not_in(tuple(hidden))) if hidden else query
+
+
+def by_state(session: Session, hidden: Collection[int] = ()) -> dict[str, int]:
     counts = {s.value: 0 for s in EvaluationState}
     for state, n in session.execute(
-        select(Evaluation.state, func.count(Evaluation.id)).group_by(Evaluation.state)
+        _visible(select(Evaluation.state, func.count(Evaluation.id)), hidden).group_by(
+            Evaluation.state
+        )
     ):
         counts[EvaluationState(state).value] = int(n)
     return counts
 
 
-def by_track_state(session: Session) -> dict[str, dict[str, int]]:
+def by_track_state(session: Session, hidden: Collection[int] = ()) -> dict[str, dict[str, int]]:
     out: dict[str, dict[str, int]] = {}
     for track, state, n in session.execute(
-        select(Evaluation.track, Evaluation.state, func.count(Evaluation.id)).group_by(
-            Evaluation.track, Evaluation.state
-        )
+        _visible(
+            select(Evaluation.track, Evaluation.state, func.count(Evaluation.id)), hidden
+        ).group_by(Evaluation.track, Evaluation.state)
     ):
         out.setdefault(track, {s.value: 0 for s in EvaluationState})[
             EvaluationState(state).value
@@ -41,19 +55,22 @@ def by_track_state(session: Session) -> dict[str, dict[str, int]]:
     return out
 
 
-def by_track_verdict(session: Session) -> dict[tuple[str, str], int]:
+def by_track_verdict(session: Session, hidden: Collection[int] = ()) -> dict[tuple[str, str], int]:
     rows = session.execute(
-        select(Evaluation.track, Evaluation.verdict, func.count(Evaluation.id))
+        _visible(select(Evaluation.track, Evaluation.verdict, func.count(Evaluation.id)), hidden)
         .where(Evaluation.state == EvaluationState.DONE)
         .group_by(Evaluation.track, Evaluation.verdict)
     )
     return {(track, verdict or "none"): int(n) for track, verdict, n in rows}
 
 
-def oldest_queued(session: Session) -> datetime | None:
-    return session.scalar(
-        select(func.min(Evaluation.queued_at)).where(Evaluation.state == EvaluationState.QUEUED)
+def oldest_queued(session: Session, hidden: Collection[int] = ()) -> datetime | None:
+    oldest: datetime | None = session.scalar(
+        _visible(select(func.min(Evaluation.queued_at)), hidden).where(
+            Evaluation.state == EvaluationState.QUEUED
+        )
     )
+    return oldest
 
 
 def running(session: Session) -> list[Evaluation]:
@@ -92,10 +109,12 @@ def robo_isolation(views: list[WorkerView]) -> str:
     return "none (ROBO submissions wait for a worker with Docker)"
 
 
-def durations(session: Session) -> list[tuple[str, float]]:
+def durations(session: Session, hidden: Collection[int] = ()) -> list[tuple[str, float]]:
     """(track, seconds) of every finished evaluation that ran."""
     rows = session.execute(
-        select(Evaluation.track, Evaluation.started_at, Evaluation.finished_at).where(
+        _visible(
+            select(Evaluation.track, Evaluation.started_at, Evaluation.finished_at), hidden
+        ).where(
             Evaluation.state == EvaluationState.DONE,
             Evaluation.started_at.is_not(None),
             Evaluation.finished_at.is_not(None),

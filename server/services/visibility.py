@@ -4,6 +4,9 @@
 * Scores, per-system results, messages, log tails and provenance of a phase are visible to
   participants only for the phase's official result set, and, for an ``on_publish`` phase
   (the final phase), only once that result set is published. Organizers see everything.
+* The activity of a phase whose scores are hidden (how many evaluations are queued, running or
+  finished, when a board changes) is hidden from the public too: the leaderboard JSON, the board
+  page and its status, ``/metrics`` (see :func:`hidden_phase_ids`).
 """
 
 from __future__ import annotations
@@ -34,3 +37,18 @@ def scores_visible(phase: Phase, result_set: ResultSet | None, *, organizer: boo
 
 def can_see_submission(team_id: int, *, viewer_team_id: int | None, organizer: bool) -> bool:
     return organizer or (viewer_team_id is not None and viewer_team_id == team_id)
+
+
+def hidden_phase_ids(session: Session) -> set[int]:
+    """Phases whose scores participants cannot see now: ``on_publish`` phases whose official
+    result set is not published (or that have none)."""
+    rows = session.execute(
+        select(Phase.id, Phase.visibility, ResultSet.published).outerjoin(
+            ResultSet, (ResultSet.phase_id == Phase.id) & ResultSet.official.is_(True)
+        )
+    ).all()
+    return {
+        pid
+        for pid, visibility, published in rows
+        if Visibility(visibility) is not Visibility.PUBLIC and not published
+    }

@@ -18,7 +18,7 @@ from leaderboard.board import (
 )
 from leaderboard.formatting import precision_for
 from server.context import ServiceContext
-from server.db.models import Phase, Visibility
+from server.db.models import Phase, ResultSet, Visibility
 from server.services import leaderboards
 from server.services.visibility import scores_visible
 from server.web import queries
@@ -81,6 +81,19 @@ def _column_value(track: str, column: Column, row: leaderboards.BoardRow) -> flo
     return row.systems.get(column.key)
 
 
+def activity(
+    session: Session, phase: Phase, rs: ResultSet | None, *, organizer: bool
+) -> tuple[int, str]:
+    """(active evaluations, version tag) of the board as this viewer may see it. A board whose
+    scores are hidden from the viewer shows no activity: nothing active, and a tag that changes
+    only when the set does (promotion, publication), not with every upload or result."""
+    if rs is None:
+        return 0, "none"
+    if not scores_visible(phase, rs, organizer=organizer):
+        return 0, queries.hidden_version(rs.id, rs.published)
+    return queries.result_set_version(session, rs.id)
+
+
 def build(
     ctx: ServiceContext,
     session: Session,
@@ -93,7 +106,7 @@ def build(
     track = phase.track.name
     columns = columns_for(ctx, phase)
     rs = queries.official(session, phase.id)
-    active, version = (0, "none") if rs is None else queries.result_set_version(session, rs.id)
+    active, version = activity(session, phase, rs, organizer=organizer)
     board = Board(
         competition=phase.track.competition.title,
         track=track,

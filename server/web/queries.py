@@ -75,6 +75,11 @@ def result_set_version(session: Session, result_set_id: int) -> tuple[int, str]:
     return int(active or 0), _digest(f"{result_set_id}:{total}:{done}:{last_text}")
 
 
+def hidden_version(result_set_id: int, published: bool) -> str:
+    """The version tag of a board whose scores the viewer cannot see (no activity in it)."""
+    return _digest(f"hidden:{result_set_id}:{published}")
+
+
 def _digest(text: str) -> str:
     """An opaque version tag: changes with ``text`` and reveals nothing of it (hidden phases)."""
     return hashlib.sha256(text.encode()).hexdigest()[:16]

@@ -194,13 +194,17 @@ def board(
 
 @router.get("/tracks/{track}/phases/{phase}/status.json")
 def board_status(request: Request, track: str, phase: str) -> JSONResponse:
-    """Polled by the page while evaluations run: how many are active and a results version."""
-    with _ctx(request).db.read() as session:
+    """Polled by the page while evaluations run: how many are active and a results version
+    (for a board whose scores the viewer cannot see: none active, a version that only changes
+    with promotion or publication)."""
+    ctx = _ctx(request)
+    organizer = web_session.current(ctx, request).organizer
+    with ctx.db.read() as session:
         found = _phase(session, track, phase)
         if found is None:
             return JSONResponse({"detail": "no such phase"}, status_code=404)
         rs = queries.official(session, found.id)
-        active, version = (0, "none") if rs is None else queries.result_set_version(session, rs.id)
+        active, version = board_view.activity(session, found, rs, organizer=organizer)
         return _json({"active": active, "version": version})
 
 

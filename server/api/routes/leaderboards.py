@@ -55,7 +55,7 @@ def _board(session: Session, phase_id: int, result_set: int | None, organizer: b
         result_set_id=rs.id,
         counting_rule=phase.counting_rule.value,
         hidden=not visible,
-        active=leaderboards.active_count(session, rs.id),
+        active=leaderboards.active_count(session, rs.id) if visible else None,
         rows=rows,
     )
     return board.model_dump_json().encode()

@@ -7,7 +7,7 @@ from fastapi.responses import PlainTextResponse
 from pydantic import BaseModel
 from sqlalchemy import text
 
-from server.api.deps import Ctx
+from server.api.deps import Ctx, Viewer
 from server.db.base import utcnow
 from server.db.migrate import current_revision, head_revision
 from server.services import metrics
@@ -41,8 +41,12 @@ def healthz(ctx: Ctx) -> Health:
     response_class=PlainTextResponse,
     responses={200: {"content": {metrics.CONTENT_TYPE: {}}}},
 )
-def get_metrics(ctx: Ctx) -> PlainTextResponse:
-    """Prometheus text: queue depth, evaluations by state and verdict, durations, heartbeats."""
+def get_metrics(ctx: Ctx, viewer: Viewer) -> PlainTextResponse:
+    """Prometheus text: queue depth, evaluations by state and verdict, durations, heartbeats.
+
+    Without an organizer's token, the evaluations of phases whose scores are hidden from
+    participants (a final phase before publication) are left out of every figure."""
+    organizer = viewer is not None and viewer.is_organizer
     with ctx.db.read() as session:
-        body = metrics.render(session, ctx.settings, utcnow())
+        body = metrics.render(session, ctx.settings, utcnow(), organizer=organizer)
     return PlainTextResponse(body, media_type=metrics.CONTENT_TYPE)

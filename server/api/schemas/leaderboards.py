@@ -26,7 +26,10 @@ class Leaderboard(BaseModel):
     result_set_id: int
     counting_rule: str
     hidden: bool = Field(description="scores are not visible to this viewer: no rows")
-    active: int = Field(description="queued and running evaluations in this result set")
+    active: int | None = Field(
+        description="queued and running evaluations in this result set; null when its scores "
+        "are hidden from this viewer (a hidden phase's activity is not public either)"
+    )
     rows: list[LeaderboardRow]
 
 
