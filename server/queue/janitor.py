@@ -12,6 +12,9 @@ One sweep, in one transaction:
 Dispatching happens after the sweep's transaction commits, grouped by track.
 
 Rows are locked ``FOR UPDATE SKIP LOCKED`` (PostgreSQL), so several janitors can run safely.
+
+:func:`take_back` does the same for the evaluations of one worker known to be dead (the embedded
+executor saw its process exit): no need to wait for their leases to lapse.
 """
 
 from __future__ import annotations
@@ -20,12 +23,12 @@ from collections import defaultdict
 from dataclasses import dataclass, field
 from datetime import datetime, timedelta
 
-from sqlalchemy import or_, select
+from sqlalchemy import or_, select, update
 from sqlalchemy.orm import Session
 
 from sandbox.verdicts import Verdict
 from server.db.hooks import after_commit
-from server.db.models import Evaluation, EvaluationState
+from server.db.models import Evaluation, EvaluationState, WorkerRecord
 from server.queue.deadlines import dispatch_deadline
 from server.queue.dispatch import Dispatcher
 from server.queue.recording import refund_if_charged
@@ -68,6 +71,96 @@ def _fail(session: Session, evaluation: Evaluation, code: str, message: str, now
     )
 
 
+def _requeue_or_fail(
+    session: Session,
+    settings: Settings,
+    evaluation: Evaluation,
+    why: str,
+    now: datetime,
+    report: SweepReport,
+    tracks: dict[str, list[int]],
+    **details: object,
+) -> None:
+    """A running evaluation whose claim is lost: back to the queue while attempts remain (the
+    lost attempt counts), else ``platform_error`` / ``worker_lost``, refunded."""
+    owner = evaluation.lease_owner
+    if evaluation.attempts >= settings.max_attempts:
+        _fail(
+            session,
+            evaluation,
+            "worker_lost",
+            f"{why} on {owner} after {evaluation.attempts} attempts",
+            now,
+        )
+        report.failed.append(evaluation.id)
+        return
+    evaluation.state = EvaluationState.QUEUED
+    evaluation.lease_owner = None
+    evaluation.lease_token = None
+    evaluation.lease_expires_at = None
+    evaluation.queued_at = now
+    evaluation.deadline_at = dispatch_deadline(settings, now)
+    evaluation.progress_done = 0
+    audit.record(
+        session,
+        SYSTEM,
+        "evaluation.requeued",
+        f"evaluation:{evaluation.id}",
+        why=why,
+        worker=owner,
+        attempts=evaluation.attempts,
+        **details,
+    )
+    report.requeued.append(evaluation.id)
+    tracks[evaluation.track].append(evaluation.id)
+
+
+def _dispatch_after_commit(
+    session: Session, dispatcher: Dispatcher | None, tracks: dict[str, list[int]]
+) -> None:
+    if dispatcher is not None and tracks:
+        batches = dict(tracks)
+
+        def send() -> None:
+            for track, ids in batches.items():
+                dispatcher.dispatch(ids, track)
+
+        after_commit(session, send)
+
+
+def take_back(
+    session: Session,
+    settings: Settings,
+    worker_id: str,
+    *,
+    now: datetime,
+    dispatcher: Dispatcher | None = None,
+    **details: object,
+) -> SweepReport:
+    """The running evaluations of ``worker_id``, a worker whose process is gone: requeued (or
+    failed after the last attempt) at once, and its record marked stopped."""
+    report = SweepReport()
+    tracks: dict[str, list[int]] = defaultdict(list)
+    lost = session.scalars(
+        select(Evaluation)
+        .where(Evaluation.state == EvaluationState.RUNNING, Evaluation.lease_owner == worker_id)
+        .order_by(Evaluation.id)
+        .with_for_update()
+    ).all()
+    for evaluation in lost:
+        _requeue_or_fail(
+            session, settings, evaluation, "worker_exited", now, report, tracks, **details
+        )
+    session.execute(
+        update(WorkerRecord)
+        .where(WorkerRecord.id == worker_id, WorkerRecord.stopped_at.is_(None))
+        .values(stopped_at=now, current_evaluation_id=None)
+    )
+    _dispatch_after_commit(session, dispatcher, tracks)
+    session.flush()
+    return report
+
+
 def sweep(
     session: Session,
     settings: Settings,
@@ -90,35 +183,7 @@ def sweep(
     for evaluation in stuck:
         lease_lapsed = evaluation.lease_expires_at is not None and evaluation.lease_expires_at < now
         why = "lease_expired" if lease_lapsed else "run_deadline_passed"
-        owner = evaluation.lease_owner
-        if evaluation.attempts >= settings.max_attempts:
-            _fail(
-                session,
-                evaluation,
-                "worker_lost",
-                f"{why} on {owner} after {evaluation.attempts} attempts",
-                now,
-            )
-            report.failed.append(evaluation.id)
-            continue
-        evaluation.state = EvaluationState.QUEUED
-        evaluation.lease_owner = None
-        evaluation.lease_token = None
-        evaluation.lease_expires_at = None
-        evaluation.queued_at = now
-        evaluation.deadline_at = dispatch_deadline(settings, now)
-        evaluation.progress_done = 0
-        audit.record(
-            session,
-            SYSTEM,
-            "evaluation.requeued",
-            f"evaluation:{evaluation.id}",
-            why=why,
-            worker=owner,
-            attempts=evaluation.attempts,
-        )
-        report.requeued.append(evaluation.id)
-        tracks[evaluation.track].append(evaluation.id)
+        _requeue_or_fail(session, settings, evaluation, why, now, report, tracks)
 
     overdue_query = select(Evaluation).where(
         Evaluation.state == EvaluationState.QUEUED, Evaluation.id.not_in(report.requeued)
@@ -157,13 +222,6 @@ def sweep(
             evaluations=report.redispatched,
             why="broker_restarted" if redispatch_all else "dispatch_deadline_passed",
         )
-    if dispatcher is not None and tracks:
-        batches = dict(tracks)
-
-        def send() -> None:
-            for track, ids in batches.items():
-                dispatcher.dispatch(ids, track)
-
-        after_commit(session, send)
+    _dispatch_after_commit(session, dispatcher, tracks)
     session.flush()
     return report

@@ -228,7 +228,7 @@ def test_worker_killed_mid_robo_evaluation_is_finished_by_its_successor(served: 
             "evaluation.claimed",
             "evaluation.finished",
         ]
-        assert audit[-2]["details"]["why"] == "lease_expired"
+        assert audit[-2]["details"]["why"] == "worker_exited"  # noticed at once, no lease wait
         workers = http.get("/api/v1/admin/workers", headers=org).json()
         assert any(w["alive"] and w["pid"] != victim["pid"] for w in workers)
     client = docker.from_env()

@@ -21,7 +21,14 @@ from tests_server_helpers import auth
 from sandbox.verdicts import Verdict
 from server.db.base import utcnow
 from server.db.engine import Database
-from server.db.models import AuditEvent, Evaluation, EvaluationState, Submission, SystemResult
+from server.db.models import (
+    AuditEvent,
+    Evaluation,
+    EvaluationState,
+    Submission,
+    SystemResult,
+    WorkerRecord,
+)
 from server.evaluation.job import EvaluationJob
 from server.evaluation.outcome import Outcome, SystemOutcome
 from server.queue import janitor, leases, recording
@@ -150,6 +157,51 @@ def test_janitor_requeues_expired_leases_then_gives_up_with_worker_lost(
     phase_id = final.phase_id
     assert client.get(f"/api/v1/phases/{phase_id}", headers=auth(organizer)).status_code == 200
     assert claim(db, settings, "late", now=now) is None
+
+
+def test_a_dead_worker_s_evaluations_are_taken_back_at_once_and_only_its_own(
+    db: Database, settings: Settings, queued: Callable[[int], list[int]]
+) -> None:
+    """What the embedded supervisor does when a worker process exits: no lease wait."""
+    mine, theirs = queued(2)
+    for worker in ("dead", "alive"):
+        Worker(db, settings, CHEM_ONLY, worker_id=worker).register()
+    lost = claim(db, settings, "dead")
+    kept = claim(db, settings, "alive")
+    assert lost is not None
+    assert kept is not None
+    dispatched = RecordingDispatcher()
+    with db.write() as session:
+        report = janitor.take_back(
+            session, settings, "dead", now=utcnow(), dispatcher=dispatched, exitcode=-9
+        )
+    assert (report.requeued, report.failed) == ([lost.evaluation_id], [])
+    assert dispatched.dispatched == [lost.evaluation_id]
+    assert evaluation(db, mine).state is EvaluationState.QUEUED  # leases still had 30 s to run
+    assert evaluation(db, theirs).state is EvaluationState.RUNNING
+    with db.read() as session:
+        event = session.scalars(
+            select(AuditEvent).where(AuditEvent.action == "evaluation.requeued")
+        ).one()
+        stopped = {w.id: w.stopped_at is not None for w in session.scalars(select(WorkerRecord))}
+    assert (event.details["why"], event.details["worker"], event.details["exitcode"]) == (
+        "worker_exited",
+        "dead",
+        -9,
+    )
+    assert stopped == {"dead": True, "alive": False}
+    # the last attempt lost this way fails as worker_lost, refunded, like a lapsed lease
+    with db.write() as session:
+        session.execute(update(Evaluation).values(attempts=settings.max_attempts))
+    again = claim(db, settings, "dead-2")
+    assert again is not None
+    with db.write() as session:
+        report = janitor.take_back(session, settings, "dead-2", now=utcnow())
+    assert report.failed == [again.evaluation_id]
+    final = evaluation(db, mine)
+    assert (final.state, final.verdict) == (EvaluationState.DONE, "platform_error")
+    with db.read() as session:
+        assert session.get(Submission, mine).charged is False  # type: ignore[union-attr]
 
 
 def test_a_late_result_from_a_lost_lease_is_discarded(
