@@ -8,6 +8,7 @@ from pydantic import BaseModel
 from sqlalchemy import text
 
 from server.api.deps import Ctx, Viewer
+from server.api.problems import responses
 from server.db.base import utcnow
 from server.db.migrate import current_revision, head_revision
 from server.services import metrics
@@ -39,7 +40,7 @@ def healthz(ctx: Ctx) -> Health:
 @router.get(
     "/metrics",
     response_class=PlainTextResponse,
-    responses={200: {"content": {metrics.CONTENT_TYPE: {}}}},
+    responses={200: {"content": {metrics.CONTENT_TYPE: {}}}, **responses(401)},
 )
 def get_metrics(ctx: Ctx, viewer: Viewer) -> PlainTextResponse:
     """Prometheus text: queue depth, evaluations by state and verdict, durations, heartbeats.
