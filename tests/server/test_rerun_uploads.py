@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from typing import Any
+from urllib.parse import unquote_plus
 
 from conftest import ChemFiles, accepted, run_queue, submission
 from fastapi.testclient import TestClient
@@ -16,6 +17,7 @@ from tests_server_helpers import auth
 from server.db.engine import Database
 from server.db.models import Evaluation
 from server.settings import Settings
+from server.web.session import COOKIE, csrf_token
 
 
 def rerun(client: TestClient, organizer: str, phase: int, **body: Any) -> dict[str, Any]:
@@ -174,3 +176,36 @@ def test_promoting_a_rerun_of_a_published_phase_keeps_it_published(
     assert promoted.json()["published"] is False
     hidden = client.get(f"/api/v1/phases/{phase}/leaderboard", headers=auth(team)).json()
     assert hidden["hidden"] is True
+
+
+def test_the_organizer_page_completes_a_set_before_promoting_it(
+    client: TestClient,
+    db: Database,
+    settings: Settings,
+    competition: dict[tuple[str, str], int],
+    organizer: str,
+    make_user: Callable[..., str],
+    chem_files: ChemFiles,
+) -> None:
+    phase = competition[("chem", "validation")]
+    team = make_user("w", "Web")
+    accepted(client, team, phase, chem_files.zero)
+    run_queue(db, settings)
+    r = rerun(client, organizer, phase)
+    run_queue(db, settings)
+    late = accepted(client, team, phase, chem_files.ajoo)["id"]
+    run_queue(db, settings)
+    page = TestClient(client.app, follow_redirects=False)
+    assert page.post("/sign-in", data={"token": organizer}).status_code == 303
+    form = {"csrf": csrf_token(page.cookies[COOKIE]), "result_set": str(r["id"])}
+    url = "/organizer/tracks/chem/phases/validation/result-sets"
+    shown = page.get(url, params={"from": r["parent_id"], "to": r["id"]}).text
+    assert "1 submissions of the phase are not in result set" in shown
+    first = page.post(f"{url}/promote", data=form)
+    assert first.status_code == 303
+    assert "Not promoted" in unquote_plus(first.headers["location"])
+    assert evaluated_in(db, r["id"])[late] == "queued"
+    run_queue(db, settings)
+    second = page.post(f"{url}/promote", data=form)
+    assert f"Result set {r['id']} is now official" in unquote_plus(second.headers["location"])
+    assert client.get(f"/api/v1/phases/{phase}/leaderboard").json()["result_set_id"] == r["id"]
