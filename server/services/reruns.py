@@ -275,6 +275,13 @@ def counts(session: Session, result_set_id: int) -> dict[str, int]:
     return {EvaluationState(state).value: int(n) for state, n in rows}
 
 
+def lacking_text(missing: list[int], result_set_id: int) -> str:
+    """ "3 submissions of the phase are not in result set 7" (one: "is", "submission")."""
+    n = len(missing)
+    what = "1 submission of the phase is" if n == 1 else f"{n} submissions of the phase are"
+    return f"{what} not in result set {result_set_id}"
+
+
 @dataclass(frozen=True)
 class Promotion:
     """What :func:`promote` did: promoted the set, or queued the submissions it lacked."""

@@ -160,8 +160,8 @@ def result_sets(
                 lacking = reruns.missing(session, after)
                 if lacking:
                     error = (
-                        f"{error} {len(lacking)} submissions of the phase are not in result set "
-                        f"{after.id} (uploaded after it finished): promoting it queues them first."
+                        f"{error} {reruns.lacking_text(lacking, after.id)} (uploaded after it "
+                        "finished): promoting it queues them first."
                     ).strip()
     return ResultSetsPage(
         track=phase.track.name,

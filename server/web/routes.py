@@ -528,9 +528,8 @@ def result_set_action(
                     )
                 else:
                     notice = (
-                        f"Not promoted: {len(done.missing)} submissions of the phase were not in "
-                        f"result set {rs.id}; they are queued into it now. Promote it again when "
-                        "they are done."
+                        f"Not promoted: {reruns.lacking_text(done.missing, rs.id)}; queued "
+                        "into it now. Promote it again when they are done."
                     )
             elif action == "rerun":
                 rs, queued = reruns.create_rerun(

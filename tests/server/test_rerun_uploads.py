@@ -200,7 +200,7 @@ def test_the_organizer_page_completes_a_set_before_promoting_it(
     form = {"csrf": csrf_token(page.cookies[COOKIE]), "result_set": str(r["id"])}
     url = "/organizer/tracks/chem/phases/validation/result-sets"
     shown = page.get(url, params={"from": r["parent_id"], "to": r["id"]}).text
-    assert "1 submissions of the phase are not in result set" in shown
+    assert f"1 submission of the phase is not in result set {r['id']}" in shown
     first = page.post(f"{url}/promote", data=form)
     assert first.status_code == 303
     assert "Not promoted" in unquote_plus(first.headers["location"])

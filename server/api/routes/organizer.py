@@ -252,8 +252,8 @@ def promote(result_set_id: int, ctx: Ctx, organizer: Organizer) -> ResultSetOut:
     raise ApiProblemError(
         409,
         "result_set_incomplete",
-        f"{len(done.missing)} active submissions of the phase were not in result set "
-        f"{result_set_id}; they are queued into it now: promote it again when they are done",
+        f"{reruns.lacking_text(done.missing, result_set_id)}; queued into it now: promote it "
+        "again when they are done",
         missing=done.missing,
     )
 
