@@ -157,6 +157,12 @@ def result_sets(
                     error = (
                         f"{pending} evaluations are not finished yet; the diff may still change."
                     )
+                lacking = reruns.missing(session, after)
+                if lacking:
+                    error = (
+                        f"{error} {reruns.lacking_text(lacking, after.id)} (uploaded after it "
+                        "finished): promoting it queues them first."
+                    ).strip()
     return ResultSetsPage(
         track=phase.track.name,
         phase=phase.name,

@@ -174,6 +174,10 @@ def test_a_broken_policy_file_is_a_broken_bundle(bundle: Bundle, tmp_path: Path)
         broken.verify()  # lbd bundle verify, and the server's start, refuse it
     with pytest.raises(BundleError, match=r"robo/images.json: 'unknown_images' must be"):
         _ = load_bundle(copy).image_policy
+    from simulators.bundle_verify import verify_bundle  # lbd bundle verify
+
+    problems = [str(p) for p in verify_bundle(copy).problems]
+    assert any("robo/images.json: 'unknown_images' must be" in p for p in problems), problems
     (copy / "robo" / "images.json").unlink()
     write_manifest(copy)
     assert load_bundle(copy).image_policy is None  # no policy: the built-in names, unknown refused
