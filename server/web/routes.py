@@ -28,6 +28,7 @@ from server.services import board_cache, reruns
 from server.services import phases as phase_service
 from server.services import submissions as submission_service
 from server.services.errors import ServiceError
+from server.services.sessions import Refused
 from server.web import (
     board_pages,
     board_view,
@@ -193,13 +194,17 @@ def board(
 
 @router.get("/tracks/{track}/phases/{phase}/status.json")
 def board_status(request: Request, track: str, phase: str) -> JSONResponse:
-    """Polled by the page while evaluations run: how many are active and a results version."""
-    with _ctx(request).db.read() as session:
+    """Polled by the page while evaluations run: how many are active and a results version
+    (for a board whose scores the viewer cannot see: none active, a version that only changes
+    with promotion or publication)."""
+    ctx = _ctx(request)
+    organizer = web_session.current(ctx, request).organizer
+    with ctx.db.read() as session:
         found = _phase(session, track, phase)
         if found is None:
             return JSONResponse({"detail": "no such phase"}, status_code=404)
         rs = queries.official(session, found.id)
-        active, version = (0, "none") if rs is None else queries.result_set_version(session, rs.id)
+        active, version = board_view.activity(session, found, rs, organizer=organizer)
         return _json({"active": active, "version": version})
 
 
@@ -320,19 +325,22 @@ def sign_in(
 ) -> Response:
     ctx = _ctx(request)
     session_token = web_session.sign_in(ctx, token)
-    if session_token is None:
+    if isinstance(session_token, Refused):
+        error = (
+            "This account has been deactivated by the organizers: its tokens no longer work."
+            if session_token is Refused.DEACTIVATED
+            else "That token is not valid (unknown or revoked). Check it and try again."
+        )
         with ctx.db.read() as session:
             body = pages.render_sign_in(
-                _frame(session, WebSession(None, "")),
-                error="That token is not valid (unknown or revoked). Check it and try again.",
-                next_url=_safe_next(next),
+                _frame(session, WebSession(None, "")), error=error, next_url=_safe_next(next)
             )
         return _html(body, 401)
     response = RedirectResponse(_safe_next(next), status_code=303)
     response.set_cookie(
         web_session.COOKIE,
         session_token,
-        max_age=web_session.MAX_AGE_S,
+        max_age=web_session.max_age_s(ctx),
         httponly=True,
         samesite="lax",
         secure=request.url.scheme == "https",
@@ -511,8 +519,18 @@ def result_set_action(
                     raise ServiceError(
                         "that result set belongs to another phase", code="wrong_phase"
                     )
-                reruns.promote(session, rs, web.principal.actor)
-                notice = f"Result set {rs.id} is now official."
+                done = reruns.promote(
+                    session, ctx.settings, ctx.dispatcher, rs, web.principal.actor
+                )
+                if done.promoted:
+                    notice = f"Result set {rs.id} is now official" + (
+                        " and published, as the phase was." if rs.published else "."
+                    )
+                else:
+                    notice = (
+                        f"Not promoted: {reruns.lacking_text(done.missing, rs.id)}; queued "
+                        "into it now. Promote it again when they are done."
+                    )
             elif action == "rerun":
                 rs, queued = reruns.create_rerun(
                     session,

@@ -26,7 +26,10 @@ class Leaderboard(BaseModel):
     result_set_id: int
     counting_rule: str
     hidden: bool = Field(description="scores are not visible to this viewer: no rows")
-    active: int = Field(description="queued and running evaluations in this result set")
+    active: int | None = Field(
+        description="queued and running evaluations in this result set; null when its scores "
+        "are hidden from this viewer (a hidden phase's activity is not public either)"
+    )
     rows: list[LeaderboardRow]
 
 
@@ -78,6 +81,16 @@ class ResultSetDiff(BaseModel):
         description="submissions whose verdict or score differ, or that are in only one set"
     )
     pending: int = Field(description="evaluations of either set not finished yet")
+    joined: list[int] = Field(
+        default_factory=list,
+        description="submissions uploaded after the `after` set was created and evaluated into "
+        "it too (uploads that arrived while the rerun ran, or added when promoting it)",
+    )
+    missing: list[int] = Field(
+        default_factory=list,
+        description="active submissions of the phase with no evaluation in the `after` set; "
+        "promoting it queues them into it first (409 result_set_incomplete)",
+    )
 
     @property
     def empty(self) -> bool:
