@@ -42,6 +42,7 @@ from sandbox.images import (
     ImageAllowlist,
     ImportedImage,
 )
+from sandbox.runners.seccomp import profile_text
 
 Log = Callable[[str], None]
 #: the container environment recorded in a flattened image (the runner sets it again at start)
@@ -194,13 +195,16 @@ def _flatten(docker: str, ref: str, tag: str, env: Mapping[str, str]) -> None:
 
 def _smoke(docker: str, tag: str, runtime: str, env: Mapping[str, str]) -> str:
     program = RUNTIMES[runtime].imported.program
-    argv = [docker, "run", "--rm", "--network", "none", "--read-only", "--cap-drop", "ALL"]
-    argv += ["--security-opt", "no-new-privileges", "--user", "65534:65534"]
-    argv += ["--tmpfs", "/tmp:size=16m,mode=1777", "--workdir", "/tmp"]
-    for key, value in env.items():
-        argv += ["--env", f"{key}={value}"]
-    argv += ["--entrypoint", program[0], tag, *program[1:], *_SMOKE[runtime]]
-    return _run(argv).strip() or "(no output)"
+    with tempfile.NamedTemporaryFile("w", prefix="lbd-seccomp-", suffix=".json") as profile:
+        profile.write(profile_text())  # the controllers' seccomp profile, as the runner gives it
+        profile.flush()
+        argv = [docker, "run", "--rm", "--network", "none", "--read-only", "--cap-drop", "ALL"]
+        argv += ["--security-opt", "no-new-privileges", "--security-opt", f"seccomp={profile.name}"]
+        argv += ["--user", "65534:65534", "--tmpfs", "/tmp:size=16m,mode=1777", "--workdir", "/tmp"]
+        for key, value in env.items():
+            argv += ["--env", f"{key}={value}"]
+        argv += ["--entrypoint", program[0], tag, *program[1:], *_SMOKE[runtime]]
+        return _run(argv).strip() or "(no output)"
 
 
 def _image_id(docker: str, ref: str) -> str:

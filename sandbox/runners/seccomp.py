@@ -68,7 +68,8 @@ def docker_default() -> dict[str, Any]:
 
 
 @cache
-def _profile_text() -> str:
+def profile_text() -> str:
+    """Our profile as compact JSON (what the engine is given; a file of it for ``docker run``)."""
     return json.dumps(build_profile(docker_default()), separators=(",", ":"), sort_keys=True)
 
 
@@ -99,4 +100,4 @@ def build_profile(default: dict[str, Any]) -> dict[str, Any]:
 
 def seccomp_option() -> str:
     """The ``security_opt`` entry that applies our profile to a container."""
-    return f"seccomp={_profile_text()}"
+    return f"seccomp={profile_text()}"

@@ -21,6 +21,7 @@ from sandbox.runners.base import LaunchSpec, ResourceLimits
 from sandbox.runners.docker import CONTAINER_ENV, DockerRunner
 from sandbox.runners.labels import LABEL_DEADLINE, LABEL_OWNER, LABEL_RUN, LABEL_SANDBOX
 from sandbox.runners.reaper import Reaper
+from sandbox.runners.seccomp import seccomp_option
 from sandbox.runners.workdir import DEFAULT_TMPFS_ROOT
 from sandbox.submission import inspect_path
 
@@ -62,6 +63,7 @@ def test_every_hardening_flag_is_in_force(docker_client: Any) -> None:
         assert host["ReadonlyRootfs"] is True
         assert host["CapDrop"] == ["ALL"]
         assert "no-new-privileges" in host["SecurityOpt"]
+        assert seccomp_option() in host["SecurityOpt"]  # our profile, not Docker's default
         assert host["Privileged"] is False
         assert host["Memory"] == host["MemorySwap"] == LIMITS.memory_bytes
         assert host["PidsLimit"] == LIMITS.pids
