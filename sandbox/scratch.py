@@ -36,6 +36,8 @@ PREFIX: Final = "lbd-robo-"
 #: a scratch directory whose owner cannot be judged is removed when it is older than this
 MAX_AGE_S: Final = 24 * 3600.0
 _OWNED = re.compile(r"lbd-robo-(\d+)\.(\d+)\.([0-9a-f]{8})-")
+#: what ``tempfile.mkdtemp(prefix="lbd-robo-")`` named them before owners were recorded
+_LEGACY = re.compile(r"lbd-robo-[a-z0-9_]{8}")
 
 
 def host_tag() -> str:
@@ -78,6 +80,8 @@ def stale_scratch(parent: Path, *, now: float | None = None) -> list[Path]:
         if not stat.S_ISDIR(st.st_mode) or st.st_uid != uid:
             continue  # a symlink, a file, someone else's: not ours to remove
         match = _OWNED.match(entry.name)
+        if match is None and not _LEGACY.fullmatch(entry.name):
+            continue  # another tool's directory that happens to share the prefix
         if can_judge and match is not None and match.group(3) == mine:
             pid, start = int(match.group(1)), match.group(2)
             if process_start_time(pid) != start:

@@ -111,8 +111,9 @@ def test_only_the_scratch_of_owners_that_are_gone_is_stale(tmp_path: Path) -> No
     legacy = tmp_path / f"{PREFIX}ab12cd34"
     for path in (live, dead, other_host, legacy):
         path.mkdir()
-    (tmp_path / f"{PREFIX}link").symlink_to(live)
-    (tmp_path / f"{PREFIX}file").write_text("")
+    (tmp_path / f"{PREFIX}linkxxxx").symlink_to(live)
+    (tmp_path / f"{PREFIX}filexxxx").write_text("")
+    (tmp_path / f"{PREFIX}load-tsrlntpj").mkdir()  # another tool's, sharing the prefix
     (tmp_path / "not-ours").mkdir()
     assert stale_scratch(tmp_path) == [dead]
     # those whose owner cannot be judged go once far older than any evaluation
