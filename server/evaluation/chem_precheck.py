@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from simulators.bundle import ChemTrack
-from simulators.chem.submission import DEFAULT_MAX_LINES, ID_COLUMN
+from simulators.chem.submission import DEFAULT_MAX_COLUMNS, DEFAULT_MAX_LINES, ID_COLUMN
 
 #: printable ASCII without the space, and the line feed: what a clean file is made of
 _CLEAN_BYTES = bytes(range(0x21, 0x7F)) + b"\n"
@@ -33,6 +33,11 @@ def is_clean(
     """True only if the full parser would accept ``data`` for ``track`` with no warning."""
     if not data or len(data) > max_bytes:
         return False
+    first_line_end = data.find(b"\n")
+    if data.count(b",", 0, first_line_end if first_line_end >= 0 else len(data)) >= (
+        DEFAULT_MAX_COLUMNS
+    ):
+        return False  # far too wide a header: the parser refuses it without reading on
     if data.translate(None, _CLEAN_BYTES) or b'"' in data:
         return False  # control characters, spaces, non-ASCII (BOM, UTF-8), CR, NUL, quotes
     text = data.decode("ascii")

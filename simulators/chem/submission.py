@@ -19,8 +19,10 @@ What is changed, with a warning that says how often and where (2021 behaviour, S
 What is rejected, each as a :class:`~simulators.errors.SubmissionError` whose ``rule`` is one of
 :data:`RULES` (stable codes, used by the API) and whose location names the line (1-based, header =
 line 1 of a file without leading blank lines) and column: see :data:`RULES`. Hostile input is
-bounded by two caps checked first, the size (``max_bytes``) and the number of lines read
-(``max_lines``), so rejecting any upload takes well under a second.
+bounded by three caps checked first, the size (``max_bytes``), the number of lines read
+(``max_lines``) and the fields on a line (``max_columns``; a line without quotes is measured
+before it is split), and no step does Python-level work per cell beyond the ID and U cells, so
+rejecting any upload takes well under a second.
 
 Stricter than 2021 on purpose: a repeated ID whose U values differ (2021 silently merged the rows,
 taking each column's first non-empty value) is rejected, because which values were meant is a guess.
@@ -30,10 +32,10 @@ from __future__ import annotations
 
 import codecs
 import csv
-import io
 import math
+import operator
 import re
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Final, NoReturn
@@ -47,6 +49,8 @@ from simulators.errors import Location, SubmissionError, SubmissionWarning
 DEFAULT_MAX_BYTES: Final = 8 * 1024 * 1024
 #: lines read at most (blank ones included); a submission has one row per instance (600 in 2021)
 DEFAULT_MAX_LINES: Final = 100_000
+#: fields on one line at most (the 2021 template has 27 columns)
+DEFAULT_MAX_COLUMNS: Final = 1_000
 #: at most this many places (or IDs) are listed in one error or warning
 MAX_REPORTED: Final = 5
 ID_COLUMN: Final = "ID"
@@ -55,6 +59,7 @@ RULES: Final[dict[str, str]] = {
     "chem.no_csv_file": "the submission directory contains no .csv file",
     "chem.too_large": "the file is larger than the upload limit",
     "chem.too_many_lines": "the file has far more lines than a submission needs",
+    "chem.too_many_columns": "a line has far more fields than a submission needs",
     "chem.not_utf8": "the file is not UTF-8 text",
     "chem.empty_file": "the file is empty",
     "chem.no_rows": "the file has a header but no data rows",
@@ -87,6 +92,8 @@ NA_STRINGS: Final = frozenset(
 )  # fmt: skip
 _INFINITY: Final = re.compile(r"[+-]?(?:inf|infinity)", re.IGNORECASE)
 _OTHER_DELIMITERS: Final = ((";", "semicolons"), ("\t", "tabs"), ("|", "vertical bars"))
+#: a physical line as ``io.StringIO(text, newline="")`` yields it (ended by LF, CR or CRLF)
+_LINE: Final = re.compile(r"[^\r\n]*(?:\r\n?|\n)|[^\r\n]+")
 
 
 @dataclass(frozen=True)
@@ -142,8 +149,26 @@ def _decode(data: bytes, filename: str) -> str:
         ) from None
 
 
-def _records(text: str, filename: str, max_lines: int) -> Iterator[tuple[int, int, list[str]]]:
-    """Non-blank CSV records with the physical lines they start and end on (1-based)."""
+def _too_many_columns(filename: str, line: int, max_columns: int) -> SubmissionError:
+    return SubmissionError(
+        "chem.too_many_columns",
+        f"line {line} has more than {max_columns} fields; a submission needs {ID_COLUMN}, "
+        "U1..U8 and perhaps a few more columns",
+        Location(file=filename, row=line),
+        limit=max_columns,
+    )
+
+
+def _records(
+    text: str, filename: str, max_lines: int, max_columns: int
+) -> Iterator[tuple[int, int, list[str]]]:
+    """Non-blank CSV records with the physical lines they start and end on (1-based).
+
+    A record wider than ``max_columns`` is refused: a line that starts a record and holds no
+    quote is the whole record, so its commas are counted before the csv module splits it (a
+    header of a million columns costs a count, not a million strings); any other record is
+    measured once split.
+    """
     nul = text.find("\0")
     if nul >= 0:
         line = text.count("\n", 0, nul) + 1
@@ -153,10 +178,26 @@ def _records(text: str, filename: str, max_lines: int) -> Iterator[tuple[int, in
             "must be saved as UTF-8)",
             Location(file=filename, row=line),
         )
-    reader = csv.reader(io.StringIO(text, newline=""))
-    end = 0
+    read = 0  # physical lines handed to the csv reader
+    ended = 0  # the line the last record ended on
+
+    def lines() -> Iterator[str]:
+        nonlocal read
+        for match in _LINE.finditer(text):
+            physical = match.group()
+            if (
+                read == ended
+                and read < max_lines
+                and physical.count(",") >= max_columns
+                and '"' not in physical
+            ):
+                raise _too_many_columns(filename, read + 1, max_columns)
+            read += 1
+            yield physical
+
+    reader = csv.reader(lines())
     while True:
-        start = end + 1
+        start = ended + 1
         try:
             record = next(reader)
         except StopIteration:
@@ -167,8 +208,8 @@ def _records(text: str, filename: str, max_lines: int) -> Iterator[tuple[int, in
                 f"cannot read line {start} as CSV: {exc}",
                 Location(file=filename, row=start),
             ) from None
-        end = reader.line_num
-        if end > max_lines:
+        ended = reader.line_num
+        if ended > max_lines:
             raise SubmissionError(
                 "chem.too_many_lines",
                 f"the file has more than {max_lines} lines; a submission needs one row per "
@@ -176,8 +217,10 @@ def _records(text: str, filename: str, max_lines: int) -> Iterator[tuple[int, in
                 Location(file=filename, row=max_lines + 1),
                 limit=max_lines,
             )
-        if any(cell.strip() for cell in record):
-            yield start, end, record
+        if len(record) > max_columns:
+            raise _too_many_columns(filename, start, max_columns)
+        if "".join(record).strip():  # a cell with content (a C-speed any(cell.strip()))
+            yield start, ended, record
 
 
 def _column_indices(
@@ -308,6 +351,16 @@ def read_submission_file(path: Path, *, max_bytes: int = DEFAULT_MAX_BYTES) -> b
     return data
 
 
+def _copies(at: list[int]) -> Callable[[list[str]], tuple[str, ...]] | None:
+    """The cells of a column's repeats (all but the first position), fetched in one C call."""
+    if len(at) < 2:
+        return None
+    if len(at) == 2:
+        (index,) = at[1:]
+        return lambda record: (record[index],)
+    return operator.itemgetter(*at[1:])
+
+
 def parse_submission(
     data: bytes,
     track: ChemTrack,
@@ -315,12 +368,13 @@ def parse_submission(
     filename: str = "submission.csv",
     max_bytes: int = DEFAULT_MAX_BYTES,
     max_lines: int = DEFAULT_MAX_LINES,
+    max_columns: int = DEFAULT_MAX_COLUMNS,
 ) -> ChemSubmission:
     """Parse the bytes of a CHEM CSV for ``track``; raises :class:`SubmissionError` on bad input."""
     if len(data) > max_bytes:
         raise _too_large(filename, len(data), max_bytes)
     text = _decode(data, filename)
-    records = _records(text, filename, max_lines)
+    records = _records(text, filename, max_lines, max_columns)
     header_record = next(records, None)
     if header_record is None:
         raise SubmissionError(
@@ -330,6 +384,9 @@ def parse_submission(
     dim = track.control_dim
     positions, required = _column_indices(header, header_line, filename, dim)
     u_names = required[1:]
+    id_at = positions[ID_COLUMN][0]
+    id_copies = _copies(positions[ID_COLUMN])
+    u_columns = [(name, positions[name][0], _copies(positions[name])) for name in u_names]
     cells = _Cells(filename, track.control_clip)
     known = track.instance_by_id
     rows_of: dict[str, tuple[int, list[float]]] = {}
@@ -349,7 +406,10 @@ def parse_submission(
                 fields=len(record),
                 expected=len(header),
             )
-        ids = {record[i].strip() for i in positions[ID_COLUMN]}
+        raw_id = record[id_at]
+        ids = {raw_id.strip()}
+        if id_copies is not None:
+            ids.update(raw.strip() for raw in set(id_copies(record)) - ids)
         if len(ids) > 1:
             raise SubmissionError(
                 "chem.conflicting_columns",
@@ -364,19 +424,24 @@ def parse_submission(
             )  # fmt: skip
         u: list[float] = []
         notes: list[tuple[str, str]] = []
-        for name in u_names:
-            first, *others = positions[name]
-            value, note = cells.parse(record[first], line, name)
+        for name, first, copies in u_columns:
+            raw = record[first]
+            value, note = cells.parse(raw, line, name)
             u.append(value)
             if note:
                 notes.append((note, name))
-            for other in others:
-                again, _ = cells.parse(record[other], line, name)
+            if copies is None:
+                continue
+            others = copies(record)
+            if others.count(raw) == len(others):
+                continue  # spelled alike, so parsed alike (the common case, compared in C)
+            for other in dict.fromkeys(others):  # each spelling once, in the order they appear
+                again, _ = cells.parse(other, line, name)
                 if not _same(again, value):
                     raise SubmissionError(
                         "chem.conflicting_columns",
                         f"column {name} appears more than once and its copies differ on line "
-                        f"{line} ({record[first].strip()!r} vs {record[other].strip()!r})",
+                        f"{line} ({raw.strip()!r} vs {other.strip()!r})",
                         Location(file=filename, row=line, column=name),
                     )
         if inst_id not in known:

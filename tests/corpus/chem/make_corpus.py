@@ -85,6 +85,17 @@ h, r = compact()
 case("small_line_cap.csv", write_csv(h, r).encode(),
      {"max_lines": 100, **error("chem.too_many_lines", row=101, details={"limit": 100})},
      "a real-sized file checked against a small line cap")
+case("wide_header", None, {"build": "wide", **error("chem.too_many_columns", row=1, details={"limit": 1000})},
+     "a header of a million columns (built by the test): refused before the line is split")
+case("wide_quoted.csv", write_csv(T_HEADER, T_ROWS[:3], quoting=csv.QUOTE_ALL).encode(),
+     {"max_columns": 20, **error("chem.too_many_columns", row=1, details={"limit": 20})},
+     "the template's 27 columns, every name quoted, against a cap of 20: measured once split")
+h, r = compact()
+wide_blank = write_csv(h, r).splitlines(keepends=True)
+wide_blank.insert(4, "," * 25 + "\n")
+case("wide_blank_line.csv", "".join(wide_blank).encode(),
+     {"max_columns": 20, **error("chem.too_many_columns", row=5, details={"limit": 20})},
+     "a line of 26 empty fields (blank, so otherwise skipped) among 9-column rows, cap 20")
 lines = head(TEMPLATE, 6).splitlines(keepends=True)
 lines[3] = lines[3].replace("system_01", "syst\u00e9m_01")
 case("latin1_byte.csv", "".join(lines).encode("latin-1"), error("chem.not_utf8", row=4),

@@ -23,6 +23,8 @@ def _data(case: dict[str, Any]) -> bytes:
     if case.get("build") == "oversize":
         chunk = AJOO.read_bytes()
         return chunk * (DEFAULT_MAX_BYTES // len(chunk) + 1)
+    if case.get("build") == "wide":
+        return b"ID," + b",".join(b"U%d" % j for j in range(1, 9)) + b",x" * 10**6 + b"\n0\n"
     if case.get("build") == "blank_flood":
         header = b"ID," + b",".join(b"U%d" % j for j in range(1, 9)) + b"\n"
         return header + b"\n" * (DEFAULT_MAX_BYTES - len(header))
@@ -64,7 +66,7 @@ def test_corpus_covers_every_rule_and_warning() -> None:
 def test_case(case: dict[str, Any], chem_track: ChemTrack, ajoo_controls: np.ndarray) -> None:
     data = _data(case)
     kwargs: dict[str, Any] = {"filename": case["name"]}
-    for limit in ("max_bytes", "max_lines"):
+    for limit in ("max_bytes", "max_lines", "max_columns"):
         if limit in case:
             kwargs[limit] = case[limit]
     if case["expect"] == "error":

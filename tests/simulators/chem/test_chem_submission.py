@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,7 @@ from hypothesis import strategies as st
 from simulators.bundle import ChemTrack
 from simulators.chem.scoring import score_controls, simulate_y
 from simulators.chem.submission import (
+    _LINE,
     DEFAULT_MAX_BYTES,
     MAX_REPORTED,
     RULES,
@@ -166,3 +168,37 @@ def test_hostile_bytes_raise_only_submission_errors(
     if error is not None:
         assert error.rule in RULES
         assert error.message
+
+
+@given(st.text(alphabet='a,"\r\n', max_size=40))
+def test_physical_lines_are_the_ones_the_csv_module_reads(text: str) -> None:
+    """The width check reads lines as io.StringIO(newline="") hands them to the csv module."""
+    assert [m.group() for m in _LINE.finditer(text)] == list(io.StringIO(text, newline=""))
+
+
+def test_repeated_columns_compare_values_not_spellings(chem_track: ChemTrack) -> None:
+    header = "ID," + ",".join(f"U{j}" for j in range(1, 9)) + ",U3,U3,U3,ID"
+    rows = [
+        ",".join([inst.id, *["0"] * 8, "0", "0.0", "-0", inst.id]) for inst in chem_track.instances
+    ]
+    accepted = parse_submission(("\n".join([header, *rows]) + "\n").encode(), chem_track)
+    assert [w.rule for w in accepted.warnings] == ["chem.repeated_column"]
+    rows[7] = rows[7].rsplit(",", 4)[0] + ",0,0.0,1e-9," + chem_track.instances[7].id
+    with pytest.raises(SubmissionError) as caught:
+        parse_submission(("\n".join([header, *rows]) + "\n").encode(), chem_track)
+    assert caught.value.rule == "chem.conflicting_columns"
+    assert caught.value.location.row == 9
+    assert "('0' vs '1e-9')" in caught.value.message
+
+
+def test_commas_inside_a_quoted_field_are_not_columns(chem_track: ChemTrack) -> None:
+    """A line that continues a quoted field is not a record: its commas are not counted."""
+    header = "ID," + ",".join(f"U{j}" for j in range(1, 9)) + ",note"
+    rows = [",".join([inst.id, *["0"] * 8, "x"]) for inst in chem_track.instances]
+    rows[0] = rows[0][: -len("x")] + '"a long note\n' + "," * 5000 + '\nends here"'
+    parsed = parse_submission(("\n".join([header, *rows]) + "\n").encode(), chem_track)
+    assert parsed.n_rows == len(chem_track.instances)
+    wide = rows[1] + "," * 1000  # the same width outside quotes is refused
+    with pytest.raises(SubmissionError) as caught:
+        parse_submission(("\n".join([header, wide, *rows[2:]]) + "\n").encode(), chem_track)
+    assert (caught.value.rule, caught.value.location.row) == ("chem.too_many_columns", 2)
