@@ -13,7 +13,7 @@ import anyio.to_thread
 from fastapi import FastAPI
 
 import server.web.routes
-from server.api import body_limit, problems
+from server.api import body_limit, nul_guard, problems
 from server.api.routes import accounts, competitions, leaderboards, organizer, submissions, system
 from server.context import ServiceContext
 from server.db.engine import Database
@@ -54,6 +54,7 @@ def create_app(
     app.state.ctx = ctx
     problems.install(app)
     body_limit.install(app, settings.max_upload_bytes)
+    nul_guard.install(app)
     for router in (
         system.router,
         accounts.router,

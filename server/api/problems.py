@@ -93,12 +93,15 @@ def install(app: FastAPI) -> None:
 
     @app.exception_handler(StarletteHTTPException)
     async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
-        return problem_response(
+        response = problem_response(
             exc.status_code,
             _status_code(exc.status_code),
             str(exc.detail),
             instance=request.url.path,
         )
+        if exc.headers:  # e.g. a 405's Allow (RFC 9110 requires it)
+            response.headers.update(exc.headers)
+        return response
 
     @app.exception_handler(Exception)
     async def _unexpected(request: Request, exc: Exception) -> JSONResponse:

@@ -13,6 +13,7 @@ from datetime import datetime
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
+from server import filenames
 from server.api.deps import Principal
 from server.api.schemas.accounts import TokenOut, UserOut
 from server.api.schemas.competitions import PhaseOut
@@ -198,7 +199,7 @@ def submissions_out(
                 phase_id=phase.id,
                 team=teams[s.team_id],
                 user=users[s.user_id],
-                filename=s.filename,
+                filename=filenames.shown(s.filename),
                 sha256=s.sha256,
                 size=s.size,
                 created_at=s.created_at,

@@ -22,6 +22,7 @@ from server.cli.api_client import (
     make_api,
 )
 from server.cli.progress import Reading, poll
+from server.filenames import shown
 
 FINAL_STATES = ("done", "cancelled")
 
@@ -30,7 +31,7 @@ def describe_submission(sub: dict[str, Any]) -> str:
     """The submission as a few lines for people (scores at full precision)."""
     lines = [
         f"submission {sub['id']}  {sub['track']}/{sub['phase']}  team {sub['team']}  "
-        f"{sub['filename']}  sha256 {sub['sha256'][:12]}",
+        f"{shown(str(sub['filename']))}  sha256 {sub['sha256'][:12]}",
     ]
     state = f"state {sub['state']}"
     progress = sub.get("progress") or {}

@@ -20,6 +20,7 @@ from typing import Any
 
 from sandbox.budgets import Budgets
 from sandbox.verdicts import Verdict
+from server import filenames
 from server.evaluation import series
 from server.evaluation.bundles import cached_bundle
 from server.evaluation.job import EvaluationJob
@@ -246,8 +247,7 @@ def evaluate_robo(job: EvaluationJob, progress: ProgressFn, should_stop: StopFn)
     except TypeError as exc:
         raise PlatformFault(f"the worker's ROBO limits are invalid: {exc}") from exc
     with tempfile.TemporaryDirectory(prefix=f"lbd-eval-{job.evaluation_id}-") as tmp:
-        name = Path(job.filename).name or "submission.zip"
-        path = Path(tmp) / name
+        path = Path(tmp) / _workdir_name(job.filename)
         path.write_bytes(data)
         result = run_robo(
             bundle,
@@ -265,6 +265,15 @@ def evaluate_robo(job: EvaluationJob, progress: ProgressFn, should_stop: StopFn)
 
 
 # --------------------------------------------------------------------------------------------
+
+
+def _workdir_name(filename: str) -> str:
+    """The name the worker writes a ROBO upload under: the stored one when it is a plain file
+    name (the sandbox tells a lone ``controller.py`` from a zip by it, and names it in
+    messages), else ``submission.zip`` (a name stored before uploads were neutralised: ``..``
+    would be the directory above, NUL or over 255 bytes could not be created at all)."""
+    name = filenames.upload_filename(filename)
+    return name if name == filename else "submission.zip"
 
 
 EVALUATORS: dict[str, Callable[[EvaluationJob, ProgressFn, StopFn], Outcome]] = {

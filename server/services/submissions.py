@@ -22,6 +22,7 @@ from typing import Any, BinaryIO
 from sqlalchemy import bindparam, insert, select, update
 from sqlalchemy.orm import Session
 
+from server import filenames
 from server.context import ServiceContext
 from server.db.base import utcnow
 from server.db.engine import rowcount
@@ -100,10 +101,8 @@ def upload_limit(ctx: ServiceContext, phase: Phase) -> int:
 
 
 def upload_filename(client_name: str | None) -> str:
-    """The name an upload is stored under: the client's file name without any directory part
-    (``/`` or ``\\``), at most 255 characters, ``upload`` when there is none."""
-    name = (client_name or "upload").replace("\\", "/").rsplit("/", 1)[-1][:255]
-    return name or "upload"
+    """The name an upload is stored under (:func:`server.filenames.upload_filename`)."""
+    return filenames.upload_filename(client_name)
 
 
 def prepare(

@@ -12,6 +12,7 @@ from sqlalchemy.orm import Session
 from leaderboard.formatting import precision_for, timestamp
 from leaderboard.participant_page import Download, MePage, MySubmission, PhaseSlot, Problem
 from sandbox.verdicts import Verdict
+from server import filenames
 from server.api.deps import Principal
 from server.context import ServiceContext
 from server.db.models import Phase
@@ -93,7 +94,7 @@ def my_submissions(session: Session, team_id: int | None) -> tuple[MySubmission,
                 id=s.id,
                 track=row.track,
                 phase=s.phase.name,
-                filename=s.filename,
+                filename=filenames.shown(s.filename),
                 created_at=s.created_at,
                 state=state,
                 verdict=verdict,

@@ -21,6 +21,7 @@ from leaderboard.frame import Frame, Viewer
 from leaderboard.plots.cache import PlotCache
 from leaderboard.plots.render import FORMATS, MEDIA_TYPES
 from leaderboard.static_files import asset
+from server.api.params import DbId
 from server.context import ServiceContext
 from server.db.base import utcnow
 from server.db.models import EvaluationState, Phase
@@ -209,7 +210,7 @@ def board_status(request: Request, track: str, phase: str) -> JSONResponse:
 @router.get("/submissions/{submission_id}", response_class=HTMLResponse)
 def submission_page(
     request: Request,
-    submission_id: int,
+    submission_id: DbId,
     trajectory: Annotated[str, Query(max_length=200)] = "",
     instance: Annotated[str, Query(max_length=200)] = "",
 ) -> HTMLResponse:
@@ -227,7 +228,7 @@ def submission_page(
 
 
 @router.get("/submissions/{submission_id}/progress.json")
-def submission_progress(request: Request, submission_id: int) -> JSONResponse:
+def submission_progress(request: Request, submission_id: DbId) -> JSONResponse:
     ctx = _ctx(request)
     web = web_session.current(ctx, request)
     with ctx.db.read() as session:
@@ -248,7 +249,7 @@ def _plot_cache(ctx: ServiceContext) -> PlotCache:
 @router.get("/submissions/{submission_id}/plots/{plot}")
 def plot(
     request: Request,
-    submission_id: int,
+    submission_id: DbId,
     plot: str,
     item: Annotated[str | None, Query(max_length=200)] = None,
 ) -> Response:
@@ -367,7 +368,7 @@ def _me_response(
 
 
 @router.get("/me", response_class=HTMLResponse)
-def me(request: Request, accepted: int | None = None) -> Response:
+def me(request: Request, accepted: DbId | None = None) -> Response:
     web = web_session.current(_ctx(request), request)
     if web.principal is None:
         return _sign_in_redirect(request)
@@ -462,8 +463,8 @@ def result_sets(
     request: Request,
     track: str,
     phase: str,
-    diff_from: Annotated[int | None, Query(alias="from")] = None,
-    diff_to: Annotated[int | None, Query(alias="to")] = None,
+    diff_from: Annotated[DbId | None, Query(alias="from")] = None,
+    diff_to: Annotated[DbId | None, Query(alias="to")] = None,
     notice: Annotated[str, Query(max_length=300)] = "",
 ) -> Response:
     ctx = _ctx(request)
@@ -486,7 +487,7 @@ def result_set_action(
     phase: str,
     action: str,
     csrf: Annotated[str, Form(max_length=200)] = "",
-    result_set: Annotated[int | None, Form()] = None,
+    result_set: Annotated[DbId | None, Form()] = None,
 ) -> Response:
     """Rerun the phase into a new result set, promote a result set to official, or publish the
     phase's official scores (all audited by the service layer)."""

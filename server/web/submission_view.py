@@ -24,6 +24,7 @@ from leaderboard.submission_page import (
 from sandbox.verdicts import VERDICT_HELP, Verdict
 from server.context import ServiceContext
 from server.db.models import Evaluation, EvaluationState, ItemResult, Submission
+from server.filenames import shown
 from server.services.visibility import can_see_submission, scores_visible
 from server.web import queries
 from server.web.plot_data import size_px
@@ -291,7 +292,7 @@ def build(
         created_at=submission.created_at,
         state=state,
         precision=precision_for(track),
-        filename=submission.filename if private else "",
+        filename=shown(submission.filename) if private else "",
         done=evaluation.progress_done if evaluation is not None else 0,
         total=evaluation.progress_total if evaluation is not None else 0,
         unit=_unit(track),

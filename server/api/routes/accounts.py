@@ -7,6 +7,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import selectinload
 
 from server.api.deps import Ctx, CurrentUser, Organizer
+from server.api.params import DbId
 from server.api.problems import ApiProblemError, responses
 from server.api.schemas.accounts import (
     NewToken,
@@ -79,7 +80,7 @@ def create_user(body: UserIn, ctx: Ctx, organizer: Organizer) -> NewUser:
 
 
 @router.get("/users/{user_id}/tokens", response_model=list[TokenOut], responses=responses(404))
-def list_tokens(user_id: int, ctx: Ctx, _: Organizer) -> list[TokenOut]:
+def list_tokens(user_id: DbId, ctx: Ctx, _: Organizer) -> list[TokenOut]:
     with ctx.db.read() as session:
         if session.get(User, user_id) is None:
             raise ApiProblemError(404, "user_not_found", f"no user {user_id}")
@@ -95,7 +96,7 @@ def list_tokens(user_id: int, ctx: Ctx, _: Organizer) -> list[TokenOut]:
     status_code=status.HTTP_201_CREATED,
     responses=responses(404, 422),
 )
-def issue_token(user_id: int, body: TokenIn, ctx: Ctx, organizer: Organizer) -> NewToken:
+def issue_token(user_id: DbId, body: TokenIn, ctx: Ctx, organizer: Organizer) -> NewToken:
     with ctx.db.write() as session:
         user = session.get(User, user_id)
         if user is None:
@@ -105,6 +106,6 @@ def issue_token(user_id: int, body: TokenIn, ctx: Ctx, organizer: Organizer) -> 
 
 
 @router.post("/tokens/{token_id}/revoke", response_model=TokenOut, responses=responses(404))
-def revoke_token(token_id: int, ctx: Ctx, organizer: Organizer) -> TokenOut:
+def revoke_token(token_id: DbId, ctx: Ctx, organizer: Organizer) -> TokenOut:
     with ctx.db.write() as session:
         return token_out(accounts.revoke_token(session, token_id, organizer.actor))

@@ -11,6 +11,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session, selectinload
 
 from server.api.deps import Ctx, Organizer, Viewer
+from server.api.params import DbId
 from server.api.problems import ApiProblemError, responses
 from server.api.schemas.competitions import (
     CompetitionOut,
@@ -88,7 +89,7 @@ def find_phase(slug: str, track: str, phase: str, ctx: Ctx, viewer: Viewer) -> P
 
 
 @router.get("/phases/{phase_id}", response_model=PhaseOut)
-def get_phase(phase_id: int, ctx: Ctx, viewer: Viewer) -> PhaseOut:
+def get_phase(phase_id: DbId, ctx: Ctx, viewer: Viewer) -> PhaseOut:
     with ctx.db.read() as session:
         return phase_out(session, phase_service.get_phase(session, phase_id), viewer, utcnow())
 
@@ -96,7 +97,7 @@ def get_phase(phase_id: int, ctx: Ctx, viewer: Viewer) -> PhaseOut:
 @router.patch(
     "/phases/{phase_id}", response_model=PhaseOut, responses=responses(401, 403, 409, 422)
 )
-def update_phase(phase_id: int, body: PhaseUpdate, ctx: Ctx, organizer: Organizer) -> PhaseOut:
+def update_phase(phase_id: DbId, body: PhaseUpdate, ctx: Ctx, organizer: Organizer) -> PhaseOut:
     """Change a phase's window, visibility, quota, counting rule, budgets or limits (audited)."""
     changes: dict[str, Any] = body.model_dump(exclude_unset=True, exclude={"unlimited_quota"})
     if body.unlimited_quota:

@@ -10,6 +10,7 @@ from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
 from server.api.deps import Ctx, Viewer
+from server.api.params import DbId
 from server.api.problems import ApiProblemError, responses
 from server.api.schemas.leaderboards import Leaderboard, LeaderboardRow
 from server.context import ServiceContext
@@ -68,11 +69,11 @@ def _build(ctx: ServiceContext, phase_id: int, result_set: int | None, organizer
 
 @router.get("/phases/{phase_id}/leaderboard", response_model=Leaderboard, responses=responses(403))
 async def get_leaderboard(
-    phase_id: int,
+    phase_id: DbId,
     request: Request,
     ctx: Ctx,
     viewer: Viewer,
-    result_set: Annotated[int | None, Query(description="organizers: another result set")] = None,
+    result_set: Annotated[DbId | None, Query(description="organizers: another result set")] = None,
 ) -> Response:
     """Rank, team, score (full precision), per-kind and per-system columns, submission count and
     time of the counting submission, from the phase's official result set.

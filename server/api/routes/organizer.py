@@ -10,6 +10,7 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from server.api.deps import Ctx, Organizer
+from server.api.params import DbId
 from server.api.problems import ApiProblemError, responses
 from server.api.schemas.leaderboards import (
     RankChange,
@@ -105,7 +106,7 @@ def get_audit(
         str | None, Query(description="only this subject, e.g. submission:3")
     ] = None,
     limit: Annotated[int, Query(ge=1, le=1000)] = 200,
-    before_id: Annotated[int | None, Query(ge=1)] = None,
+    before_id: Annotated[DbId | None, Query()] = None,
 ) -> list[AuditOut]:
     """The audit log, newest first."""
     query = select(AuditEvent).order_by(AuditEvent.id.desc()).limit(limit)
@@ -130,7 +131,7 @@ def get_audit(
 
 
 @router.post("/phases/{phase_id}/quota-grants", response_model=QuotaOut, responses=responses(422))
-def grant_quota(phase_id: int, body: QuotaGrantIn, ctx: Ctx, organizer: Organizer) -> QuotaOut:
+def grant_quota(phase_id: DbId, body: QuotaGrantIn, ctx: Ctx, organizer: Organizer) -> QuotaOut:
     """Give a team extra uploads in a phase."""
     with ctx.db.write() as session:
         phase = phase_service.get_phase(session, phase_id)
@@ -157,7 +158,7 @@ def grant_quota(phase_id: int, body: QuotaGrantIn, ctx: Ctx, organizer: Organize
 
 
 @router.get("/phases/{phase_id}/result-sets", response_model=list[ResultSetOut])
-def list_result_sets(phase_id: int, ctx: Ctx, _: Organizer) -> list[ResultSetOut]:
+def list_result_sets(phase_id: DbId, ctx: Ctx, _: Organizer) -> list[ResultSetOut]:
     with ctx.db.read() as session:
         phase_service.get_phase(session, phase_id)
         return [result_set_out(session, rs) for rs in reruns.result_sets(session, phase_id)]
@@ -169,7 +170,7 @@ def list_result_sets(phase_id: int, ctx: Ctx, _: Organizer) -> list[ResultSetOut
     status_code=status.HTTP_201_CREATED,
     responses=responses(422),
 )
-def rerun(phase_id: int, body: RerunIn, ctx: Ctx, organizer: Organizer) -> ResultSetOut:
+def rerun(phase_id: DbId, body: RerunIn, ctx: Ctx, organizer: Organizer) -> ResultSetOut:
     """Evaluate the phase's submissions (or the chosen ones) again into a new result set.
 
     The official result set is not touched; promote the new one once its diff looks right.
@@ -191,7 +192,7 @@ def rerun(phase_id: int, body: RerunIn, ctx: Ctx, organizer: Organizer) -> Resul
 
 
 @router.get("/result-sets/{result_set_id}", response_model=ResultSetOut)
-def get_result_set(result_set_id: int, ctx: Ctx, _: Organizer) -> ResultSetOut:
+def get_result_set(result_set_id: DbId, ctx: Ctx, _: Organizer) -> ResultSetOut:
     with ctx.db.read() as session:
         return result_set_out(session, reruns.get_result_set(session, result_set_id))
 
@@ -200,11 +201,11 @@ def get_result_set(result_set_id: int, ctx: Ctx, _: Organizer) -> ResultSetOut:
     "/result-sets/{result_set_id}/diff", response_model=ResultSetDiff, responses=responses(409)
 )
 def diff(
-    result_set_id: int,
+    result_set_id: DbId,
     ctx: Ctx,
     _: Organizer,
     against: Annotated[
-        int | None, Query(description="default: the phase's official result set")
+        DbId | None, Query(description="default: the phase's official result set")
     ] = None,
 ) -> ResultSetDiff:
     """Rank and score changes between ``against`` (before) and this result set (after)."""
@@ -228,7 +229,7 @@ def diff(
 @router.post(
     "/result-sets/{result_set_id}/promote", response_model=ResultSetOut, responses=responses(409)
 )
-def promote(result_set_id: int, ctx: Ctx, organizer: Organizer) -> ResultSetOut:
+def promote(result_set_id: DbId, ctx: Ctx, organizer: Organizer) -> ResultSetOut:
     """Make this result set the phase's official one (what the leaderboard shows)."""
     with ctx.db.write() as session:
         rs = reruns.promote(session, reruns.get_result_set(session, result_set_id), organizer.actor)
@@ -237,7 +238,7 @@ def promote(result_set_id: int, ctx: Ctx, organizer: Organizer) -> ResultSetOut:
 
 @router.post("/phases/{phase_id}/publish", response_model=ResultSetOut)
 def publish(
-    phase_id: int,
+    phase_id: DbId,
     ctx: Ctx,
     organizer: Organizer,
     published: Annotated[bool, Query(description="false withdraws publication")] = True,

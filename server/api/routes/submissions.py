@@ -9,6 +9,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from server.api.deps import Ctx, CurrentUser, Organizer, Principal
+from server.api.params import DbCount, DbId
 from server.api.problems import ApiProblemError, responses
 from server.api.schemas.submissions import (
     CancelIn,
@@ -45,7 +46,7 @@ def _visible_submission(session: Session, submission_id: int, viewer: Principal)
     responses=responses(409, 413, 422, 429),
 )
 def upload(
-    phase_id: int,
+    phase_id: DbId,
     file: Annotated[UploadFile, File(description="a CHEM CSV or a ROBO zip / controller.py")],
     ctx: Ctx,
     user: CurrentUser,
@@ -72,12 +73,12 @@ def upload(
 
 @router.get("/phases/{phase_id}/submissions", response_model=SubmissionList)
 def list_submissions(
-    phase_id: int,
+    phase_id: DbId,
     ctx: Ctx,
     user: CurrentUser,
     team: Annotated[str | None, Query(description="organizers: only this team")] = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 100,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Annotated[DbCount, Query()] = 0,
 ) -> SubmissionList:
     """The caller's team's submissions in the phase, newest first (organizers: every team's)."""
     with ctx.db.read() as session:
@@ -99,7 +100,7 @@ def list_submissions(
 
 
 @router.get("/submissions/{submission_id}", response_model=SubmissionOut)
-def get_submission(submission_id: int, ctx: Ctx, user: CurrentUser) -> SubmissionOut:
+def get_submission(submission_id: DbId, ctx: Ctx, user: CurrentUser) -> SubmissionOut:
     """State, progress, verdict, score, per-system results, warnings, log tail, provenance.
 
     Scores and details of a final phase stay hidden from participants until it is published.
@@ -127,7 +128,7 @@ def _official_evaluation(session: Session, submission: Submission, user: Princip
 
 
 @router.get("/submissions/{submission_id}/items", response_model=list[ItemOut])
-def list_items(submission_id: int, ctx: Ctx, user: CurrentUser) -> list[ItemOut]:
+def list_items(submission_id: DbId, ctx: Ctx, user: CurrentUser) -> list[ItemOut]:
     """Per-instance (CHEM) or per-trajectory (ROBO) results of the official evaluation."""
     with ctx.db.read() as session:
         submission = _visible_submission(session, submission_id, user)
@@ -150,7 +151,7 @@ def list_items(submission_id: int, ctx: Ctx, user: CurrentUser) -> list[ItemOut]
 
 
 @router.get("/submissions/{submission_id}/items/{item}/series", response_model=SeriesOut)
-def get_series(submission_id: int, item: str, ctx: Ctx, user: CurrentUser) -> SeriesOut:
+def get_series(submission_id: DbId, item: str, ctx: Ctx, user: CurrentUser) -> SeriesOut:
     """Plot data of one item: the CHEM Y(t) curve, or the ROBO path and controls."""
     with ctx.db.read() as session:
         submission = _visible_submission(session, submission_id, user)
@@ -168,7 +169,7 @@ def get_series(submission_id: int, item: str, ctx: Ctx, user: CurrentUser) -> Se
 @router.post(
     "/submissions/{submission_id}/select", response_model=SubmissionOut, responses=responses(409)
 )
-def select_submission(submission_id: int, ctx: Ctx, user: CurrentUser) -> SubmissionOut:
+def select_submission(submission_id: DbId, ctx: Ctx, user: CurrentUser) -> SubmissionOut:
     """Make this the team's submission that counts (phases with the ``selected`` rule)."""
     with ctx.db.write() as session:
         submission = _visible_submission(session, submission_id, user)
@@ -180,7 +181,7 @@ def select_submission(submission_id: int, ctx: Ctx, user: CurrentUser) -> Submis
 @router.post(
     "/submissions/{submission_id}/cancel", response_model=SubmissionOut, responses=responses(409)
 )
-def cancel(submission_id: int, body: CancelIn, ctx: Ctx, organizer: Organizer) -> SubmissionOut:
+def cancel(submission_id: DbId, body: CancelIn, ctx: Ctx, organizer: Organizer) -> SubmissionOut:
     """Cancel the submission's queued or running evaluations (organizers; audited)."""
     with ctx.db.write() as session:
         submission = submission_service.get_submission(session, submission_id)
@@ -194,7 +195,9 @@ def cancel(submission_id: int, body: CancelIn, ctx: Ctx, organizer: Organizer) -
     response_model=SubmissionOut,
     responses=responses(409, 422),
 )
-def disqualify(submission_id: int, body: ReasonIn, ctx: Ctx, organizer: Organizer) -> SubmissionOut:
+def disqualify(
+    submission_id: DbId, body: ReasonIn, ctx: Ctx, organizer: Organizer
+) -> SubmissionOut:
     """Exclude the submission from every leaderboard (organizers; audited)."""
     with ctx.db.write() as session:
         submission = submission_service.get_submission(session, submission_id)

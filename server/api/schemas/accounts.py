@@ -6,6 +6,7 @@ from datetime import datetime
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from server.api.params import NO_NUL
 from server.db.models import Role
 
 Name = Field(min_length=1, max_length=100, pattern=r"^[A-Za-z0-9][A-Za-z0-9 ._@+-]*$")
@@ -27,7 +28,7 @@ class UserIn(BaseModel):
     name: str = Name
     role: Role = Role.PARTICIPANT
     team: str | None = Field(
-        default=None, min_length=1, max_length=100, description="created if new"
+        default=None, min_length=1, max_length=100, pattern=NO_NUL, description="created if new"
     )
 
 
@@ -62,7 +63,7 @@ class NewUser(BaseModel):
 
 
 class TokenIn(BaseModel):
-    label: str = Field(default="", max_length=100)
+    label: str = Field(default="", max_length=100, pattern=NO_NUL)
 
 
 class Profile(BaseModel):

@@ -5,8 +5,9 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Any
 
-from pydantic import BaseModel, Field
+from pydantic import AwareDatetime, BaseModel, Field, ValidationInfo, field_validator
 
+from server.api.params import NO_NUL, QUOTA_MAX
 from server.db.models import Counting, Visibility
 
 
@@ -29,18 +30,43 @@ class PhaseOut(BaseModel):
     quota_remaining: int | None = None
 
 
-class PhaseUpdate(BaseModel):
-    """Organizer changes to a phase; absent fields stay as they are."""
+def _not_nullable(schema: dict[str, Any]) -> None:
+    """Document a field that may be absent but not null: its schema without the null branch."""
+    branches = [b for b in schema.pop("anyOf", []) if b.get("type") != "null"]
+    if len(branches) == 1:
+        schema.update(branches[0])
+    elif branches:
+        schema["anyOf"] = branches
+    schema.pop("default", None)
 
-    title: str | None = Field(default=None, min_length=1, max_length=200)
-    opens_at: datetime | None = None
-    closes_at: datetime | None = None
-    visibility: Visibility | None = None
-    quota: int | None = Field(default=None, ge=0)
+
+def _absent_or(**field: Any) -> Any:
+    return Field(default=None, json_schema_extra=_not_nullable, **field)
+
+
+class PhaseUpdate(BaseModel):
+    """Organizer changes to a phase; absent fields stay as they are.
+
+    ``opens_at``, ``closes_at`` and ``quota`` may be null (no bound, unlimited); the other fields
+    may be left out but not set to null. Times carry their offset (RFC 3339).
+    """
+
+    title: str | None = _absent_or(min_length=1, max_length=200, pattern=NO_NUL)
+    opens_at: AwareDatetime | None = None
+    closes_at: AwareDatetime | None = None
+    visibility: Visibility | None = _absent_or()
+    quota: int | None = Field(default=None, ge=0, le=QUOTA_MAX)
     unlimited_quota: bool = False
-    counting_rule: Counting | None = None
-    budgets: dict[str, Any] | None = None
-    limits: dict[str, Any] | None = None
+    counting_rule: Counting | None = _absent_or()
+    budgets: dict[str, Any] | None = _absent_or()
+    limits: dict[str, Any] | None = _absent_or()
+
+    @field_validator("title", "visibility", "counting_rule", "budgets", "limits")
+    @classmethod
+    def _given_means_not_null(cls, value: Any, info: ValidationInfo) -> Any:
+        if value is None:
+            raise ValueError(f"{info.field_name} may be left out, not set to null")
+        return value
 
 
 class TrackOut(BaseModel):

@@ -6,6 +6,8 @@ from datetime import datetime
 
 from pydantic import BaseModel, Field
 
+from server.api.params import NO_NUL, DbId
+
 
 class LeaderboardRow(BaseModel):
     rank: int
@@ -45,12 +47,12 @@ class ResultSetOut(BaseModel):
 
 
 class RerunIn(BaseModel):
-    submissions: list[int] | None = Field(
+    submissions: list[DbId] | None = Field(
         default=None,
         description="submission ids; default: every non-cancelled submission of the phase",
     )
-    name: str | None = Field(default=None, max_length=100)
-    note: str = Field(default="", max_length=2000)
+    name: str | None = Field(default=None, max_length=100, pattern=NO_NUL)
+    note: str = Field(default="", max_length=2000, pattern=NO_NUL)
 
 
 class RankChange(BaseModel):

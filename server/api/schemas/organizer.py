@@ -7,6 +7,8 @@ from typing import Any
 
 from pydantic import BaseModel, Field
 
+from server.api.params import NO_NUL
+
 
 class WorkerOut(BaseModel):
     id: str
@@ -54,7 +56,7 @@ class AuditOut(BaseModel):
 
 
 class QuotaGrantIn(BaseModel):
-    team: str
+    team: str = Field(pattern=NO_NUL)
     extra: int = Field(ge=1, le=100000)
 
 

@@ -7,6 +7,8 @@ from typing import Any
 
 from pydantic import BaseModel, Field
 
+from server.api.params import NO_NUL
+
 
 class Progress(BaseModel):
     done: int
@@ -102,7 +104,7 @@ class SeriesOut(BaseModel):
 
 
 class ReasonIn(BaseModel):
-    reason: str = Field(min_length=1, max_length=2000)
+    reason: str = Field(min_length=1, max_length=2000, pattern=NO_NUL)
 
 
 class CancelIn(BaseModel):
