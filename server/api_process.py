@@ -18,6 +18,7 @@ import gc
 
 from fastapi import FastAPI
 
+from server import http_protocol
 from server.app import create_app
 from server.bootstrap import open_database
 from server.queue.dispatch import Dispatcher
@@ -27,6 +28,7 @@ from server.settings import QueueMode, Settings
 
 def create_app_from_env() -> FastAPI:
     settings = Settings()
+    http_protocol.configure(settings)  # the connections uvicorn accepts in this process
     db = open_database(settings, upgrade=False)
     dispatcher: Dispatcher
     if settings.queue is QueueMode.CELERY:

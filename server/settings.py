@@ -86,6 +86,32 @@ class Settings(BaseSettings):
     max_upload_bytes: int = Field(
         default=64 * 1024 * 1024, description="hard cap on any upload body"
     )
+    max_concurrent_uploads: int = Field(
+        default=2,
+        ge=1,
+        description="uploads one user may have in progress at once, per API process; one more "
+        "is refused (429, too_many_concurrent_uploads) before its body is read",
+    )
+    http_header_timeout_seconds: float = Field(
+        default=10.0,
+        gt=0,
+        description="lbd serve: a request's headers must arrive within this long of its first "
+        "byte (or of the connection's opening); then 408 and the connection closes",
+    )
+    http_body_idle_seconds: float = Field(
+        default=30.0,
+        gt=0,
+        description="lbd serve: a request body that sends nothing for this long (time the "
+        "server itself paused reading excepted) ends its connection",
+    )
+    http_max_header_bytes: int = Field(
+        default=64 * 1024, ge=1024, description="lbd serve: request headers larger than this: 431"
+    )
+    http_max_connections: int = Field(
+        default=1000,
+        ge=1,
+        description="lbd serve: open connections per API process; requests beyond them get 503",
+    )
 
     # competition
     bundle_path: Path | None = Field(

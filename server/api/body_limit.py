@@ -3,7 +3,8 @@
 Starlette spools multipart files to disk before a route sees them, so a route-level size check
 alone would let anyone fill the disk. This ASGI middleware answers 413 (problem+json,
 ``upload_too_large``) as soon as the declared ``Content-Length`` or the bytes actually received
-exceed the cap (chunked bodies have no declared length).
+exceed the cap (chunked bodies have no declared length). A response sent before the request's
+body was read (a refused token, too many uploads) closes the connection.
 """
 
 from __future__ import annotations
@@ -60,14 +61,17 @@ class BodySizeLimit:
         received = 0
         exceeded = False
         replaced = False
+        body_read = not (declared not in (None, b"0") or b"transfer-encoding" in headers)
 
         async def limited_receive() -> Message:
-            nonlocal received, exceeded
+            nonlocal received, exceeded, body_read
             if exceeded:
                 return {"type": "http.disconnect"}
             message = await receive()
             if message["type"] == "http.request":
                 received += len(message.get("body", b""))
+                if not message.get("more_body", False):
+                    body_read = True
                 if received > self.max_bytes:
                     exceeded = True  # stop reading: the body parser sees a disconnect
                     return {"type": "http.disconnect"}
@@ -76,6 +80,13 @@ class BodySizeLimit:
         async def guarded_send(message: Message) -> None:
             nonlocal replaced
             if not exceeded:
+                if message["type"] == "http.response.start" and not body_read:
+                    # refused before its body was read (a bad token, too many uploads): end
+                    # the connection instead of receiving the rest of the body for nothing
+                    message = {
+                        **message,
+                        "headers": [*message.get("headers", []), (b"connection", b"close")],
+                    }
                 await send(message)
             elif message["type"] == "http.response.start" and not replaced:
                 replaced = True  # whatever the app made of the cut body, the answer is 413

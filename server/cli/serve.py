@@ -67,6 +67,7 @@ def serve(
     """Run the evaluation server (API, pages, workers) on embedded defaults."""
     import uvicorn
 
+    from server import http_protocol
     from server.app import create_app
     from server.bootstrap import first_organizer, load_competition, open_database
     from server.cli.startup import configure_logging, settings_or_refuse
@@ -161,13 +162,20 @@ def serve(
                 workers=settings.api_processes,
                 log_level=log_level,
                 access_log=False,
+                **http_protocol.uvicorn_options(settings),
             )
         else:
             app = create_app(settings, database=db, dispatcher=dispatcher)
             gc.freeze()  # start-up objects leave the collector's generations (cheaper GC passes)
             click.echo(f"serving on http://{settings.host}:{settings.port}", err=True)
+            http_protocol.configure(settings)
             uvicorn.run(
-                app, host=settings.host, port=settings.port, log_level=log_level, access_log=False
+                app,
+                host=settings.host,
+                port=settings.port,
+                log_level=log_level,
+                access_log=False,
+                **http_protocol.uvicorn_options(settings),
             )
     finally:
         if wakeups is not None:

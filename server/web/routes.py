@@ -9,12 +9,14 @@ a cookie session (:mod:`server.web.session`).
 
 from __future__ import annotations
 
+import io
 from typing import Annotated, Any
 from urllib.parse import urlencode
 
-from fastapi import APIRouter, File, Form, Query, Request, UploadFile
+from fastapi import APIRouter, Form, Query, Request
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, RedirectResponse, Response
 from sqlalchemy.orm import Session
+from starlette.concurrency import run_in_threadpool
 
 from leaderboard import pages, urls
 from leaderboard.frame import Frame, Viewer
@@ -22,6 +24,8 @@ from leaderboard.plots.cache import PlotCache
 from leaderboard.plots.render import FORMATS, MEDIA_TYPES
 from leaderboard.static_files import asset
 from server.api.params import DbId
+from server.api.problems import ApiProblemError
+from server.api.uploads import UPLOAD_BODY, UploadForm, read_upload, upload_slot
 from server.context import ServiceContext
 from server.db.base import utcnow
 from server.db.models import EvaluationState, Phase
@@ -388,29 +392,48 @@ def me_status(request: Request) -> JSONResponse:
     return _json({"active": active, "version": version})
 
 
-@router.post("/me/tracks/{track}/phases/{phase}/submissions", response_class=HTMLResponse)
-def upload(
-    request: Request,
-    track: str,
-    phase: str,
-    file: Annotated[UploadFile, File()],
-    csrf: Annotated[str, Form(max_length=200)] = "",
-) -> Response:
-    """The upload form: the same service calls (and so the same errors) as the API's upload."""
+@router.post(
+    "/me/tracks/{track}/phases/{phase}/submissions",
+    response_class=HTMLResponse,
+    openapi_extra=UPLOAD_BODY,
+)
+async def upload(request: Request, track: str, phase: str) -> Response:
+    """The upload form: the same service calls (and so the same errors) as the API's upload.
+
+    The session is checked before the body is read (:mod:`server.api.uploads`)."""
     ctx = _ctx(request)
-    web = web_session.current(ctx, request)
+    web = await run_in_threadpool(web_session.current, ctx, request)
     if web.principal is None:
         return _sign_in_redirect(request)
-    if _csrf_refused(request, web, csrf):
+    user = web.principal
+    try:
+        async with upload_slot(user.user_id, ctx.settings.max_concurrent_uploads):
+            form = await read_upload(request, max_bytes=ctx.settings.max_upload_bytes)
+            return await run_in_threadpool(_accept_form, request, web, track, phase, form)
+    except ApiProblemError as error:
+        refused = ServiceError(error.detail, code=error.code)
+        refused.status = error.status
+        problem = participant_view.problem_of(refused, track, phase)
+        return await run_in_threadpool(
+            _me_response, request, web, status=error.status, problem=problem
+        )
+
+
+def _accept_form(
+    request: Request, web: WebSession, track: str, phase: str, form: UploadForm
+) -> Response:
+    ctx = _ctx(request)
+    if _csrf_refused(request, web, form.fields.get("csrf", "")[:200]):
         with ctx.db.read() as session:
             return _message(session, web, 403, "Form expired", "Reload the page and try again.")
     user = web.principal
+    assert user is not None
     try:
         uploaded = submission_service.upload(
             ctx,
             lambda session: _phase(session, track, phase),
-            file.file,
-            file.filename,
+            io.BytesIO(form.data),
+            form.filename,
             user_id=user.user_id,
             team_id=user.team_id,
             actor=user.actor,

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import io
 from typing import Annotated
 
-from fastapi import APIRouter, File, Query, Response, UploadFile, status
+from fastapi import APIRouter, Query, Request, Response, status
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
+from starlette.concurrency import run_in_threadpool
 
 from server.api.deps import Ctx, CurrentUser, Organizer, Principal
 from server.api.params import DbCount, DbId
@@ -20,6 +22,8 @@ from server.api.schemas.submissions import (
     SubmissionOut,
 )
 from server.api.serializers import accepted_out, submissions_out
+from server.api.uploads import UPLOAD_BODY, UploadForm, read_upload, upload_slot
+from server.context import ServiceContext
 from server.db.models import Evaluation, ItemResult, Submission, Team
 from server.evaluation import series
 from server.services import phases as phase_service
@@ -43,24 +47,31 @@ def _visible_submission(session: Session, submission_id: int, viewer: Principal)
     "/phases/{phase_id}/submissions",
     response_model=SubmissionOut,
     status_code=status.HTTP_201_CREATED,
-    responses=responses(409, 413, 422, 429),
+    responses=responses(400, 409, 413, 422, 429),
+    openapi_extra=UPLOAD_BODY,
 )
-def upload(
-    phase_id: DbId,
-    file: Annotated[UploadFile, File(description="a CHEM CSV or a ROBO zip / controller.py")],
-    ctx: Ctx,
-    user: CurrentUser,
-) -> Response:
+async def upload(phase_id: DbId, request: Request, ctx: Ctx, user: CurrentUser) -> Response:
     """Validate, reserve quota and queue an evaluation, in one transaction.
 
-    A file that breaks a rule is rejected with a problem whose ``code`` is the rule and whose
-    ``location`` says where (file, row, column); it costs no quota and nothing is stored.
+    The body is multipart with one ``file``: a CHEM CSV or a ROBO zip / controller.py. It is read
+    only once the token is checked, and a user may have ``max_concurrent_uploads`` uploads in
+    progress at once (429 beyond). A file that breaks a rule is rejected with a problem whose
+    ``code`` is the rule and whose ``location`` says where (file, row, column); it costs no quota
+    and nothing is stored.
     """
+    async with upload_slot(user.user_id, ctx.settings.max_concurrent_uploads):
+        form = await read_upload(request, max_bytes=ctx.settings.max_upload_bytes)
+        return await run_in_threadpool(_accept_upload, ctx, phase_id, form, user)
+
+
+def _accept_upload(
+    ctx: ServiceContext, phase_id: int, form: UploadForm, user: Principal
+) -> Response:
     uploaded = submission_service.upload(
         ctx,
         lambda session: phase_service.get_phase(session, phase_id),
-        file.file,
-        file.filename,
+        io.BytesIO(form.data),
+        form.filename,
         user_id=user.user_id,
         team_id=user.team_id,
         actor=user.actor,
