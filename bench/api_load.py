@@ -8,7 +8,11 @@ clients with 10,000 submissions in the phase.
   ``--uploads`` distinct CHEM files (Ajoo's prize winner with one control value changed per
   upload, so every upload is a new blob and a full parse) after a warm-up. The figure is accepted
   uploads per second of wall time. "No loss" is checked in the database afterwards: every 201
-  has its submission row, its queued evaluation and its blob; ``lost:`` must be 0.
+  has its submission row, its queued evaluation and its blob; ``lost:`` must be 0. The CPU time
+  the API processes spent during those uploads (``/proc``: user + system, of ``lbd serve`` with
+  one API process, of its API processes with several), per accepted upload, is
+  ``api_cpu_ms_per_upload`` (``server_cpu_ms_per_upload``: every process of the server): a
+  figure that other load on the machine hardly changes, unlike the rate.
 * **leaderboard**: ``--board-submissions`` scored submissions (``--board-teams`` teams) are
   written straight into the database, then ``--clients`` clients GET the public leaderboard JSON
   ``--board-requests`` times; p50/p99 of the per-request latency.
@@ -203,6 +207,36 @@ def api_json(
     if response.status_code >= 400:
         raise RuntimeError(f"{method} {path}: {response.status_code} {response.text}")
     return response.json()
+
+
+# ------------------------------------------------------------------------- CPU of the server
+
+
+def _cpu_seconds(pid: int) -> float:
+    """User + system CPU time of one process (0 when it is gone)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (FileNotFoundError, ProcessLookupError):
+        return 0.0
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _children(pid: int) -> list[int]:
+    try:
+        found = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+    except FileNotFoundError:
+        return []
+    return [int(child) for child in found]
+
+
+def server_cpu(server: Server) -> tuple[float, float]:
+    """(API processes, every process of the server): CPU seconds so far. With one API process
+    it is ``lbd serve`` itself; with several, uvicorn's children of it."""
+    pid = server.process.pid
+    children = _children(pid)
+    everything = _cpu_seconds(pid) + sum(_cpu_seconds(c) for c in children)
+    api = sum(_cpu_seconds(c) for c in children) if children else _cpu_seconds(pid)
+    return api, everything
 
 
 # ------------------------------------------------------------------------- uploads
@@ -410,6 +444,8 @@ class Figures:
     board_rows: int
     board_bytes: int
     board_wire_bytes: int
+    api_cpu_ms: float = 0.0
+    server_cpu_ms: float = 0.0
     miss_ms: float = 0.0
     miss_min_ms: float = 0.0
     board_miss_ms: float = 0.0
@@ -447,9 +483,11 @@ def measure(
             tokens = setup_users(server, phase["id"], args.clients)
             files = variants(args.warmup + uploads)
             asyncio.run(run_uploads(server, phase["id"], tokens, files[: args.warmup]))
+            cpu_before = server_cpu(server)
             n_ok, accepted, wall, errors = asyncio.run(
                 run_uploads(server, phase["id"], tokens, files[args.warmup :])
             )
+            cpu_after = server_cpu(server)
             for e in errors[:5]:
                 print(f"  rejected: {e}", file=sys.stderr)
             lost = check_no_loss(database_url, accepted, data_dir)
@@ -480,6 +518,8 @@ def measure(
             board_rows=rows,
             board_bytes=len(body),
             board_wire_bytes=len(wire),
+            api_cpu_ms=1000 * (cpu_after[0] - cpu_before[0]) / max(n_ok, 1),
+            server_cpu_ms=1000 * (cpu_after[1] - cpu_before[1]) / max(n_ok, 1),
             **timed,
         )
     finally:
@@ -605,6 +645,7 @@ def main() -> int:
         print(f"baseline_leaderboard_p50_ms: {base.p50_ms:.2f}")
         print(f"baseline_leaderboard_p99_ms: {base.p99_ms:.2f}")
         print(f"baseline_lost: {base.lost}")
+        print(f"baseline_api_cpu_ms_per_upload: {base.api_cpu_ms:.2f}")
         print(f"uploads_ratio: {fast.uploads_per_second / base.uploads_per_second:.2f}")
         print(f"leaderboard_p99_ratio: {base.p99_ms / fast.p99_ms:.1f}")
     if args.board_misses > 0:
@@ -613,6 +654,8 @@ def main() -> int:
         print(f"board_reference_ms: {fast.board_reference_ms:.2f}")
         print(f"board_miss_speedup: {fast.board_reference_ms / fast.board_miss_ms:.1f}")
         print(f"leaderboard_miss_ms: {fast.miss_ms:.2f}")
+    print(f"server_cpu_ms_per_upload: {fast.server_cpu_ms:.2f}")
+    print(f"api_cpu_ms_per_upload: {fast.api_cpu_ms:.2f}")
     print(f"uploads_per_second: {fast.uploads_per_second:.1f}")
     print(f"leaderboard_p50_ms: {fast.p50_ms:.2f}")
     print(f"leaderboard_p99_ms: {fast.p99_ms:.2f}")

@@ -13,7 +13,7 @@ import anyio.to_thread
 from fastapi import FastAPI
 
 import server.web.routes
-from server.api import body_limit, nul_guard, problems
+from server.api import body_limit, nul_guard, openapi, problems
 from server.api.routes import accounts, competitions, leaderboards, organizer, submissions, system
 from server.context import ServiceContext
 from server.db.engine import Database
@@ -65,4 +65,5 @@ def create_app(
     ):
         app.include_router(router)
     app.include_router(server.web.routes.router)
+    openapi.install(app)
     return app

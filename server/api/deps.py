@@ -20,6 +20,7 @@ from fastapi import Depends, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from starlette.concurrency import run_in_threadpool
 
+from server.api.openapi import OPTIONAL_SCHEME
 from server.api.problems import ApiProblemError
 from server.context import ServiceContext
 from server.db.models import Role
@@ -62,8 +63,29 @@ def _identify(ctx: ServiceContext, token: str) -> accounts.Identity | None:
         return accounts.identify(session, token)
 
 
+#: the same scheme where a token is optional (public endpoints that show more to some callers);
+#: ``server.api.openapi`` documents it as "HTTPBearer, or none"
+optional_bearer = HTTPBearer(
+    auto_error=False,
+    scheme_name=OPTIONAL_SCHEME,
+    description="an API token, optional here: `Authorization: Bearer lbd_...`",
+)
+
+
 async def _principal(
     ctx: Ctx, credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]
+) -> Principal | None:
+    return await _resolve(ctx, credentials)
+
+
+async def _viewer(
+    ctx: Ctx, credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(optional_bearer)]
+) -> Principal | None:
+    return await _resolve(ctx, credentials)
+
+
+async def _resolve(
+    ctx: ServiceContext, credentials: HTTPAuthorizationCredentials | None
 ) -> Principal | None:
     # async, so that an anonymous request (a public leaderboard) never waits for a pool thread;
     # the token lookup itself runs in the thread pool like every other database access
@@ -90,6 +112,6 @@ async def _organizer(principal: Annotated[Principal, Depends(_required)]) -> Pri
     return principal
 
 
-Viewer = Annotated[Principal | None, Depends(_principal)]
+Viewer = Annotated[Principal | None, Depends(_viewer)]
 CurrentUser = Annotated[Principal, Depends(_required)]
 Organizer = Annotated[Principal, Depends(_organizer)]

@@ -5,7 +5,13 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Any
 
-from pydantic import AwareDatetime, BaseModel, Field, ValidationInfo, field_validator
+from pydantic import (
+    AwareDatetime,
+    BaseModel,
+    Field,
+    ValidationInfo,
+    field_validator,
+)
 
 from server.api.params import NO_NUL, QUOTA_MAX
 from server.db.models import Counting, Visibility
@@ -60,6 +66,22 @@ class PhaseUpdate(BaseModel):
     counting_rule: Counting | None = _absent_or()
     budgets: dict[str, Any] | None = _absent_or()
     limits: dict[str, Any] | None = _absent_or()
+
+    @field_validator("opens_at", "closes_at", "quota", mode="before")
+    @classmethod
+    def _json_type(cls, value: Any, info: ValidationInfo) -> Any:
+        """The JSON type the document gives: a string for a time (not a number of seconds), an
+        integer for the quota (``120`` or ``120.0``, as JSON Schema counts integers; not "5")."""
+        if value is None:
+            return value
+        if info.field_name == "quota":
+            if isinstance(value, float) and value.is_integer():
+                return int(value)
+            if type(value) is not int:
+                raise ValueError("quota must be an integer")
+        elif not isinstance(value, str):
+            raise ValueError(f"{info.field_name} must be an RFC 3339 date-time string")
+        return value
 
     @field_validator("title", "visibility", "counting_rule", "budgets", "limits")
     @classmethod
