@@ -87,7 +87,7 @@ class Settings(BaseSettings):
         default=64 * 1024 * 1024, description="hard cap on any upload body"
     )
     max_concurrent_uploads: int = Field(
-        default=2,
+        default=4,
         ge=1,
         description="uploads one user may have in progress at once, per API process; one more "
         "is refused (429, too_many_concurrent_uploads) before its body is read",

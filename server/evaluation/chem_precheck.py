@@ -16,6 +16,8 @@ to that on clean files and on thousands of mutated ones.
 
 from __future__ import annotations
 
+from itertools import repeat
+
 import numpy as np
 
 from simulators.bundle import ChemTrack
@@ -61,20 +63,20 @@ def is_clean(
         return False
     rows = lines[1:]
     commas = n - 1
-    if any(line.count(",") != commas for line in rows):
+    if set(map(str.count, rows, repeat(","))) != {commas}:  # every row as wide (counted in C)
         return False
     cells = ",".join(rows).split(",")
     ids = cells[id_at::n]
     known = track.instance_by_id
     if len(ids) != len(track.instances) or len(set(ids)) != len(ids):
         return False  # missing or repeated IDs
-    if not all(i in known for i in ids):
+    if not known.keys() >= set(ids):
         return False
     u_cells = [cell for at in u_at for cell in cells[at::n]]
     if "_" in "".join(u_cells):
         return False  # float() accepts "1_0"; the parser does not
     try:
-        values = np.array(list(map(float, u_cells)), dtype=np.float64)
+        values = np.fromiter(map(float, u_cells), dtype=np.float64, count=len(u_cells))
     except ValueError:
         return False  # empty cells, NA spellings, not numbers
     lo, hi = track.control_clip

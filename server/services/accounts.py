@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from sqlalchemy import select
+from sqlalchemy import bindparam, select
 from sqlalchemy.orm import Session
 
 from server.db.base import utcnow
@@ -103,19 +103,25 @@ class Identity:
     team: str | None
 
 
+#: the identity behind a token hash, built once (the statement every authenticated request runs)
+_IDENTIFY = (
+    select(User.id, User.name, User.role, User.team_id, Team.name)
+    .select_from(ApiToken)
+    .join(User, ApiToken.user_id == User.id)
+    .outerjoin(Team, User.team_id == Team.id)
+    .where(
+        ApiToken.token_hash == bindparam("token_hash"),
+        ApiToken.revoked_at.is_(None),
+        User.active.is_(True),
+    )
+)
+
+
 def identify(session: Session, token: str) -> Identity | None:
-    """The active user owning an unrevoked ``token`` (with its team's name), else None."""
-    row = session.execute(
-        select(User.id, User.name, User.role, User.team_id, Team.name)
-        .select_from(ApiToken)
-        .join(User, ApiToken.user_id == User.id)
-        .outerjoin(Team, User.team_id == Team.id)
-        .where(
-            ApiToken.token_hash == hash_token(token),
-            ApiToken.revoked_at.is_(None),
-            User.active.is_(True),
-        )
-    ).first()
+    """The active user owning an unrevoked ``token`` (with its team's name), else None.
+
+    One prepared Core statement on the session's connection: no ORM work per request."""
+    row = session.connection().execute(_IDENTIFY, {"token_hash": hash_token(token)}).first()
     if row is None:
         return None
     return Identity(user_id=row[0], name=row[1], role=row[2], team_id=row[3], team=row[4])

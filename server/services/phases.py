@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Any
 
-from sqlalchemy import select
+from sqlalchemy import bindparam, select
 from sqlalchemy.orm import Session, joinedload
 
 from sandbox.budgets import Budgets
@@ -19,12 +19,16 @@ from server.services.jsonsafe import json_safe
 LIMIT_KEYS = frozenset({"max_upload_bytes"})
 
 
+#: a phase with its track and competition, built once (every upload and phase request runs it)
+_PHASE = (
+    select(Phase)
+    .options(joinedload(Phase.track).joinedload(Track.competition))
+    .where(Phase.id == bindparam("phase_id"))
+)
+
+
 def get_phase(session: Session, phase_id: int) -> Phase:
-    phase = session.scalar(
-        select(Phase)
-        .options(joinedload(Phase.track).joinedload(Track.competition))
-        .where(Phase.id == phase_id)
-    )
+    phase = session.scalar(_PHASE, {"phase_id": phase_id})
     if phase is None:
         raise NotFoundError(f"no phase {phase_id}", code="phase_not_found")
     return phase

@@ -46,12 +46,14 @@ def _ensure_counter(session: Session, phase_id: int, team_id: int) -> None:
         session.execute(sqlite.insert(QuotaCounter).values(**values).on_conflict_do_nothing())
 
 
+#: a team's counter in a phase (built once: every upload reads it)
+_COUNTER = select(QuotaCounter.used, QuotaCounter.granted).where(
+    QuotaCounter.phase_id == bindparam("phase_id"), QuotaCounter.team_id == bindparam("team_id")
+)
+
+
 def state(session: Session, phase: Phase, team_id: int) -> QuotaState:
-    row = session.execute(
-        select(QuotaCounter.used, QuotaCounter.granted).where(
-            QuotaCounter.phase_id == phase.id, QuotaCounter.team_id == team_id
-        )
-    ).first()
+    row = session.connection().execute(_COUNTER, {"phase_id": phase.id, "team_id": team_id}).first()
     used, granted = (row[0], row[1]) if row is not None else (0, 0)
     return QuotaState(quota=phase.quota, used=used, granted=granted)
 

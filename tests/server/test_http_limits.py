@@ -2,7 +2,8 @@
 sockets (issue 12 item 5): the token is checked before an upload's body is read, nothing is
 spooled to disk, headers and bodies have deadlines, and a user's concurrent uploads are capped.
 
-The server runs with short deadlines (1.5 s) and its own TMPDIR, which must stay empty.
+The server runs with short deadlines (1.5 s for headers, 4 s for a stalled body) and its own
+TMPDIR, which must stay empty.
 """
 
 from __future__ import annotations
@@ -26,7 +27,8 @@ LBD = Path(sys.executable).with_name("lbd")
 AJOO = Path(__file__).resolve().parents[2] / (
     "bundles/lbd2021/chem/prize_winners/1_Ajoo/submission.csv"
 )
-DEADLINE = 1.5
+DEADLINE = 1.5  # for headers
+BODY_DEADLINE = 4.0  # long enough that stalled uploads hold their slots while a test looks
 BOUNDARY = "limitsboundary"
 
 
@@ -37,6 +39,7 @@ class Served:
     organizer: str
     tmpdir: Path
     process: subprocess.Popen[str]
+    processes: int
 
     @property
     def url(self) -> str:
@@ -81,7 +84,7 @@ def served(
         "LBD_WORKERS": "0",
         "LBD_API_PROCESSES": str(request.param),
         "LBD_HTTP_HEADER_TIMEOUT_SECONDS": str(DEADLINE),
-        "LBD_HTTP_BODY_IDLE_SECONDS": str(DEADLINE),
+        "LBD_HTTP_BODY_IDLE_SECONDS": str(BODY_DEADLINE),
         "LBD_MAX_CONCURRENT_UPLOADS": "2",
     }
     env.pop("LBD_DATABASE_URL", None)
@@ -93,7 +96,9 @@ def served(
         assert process.stdout is not None
         line = process.stdout.readline()
         assert "shown only this once" in line, line + (data / "serve.log").read_text()
-        served = Served("127.0.0.1", port, line.rsplit(" ", 1)[-1].strip(), tmpdir, process)
+        served = Served(
+            "127.0.0.1", port, line.rsplit(" ", 1)[-1].strip(), tmpdir, process, request.param
+        )
 
         def up() -> bool:
             try:
@@ -237,7 +242,7 @@ def test_a_stalled_body_ends_its_connection_and_frees_the_slot(served: Served) -
     assert other.status_code == 201, other.text  # another user is not held up
     assert served.temp_files() == []
     for sock in stalled:
-        assert _closed_within(sock, DEADLINE + 10)
+        assert _closed_within(sock, BODY_DEADLINE + 10)
         sock.close()
     again = httpx.post(
         f"{served.url}/api/v1/phases/{served.phase()}/submissions",
@@ -249,29 +254,22 @@ def test_a_stalled_body_ends_its_connection_and_frees_the_slot(served: Served) -
 
 
 def test_concurrent_uploads_of_one_user_beyond_the_cap_are_429(served: Served) -> None:
-    """In one process (one connection each, in a row, while two stall): the third is refused
-    before its body is read."""
+    """Each API process lets a user have 2 uploads in progress: of 9 started at once (each
+    stalled after its headers), at most 2 per process are admitted; the others are refused at
+    once, before their bodies are read, and their connections close."""
     token = served.user("greedy")
-    data = AJOO.read_bytes()
-    body = _part_head() + data + f"\r\n--{BOUNDARY}--\r\n".encode()
-    refused = 0
-    for _attempt in range(3):  # a kernel that spreads connections over two processes: retry
-        stalled = []
-        for _ in range(2):
-            sock = served.connect()
-            sock.sendall(_upload_head(served, token, len(body)) + body[:1000])
-            stalled.append(sock)
-        time.sleep(0.3)
+    processes = served.processes
+    socks, refused = [], 0
+    for _ in range(9):
         sock = served.connect()
         sock.sendall(_upload_head(served, token, 60 << 20) + _part_head())
-        status, raw, _ = _read_reply(sock, 10)
-        sock.close()
-        for s in stalled:
-            s.close()
-        if status == 429:
+        socks.append(sock)
+    for sock in socks:
+        status, raw, _ = _read_reply(sock, 2)
+        if status is not None:
+            assert status == 429, raw[:300]
             assert b"too_many_concurrent_uploads" in raw
             assert b"connection: close" in raw.lower()
             refused += 1
-            break
-        time.sleep(DEADLINE)
-    assert refused, "the third concurrent upload was never refused"
+        sock.close()
+    assert refused >= 9 - 2 * processes, refused

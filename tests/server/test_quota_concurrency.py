@@ -36,8 +36,10 @@ def _free_port() -> int:
 def live_url(
     settings: Settings, db: Database, competition: dict[tuple[str, str], int]
 ) -> Iterator[str]:
-    """The app on a real uvicorn server in a thread (the API's thread pool runs requests at once)."""
-    app = create_app(settings, database=db, dispatcher=RecordingDispatcher())
+    """The app on a real uvicorn server in a thread (the API's thread pool runs requests at once);
+    one user may have all 50 uploads in progress (the race is on the quota, not that cap)."""
+    racing = settings.model_copy(update={"max_concurrent_uploads": 50})
+    app = create_app(racing, database=db, dispatcher=RecordingDispatcher())
     port = _free_port()
     server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=port, log_level="warning"))
     thread = threading.Thread(target=server.run, daemon=True)
