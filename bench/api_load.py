@@ -229,13 +229,13 @@ def _children(pid: int) -> list[int]:
     return [int(child) for child in found]
 
 
-def server_cpu(server: Server) -> tuple[float, float]:
+def server_cpu(server: Server, api_processes: int) -> tuple[float, float]:
     """(API processes, every process of the server): CPU seconds so far. With one API process
     it is ``lbd serve`` itself; with several, uvicorn's children of it."""
     pid = server.process.pid
     children = _children(pid)
     everything = _cpu_seconds(pid) + sum(_cpu_seconds(c) for c in children)
-    api = sum(_cpu_seconds(c) for c in children) if children else _cpu_seconds(pid)
+    api = sum(_cpu_seconds(c) for c in children) if api_processes > 1 else _cpu_seconds(pid)
     return api, everything
 
 
@@ -483,11 +483,12 @@ def measure(
             tokens = setup_users(server, phase["id"], args.clients)
             files = variants(args.warmup + uploads)
             asyncio.run(run_uploads(server, phase["id"], tokens, files[: args.warmup]))
-            cpu_before = server_cpu(server)
+            processes = int(env.get("LBD_API_PROCESSES", "1"))
+            cpu_before = server_cpu(server, processes)
             n_ok, accepted, wall, errors = asyncio.run(
                 run_uploads(server, phase["id"], tokens, files[args.warmup :])
             )
-            cpu_after = server_cpu(server)
+            cpu_after = server_cpu(server, processes)
             for e in errors[:5]:
                 print(f"  rejected: {e}", file=sys.stderr)
             lost = check_no_loss(database_url, accepted, data_dir)
