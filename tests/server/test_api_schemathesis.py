@@ -6,7 +6,8 @@ an operation that needs a token refuses a request without one).
 Bounded: 30 examples per operation and role (hypothesis, derandomized: the same cases every
 run), schemathesis' default phases (examples, coverage, fuzzing). Each role's token is
 replaced when it stops working, so an operation that revokes tokens (``POST /tokens/{id}/revoke`` with a lucky id)
-cannot turn the rest of the run into 401s: a token refused as unknown is replaced.
+(or deactivates a user) cannot turn the rest of the run into 401s: a token refused as unknown
+is replaced, its user activated again.
 """
 
 from __future__ import annotations
@@ -49,13 +50,16 @@ class Api:
             with self.db.write() as session:
                 user = session.get(User, self.users[role])
                 assert user is not None
+                if not user.active:  # the run deactivated it (POST /users/{id}/deactivate)
+                    accounts.activate_user(session, user.id, Actor("tests"))
                 _, self.tokens[role] = accounts.issue_token(
                     session, user, "schemathesis", Actor("tests")
                 )
         return self.tokens[role]
 
     def revoked(self, role: str, response: Any) -> None:
-        """Forget a token the run itself revoked (``POST /tokens/{id}/revoke`` with its id)."""
+        """Forget a token the run itself revoked (``POST /tokens/{id}/revoke`` with its id, or
+        ``POST /users/{id}/deactivate``)."""
         if response.status_code == 401 and b"invalid_token" in response.content:
             self.tokens.pop(role, None)
 
