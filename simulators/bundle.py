@@ -31,10 +31,14 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from simulators.image_policy import CompetitionImages, ImagePolicyError, parse_image_policy
+
 MANIFEST_NAME = "MANIFEST.sha256"
 COMPETITION_NAME = "competition.json"
 #: the format ``competition.json`` declares (``format``); a bundle without the file is this format
 BUNDLE_FORMAT = "lbd-bundle/1"
+#: the competition's ROBO image policy (optional; see simulators.image_policy)
+IMAGE_POLICY_FILE = "robo/images.json"
 PHASES: tuple[str, ...] = ("validation", "final")
 TRACKS: tuple[str, ...] = ("chem", "robo")
 VISIBILITIES: tuple[str, ...] = ("public", "on_publish")
@@ -806,6 +810,19 @@ class Bundle:
     def robo(self) -> RoboTrack:
         return _load_robo(self._reader)
 
+    @cached_property
+    def image_policy(self) -> CompetitionImages | None:
+        """The ROBO image policy, ``robo/images.json`` (None when the bundle has none); checked by
+        :meth:`verify` and when the server loads the competition."""
+        if IMAGE_POLICY_FILE not in self._reader.manifest:
+            return None
+        try:
+            return parse_image_policy(
+                self._reader.json(IMAGE_POLICY_FILE), self.root / IMAGE_POLICY_FILE
+            )
+        except ImagePolicyError as exc:
+            raise BundleError(str(exc)) from None
+
     def files(self) -> Iterator[str]:
         """Relative paths of every file the manifest records."""
         return iter(sorted(self._reader.manifest))
@@ -823,6 +840,7 @@ class Bundle:
         } - set(self._reader.manifest)
         if extra:
             raise _fail(self.root, f"files not in the manifest: {sorted(extra)[:5]}")
+        _ = self.image_policy  # a policy that does not parse is a broken bundle too
 
 
 def load_bundle(path: str | Path) -> Bundle:

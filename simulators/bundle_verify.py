@@ -6,8 +6,9 @@ problem it finds, as ``file: place: rule``: the manifest (every file listed, eve
 stray file), ``competition.json``, the CHEM systems, phases, instances, submission template
 (observations equal the instances' initial states through the observation mask) and training data,
 the ROBO robots, phases, harness constants, targets, initial states (the end effector on the first
-target point, at rest), baselines (the oracle beats the zero input) and training data. It reads
-every byte but simulates nothing: whether the baselines are the oracle's is ``lbd bundle check``.
+target point, at rest), baselines (the oracle beats the zero input), training data and the image
+policy (``robo/images.json``, optional). It reads every byte but simulates nothing: whether the
+baselines are the oracle's is ``lbd bundle check``.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ import numpy as np
 
 from simulators.bundle import (
     COMPETITION_NAME,
+    IMAGE_POLICY_FILE,
     MANIFEST_NAME,
     PHASES,
     ROBOT_KINDS,
@@ -36,6 +38,7 @@ from simulators.bundle import (
     full_observation_columns,
     load_bundle,
 )
+from simulators.image_policy import ImagePolicyError, parse_image_policy
 
 #: problems reported per file at most (then "and N more")
 PER_FILE: Final = 20
@@ -1038,6 +1041,20 @@ def _check_robo_training(files: _Files, robots: list[_Robot], n_points: int | No
 ExtraCheck = Callable[[Any, Report], None]
 
 
+def _check_image_policy(root: Path, report: Report) -> None:
+    """``robo/images.json`` (optional): the shape :mod:`simulators.image_policy` reads."""
+    rel = IMAGE_POLICY_FILE
+    path = root / rel
+    if not path.is_file():
+        return
+    try:
+        parse_image_policy(json.loads(path.read_text(encoding="utf-8")), rel)
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        report.add(rel, "", f"not a readable JSON file ({exc})")
+    except ImagePolicyError as exc:
+        report.add(rel, "", str(exc).removeprefix(f"broken bundle: {rel}: "))
+
+
 def verify_bundle(path: str | Path, extra: Iterable[ExtraCheck] = ()) -> Report:
     """Every problem of the bundle at ``path`` (an empty report: the bundle is sound).
 
@@ -1063,6 +1080,7 @@ def verify_bundle(path: str | Path, extra: Iterable[ExtraCheck] = ()) -> Report:
         _check_harness(files, n_points)
         _check_trajectories(files, robots, n_points)
         _check_robo_training(files, robots, n_points)
+    _check_image_policy(root, report)
     if report.ok:  # what the loader enforces beyond these rules
         try:
             bundle = load_bundle(root)
