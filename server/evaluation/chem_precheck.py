@@ -16,10 +16,12 @@ to that on clean files and on thousands of mutated ones.
 
 from __future__ import annotations
 
+from itertools import repeat
+
 import numpy as np
 
 from simulators.bundle import ChemTrack
-from simulators.chem.submission import DEFAULT_MAX_LINES, ID_COLUMN
+from simulators.chem.submission import DEFAULT_MAX_COLUMNS, DEFAULT_MAX_LINES, ID_COLUMN
 
 #: printable ASCII without the space, and the line feed: what a clean file is made of
 _CLEAN_BYTES = bytes(range(0x21, 0x7F)) + b"\n"
@@ -33,6 +35,11 @@ def is_clean(
     """True only if the full parser would accept ``data`` for ``track`` with no warning."""
     if not data or len(data) > max_bytes:
         return False
+    first_line_end = data.find(b"\n")
+    if data.count(b",", 0, first_line_end if first_line_end >= 0 else len(data)) >= (
+        DEFAULT_MAX_COLUMNS
+    ):
+        return False  # far too wide a header: the parser refuses it without reading on
     if data.translate(None, _CLEAN_BYTES) or b'"' in data:
         return False  # control characters, spaces, non-ASCII (BOM, UTF-8), CR, NUL, quotes
     text = data.decode("ascii")
@@ -56,20 +63,20 @@ def is_clean(
         return False
     rows = lines[1:]
     commas = n - 1
-    if any(line.count(",") != commas for line in rows):
+    if set(map(str.count, rows, repeat(","))) != {commas}:  # every row as wide (counted in C)
         return False
     cells = ",".join(rows).split(",")
     ids = cells[id_at::n]
     known = track.instance_by_id
     if len(ids) != len(track.instances) or len(set(ids)) != len(ids):
         return False  # missing or repeated IDs
-    if not all(i in known for i in ids):
+    if not known.keys() >= set(ids):
         return False
     u_cells = [cell for at in u_at for cell in cells[at::n]]
     if "_" in "".join(u_cells):
         return False  # float() accepts "1_0"; the parser does not
     try:
-        values = np.array(list(map(float, u_cells)), dtype=np.float64)
+        values = np.fromiter(map(float, u_cells), dtype=np.float64, count=len(u_cells))
     except ValueError:
         return False  # empty cells, NA spellings, not numbers
     lo, hi = track.control_clip
