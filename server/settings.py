@@ -202,8 +202,9 @@ class Settings(BaseSettings):
         pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$",
         description="the container runtime of ROBO controllers, as the Docker engine names it; "
         "runsc runs them under gVisor (a kernel of its own between the controller and the host; "
-        "Debian's package runsc, registered with the engine: `dockerd --add-runtime "
-        "runsc=/usr/bin/runsc` or `runtimes` in daemon.json). Unset: the engine's default (runc). "
+        "Debian's package runsc, registered in the engine's daemon.json `runtimes` with the "
+        "runtimeArgs --network=none and --host-uds=create: docs/operations.md, gVisor). Unset: the "
+        "engine's default (runc). "
         "A worker whose engine lacks the runtime does not take ROBO evaluations",
     )
     lease_seconds: float = Field(default=30.0, gt=0, description="a claim lapses without heartbeat")
