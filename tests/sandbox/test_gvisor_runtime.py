@@ -157,8 +157,15 @@ def test_corpus_cases_keep_their_verdicts_under_gvisor(
 def test_a_fork_bomb_is_contained_under_gvisor(
     bundle: Bundle, manifest: dict[str, Any], gvisor_engine: str | None
 ) -> None:
-    """gVisor's kernel counts in the pids cgroup: the bomb ends it (exit 2), never the worker."""
+    """gVisor's kernel counts in the pids cgroup: the bomb ends it (exit 2), never the worker.
+
+    That takes gVisor a few seconds (~5 s at load 19), so the first answer may take 30 s here:
+    under the corpus's 3 s the verdict depended on the machine's load (a timeout instead)."""
     ev = _under_gvisor(
-        bundle, manifest, CORPUS / "fork_bomb", limits={"pids": 16, "memory_bytes": 1 << 30}
+        bundle,
+        manifest,
+        CORPUS / "fork_bomb",
+        limits={"pids": 16, "memory_bytes": 1 << 30},
+        budgets={"first_answer_s": 30.0},
     )
     assert (ev.verdict, ev.reason) == ("runtime_error", "controller_exited"), ev.message
