@@ -12,6 +12,12 @@ exhaust a process. :class:`LimitedHttpToolsProtocol` adds:
   ``http_body_idle_seconds`` without a byte (time the server itself stopped reading, its buffer
   full, does not count); then the connection closes and the route sees a disconnect.
 
+A connection closed while its client is still sending (a request refused before its body was
+read, a 408 or 431 in the middle of headers) is closed the lingering way (RFC 9112, 9.6): the
+response is sent, the write side shut, and what still arrives is read and dropped for at most
+:data:`LINGER_SECONDS` or until the client closes. Closing at once would make the kernel answer
+the unread bytes with a reset, which discards the response before the client has read it.
+
 The connection count per process is uvicorn's ``limit_concurrency`` (``http_max_connections``;
 beyond it, 503). The limits come from :func:`configure`, called with the settings in every
 process that serves (``lbd serve`` and each of its API processes) before uvicorn starts.
@@ -35,6 +41,9 @@ def _plain(status: bytes, text: bytes) -> bytes:
         b"content-length: " + str(len(text)).encode() + b"\r\nconnection: close\r\n\r\n" + text
     )
 
+
+#: the longest a closing connection keeps reading (and dropping) what its client still sends
+LINGER_SECONDS: Final = 2.0
 
 _408: Final = _plain(b"408 Request Timeout", b"the request headers took too long")
 _431: Final = _plain(b"431 Request Header Fields Too Large", b"the request headers are too large")
@@ -72,6 +81,47 @@ def uvicorn_options(settings: Settings) -> dict[str, Any]:
     }
 
 
+class _LingeringTransport:
+    """The connection's transport, whose ``close`` lingers while the client is still sending.
+
+    uvicorn's protocol and its request cycles close the transport themselves; handing them this
+    wrapper is what lets every one of those closes linger.
+    """
+
+    def __init__(self, transport: asyncio.Transport, protocol: LimitedHttpToolsProtocol) -> None:
+        self._transport = transport
+        self._protocol = protocol
+        self._closing = False
+        self._timer: asyncio.TimerHandle | None = None
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._transport, name)
+
+    def is_closing(self) -> bool:
+        return self._closing or self._transport.is_closing()
+
+    def close(self) -> None:
+        if self._closing:
+            return
+        self._closing = True
+        if not self._protocol.client_still_sending() or not self._transport.can_write_eof():
+            self._transport.close()
+            return
+        self._protocol.lingering = True
+        self._transport.write_eof()  # the response already written is sent first
+        self._transport.resume_reading()
+        self._timer = self._protocol.loop.call_later(LINGER_SECONDS, self._transport.close)
+
+    def abort(self) -> None:
+        self._closing = True
+        self._transport.abort()
+
+    def connection_lost(self) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
+
+
 class LimitedHttpToolsProtocol(HttpToolsProtocol):
     """uvicorn's protocol with the header and body deadlines of :class:`HttpLimits`."""
 
@@ -83,13 +133,22 @@ class LimitedHttpToolsProtocol(HttpToolsProtocol):
         self._header_timer: asyncio.TimerHandle | None = None
         self._body_timer: asyncio.TimerHandle | None = None
         self._body_seen = 0.0
+        #: the connection is closing: what arrives is dropped (see :class:`_LingeringTransport`)
+        self.lingering = False
 
     # -- headers
     def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
-        super().connection_made(transport)
+        self._lingering_transport = _LingeringTransport(transport, self)
+        super().connection_made(self._lingering_transport)  # type: ignore[arg-type]
         self._arm_header_timer()
 
+    def client_still_sending(self) -> bool:
+        """Whether a request's headers or body are only partly received."""
+        return not self._in_headers or self._header_bytes > 0
+
     def data_received(self, data: bytes) -> None:
+        if self.lingering:
+            return
         if self._in_headers:
             end = data.find(b"\r\n\r\n")  # what follows the headers is body
             self._header_bytes += len(data) if end < 0 else end
@@ -116,6 +175,7 @@ class LimitedHttpToolsProtocol(HttpToolsProtocol):
         super().on_message_complete()
 
     def connection_lost(self, exc: Exception | None) -> None:
+        self._lingering_transport.connection_lost()
         self._cancel_header_timer()
         self._cancel_body_timer()
         super().connection_lost(exc)

@@ -369,7 +369,8 @@ def test_controllers_keep_the_sandbox_s_confinement_under_a_containerised_worker
     assert {"rw", "nosymfollow", "nosuid", "nodev", "noexec"} <= set(work["options"])
     workdir_bytes = submission["unpacked_bytes"] + limits["workdir_extra_bytes"]
     assert _size_option(work["options"]) == _pages(workdir_bytes)
-    inodes = submission["files"] + limits["workdir_extra_inodes"]
+    # an inode per file and folder of the submission, one for the directory itself, and the slack
+    inodes = submission["files"] + submission["folders"] + 1 + limits["workdir_extra_inodes"]
     assert f"nr_inodes={inodes}" in work["options"]
     assert f"uid={uid}" in work["options"]
     assert mounts[SUBMISSION_IN_CONTAINER]["options"][0] == "ro"

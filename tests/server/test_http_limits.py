@@ -183,6 +183,22 @@ def test_an_anonymous_large_body_is_refused_before_it_is_read(served: Served) ->
         sock.close()
 
 
+def test_a_client_still_sending_when_refused_reads_the_refusal(served: Served) -> None:
+    """The server refuses an anonymous upload at its headers while the client is still pushing
+    a body far larger than the sockets' buffers: the client must get to send it (dropped) and
+    read the 401. A plain close would answer the unread bytes with a reset, which loses the
+    response and breaks the client's send."""
+    sock = served.connect()
+    sock.sendall(_upload_head(served, None, 60 << 20) + _part_head())
+    time.sleep(0.5)  # the refusal is sent and the connection closing before the body arrives
+    sock.sendall(b"0" * (16 << 20))  # a reset would raise BrokenPipeError/ConnectionResetError
+    status, raw, closed = _read_reply(sock, 10)
+    assert status == 401, raw[:300]
+    assert closed
+    sock.close()
+    assert served.temp_files() == []
+
+
 def test_a_bad_token_is_refused_before_the_body_is_read(served: Served) -> None:
     sock = served.connect()
     sock.sendall(_upload_head(served, "lbd_not-a-token", 60 << 20) + _part_head())
