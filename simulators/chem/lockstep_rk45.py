@@ -22,7 +22,7 @@ What is mirrored from scipy 1.17 (``scipy/integrate/_ivp/rk.py``, ``base.py``, `
 * the dense output used for ``t_eval``: ``Q = K.T @ P``, ``x = (t_eval - t_old) / h``, the cumulative
   powers of x, ``h * (Q @ p) + y_old``; the last ``t_eval`` point (x = 1) is the restart state.
 
-Bit-identity does not come for free (see ``/work/shared/notes/numerics.md``): BLAS kernels sum small
+Bit-identity does not come for free (see the team's ``notes/numerics.md``): BLAS kernels sum small
 dot products in kernel-specific orders (with FMA), so the products are done with ``np.matmul`` on
 stacked operands laid out exactly like scipy's (a per-instance view of the transposed ``(7, n)``
 stage matrix), which makes numpy issue one BLAS call per instance with the arguments ``np.dot``
