@@ -158,7 +158,7 @@ def _means_dict(means: Any) -> dict[str, Any]:
 
 def bounded_tail(output: bytes | str | None, max_bytes: int) -> str | None:
     """The last ``max_bytes`` bytes of a controller's output as printable text (undecodable bytes
-    become U+FFFD, control characters their visible symbols: a NUL would make the row
+    become U+FFFD, control characters the escapes that name them: a NUL would make the row
     unrecordable on PostgreSQL; a character cut at the start is dropped), so the bound holds in
     UTF-8 bytes."""
     if output is None:

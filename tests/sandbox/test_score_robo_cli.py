@@ -132,7 +132,7 @@ def test_a_bad_budget_override_is_a_usage_error_naming_it() -> None:
 
 def test_the_controllers_log_is_shown_not_obeyed(tmp_path: Path) -> None:
     """Clear screen, a forged green score line, a clipboard write, a rewritten line: shown as
-    symbols, each controller line indented under the marker so none passes for ours."""
+    escapes (\\x1b, \\r), each controller line indented under the marker so none passes for ours."""
     controller = tmp_path / "controller.py"
     controller.write_bytes(
         (CORPUS / "terminal_escapes" / "controller.py")
