@@ -1,7 +1,7 @@
 """``lbd bundle``: verify a competition bundle, write its manifest, generate and check new editions.
 
 * ``verify PATH``: every problem of the bundle's structure and content, as ``file: place: rule``
-  (:mod:`simulators.bundle_verify`), plus the phase budgets against :class:`sandbox.budgets.Budgets`.
+  (:mod:`simulators.bundle_verify`), plus the phase budgets (:mod:`sandbox.bundle_budgets`).
 * ``manifest PATH``: (re)write ``MANIFEST.sha256`` after editing a bundle by hand.
 * ``new OUT --from BUNDLE --seed N``: a new edition (:mod:`simulators.editions.generate`).
 * ``check PATH``: the zero input and the oracle on every instance and target
@@ -12,7 +12,6 @@ Exit codes: 0 done (verify: no problem); 1 the bundle has problems or cannot be 
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import time
 from pathlib import Path
@@ -20,9 +19,9 @@ from typing import Any
 
 import click
 
-from sandbox.budgets import Budgets
+from sandbox.bundle_budgets import check_budgets
 from simulators.bundle import Bundle, BundleError, default_bundle_path, load_bundle, write_manifest
-from simulators.bundle_verify import Report, verify_bundle
+from simulators.bundle_verify import verify_bundle
 
 
 @click.group()
@@ -30,32 +29,12 @@ def bundle() -> None:
     """Inspect, verify, generate and check competition bundles."""
 
 
-def _check_budgets(loaded: Bundle, report: Report) -> None:
-    """The phase budgets of ``competition.json`` are fields of the runner's Budgets, in range."""
-    budgets = loaded.competition.budgets
-    if budgets.get("chem"):
-        report.add("competition.json", "budgets.chem", "CHEM is scored in the worker: no budgets")
-    overrides = dict(budgets.get("robo", {}))
-    known = {f.name for f in dataclasses.fields(Budgets)}
-    for name in sorted(set(overrides) - known):
-        report.add(
-            "competition.json",
-            f"budgets.robo.{name}",
-            f"not a budget; one of {', '.join(sorted(known))}",
-        )
-        overrides.pop(name)
-    try:
-        Budgets.from_track(loaded.robo, **overrides)
-    except (TypeError, ValueError) as exc:
-        report.add("competition.json", "budgets.robo", str(exc))
-
-
 @bundle.command("verify")
 @click.argument("path", type=click.Path(path_type=Path), default=default_bundle_path)
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 def verify(path: Path, as_json: bool) -> None:
     """Check the structure and content of every file of the bundle at PATH."""
-    report = verify_bundle(path, extra=[_check_budgets])
+    report = verify_bundle(path, extra=[check_budgets])
     summary: dict[str, Any] = {"path": str(path), "ok": report.ok, "problems": report.lines()}
     if report.ok:
         loaded = load_bundle(path)

@@ -28,6 +28,7 @@ COMMANDS: dict[str, str] = {
     "publish": "server.cli.results:publish",
     "images": "server.cli.images:images",
     "runner": "server.cli.runner:runner",
+    "competition": "server.cli.competition:competition",
 }
 
 

@@ -4,16 +4,22 @@ The bundle names the competition and says how its phases start out (``competitio
 bundle has none and gets :data:`simulators.bundle.DEFAULT_PHASES`). Idempotent: an existing
 competition (same slug) is left as the organizers configured it; missing tracks or phases are
 added. Every phase gets an initial official result set.
+
+A server hosts every competition added to it (:func:`add_competition`: ``lbd competition add``,
+``POST /api/v1/competitions``) beside the one ``lbd serve`` loads at start; each keeps the path
+and checksum of its bundle, by which its uploads are scored.
 """
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from sandbox.budgets import Budgets
+from sandbox.bundle_budgets import check_budgets
 from server.db.models import (
     Competition,
     Counting,
@@ -22,9 +28,12 @@ from server.db.models import (
     Track,
     Visibility,
 )
+from server.evaluation.bundles import cached_bundle
 from server.services import audit
-from server.services.audit import SYSTEM
+from server.services.audit import SYSTEM, Actor
+from server.services.errors import ConflictError, InvalidBundleError
 from simulators.bundle import Bundle
+from simulators.bundle_verify import verify_bundle
 
 TRACK_TITLES = {
     "chem": "CHEM: controlling reaction networks",
@@ -104,3 +113,48 @@ def ensure_competition(session: Session, bundle: Bundle) -> Competition:
             )
     session.flush()
     return competition
+
+
+def verified_bundle(path: str | Path) -> Bundle:
+    """The bundle at ``path`` once it passes ``lbd bundle verify``'s every check.
+
+    Raises :class:`InvalidBundleError` listing each problem as ``file: place: rule``, so that an
+    organizer who adds a broken bundle learns all of what to fix at once, and nothing is loaded.
+    """
+    report = verify_bundle(path, extra=[check_budgets])
+    if not report.ok:
+        lines = report.lines()
+        raise InvalidBundleError(
+            f"the bundle at {path} has {len(lines)} problem(s): " + "; ".join(lines[:20]),
+            problems=lines,
+        )
+    return cached_bundle(str(Path(path).resolve()))
+
+
+def add_competition(session: Session, bundle: Bundle, actor: Actor) -> tuple[Competition, bool]:
+    """Host ``bundle``'s competition on this server: ``(competition, created)``.
+
+    Adding the same bundle again is a no-op (``created`` is False); a competition of the same
+    name with another bundle is a conflict: changing a live competition's data is not adding one.
+    """
+    existing = session.scalar(select(Competition).where(Competition.slug == bundle.name))
+    if existing is not None:
+        if existing.bundle_checksum == bundle.checksum:
+            return existing, False
+        raise ConflictError(
+            f"competition {bundle.name!r} is already hosted with another bundle "
+            f"(checksum {existing.bundle_checksum}, this one {bundle.checksum}); "
+            "name the new edition differently in its competition.json",
+            code="competition_exists",
+        )
+    competition = ensure_competition(session, bundle)
+    audit.record(
+        session,
+        actor,
+        "competition.added",
+        f"competition:{competition.id}",
+        slug=competition.slug,
+        bundle=str(bundle.root),
+        checksum=bundle.checksum,
+    )
+    return competition, True

@@ -50,3 +50,10 @@ class InvalidUploadError(ServiceError):
 
     status = 422
     code = "invalid_submission"
+
+
+class InvalidBundleError(ServiceError):
+    """A competition bundle that fails verification; ``extra["problems"]`` lists each one."""
+
+    status = 422
+    code = "bundle_invalid"

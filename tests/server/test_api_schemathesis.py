@@ -125,6 +125,9 @@ def test_the_api_conforms_to_its_document(case: Any, api: Api) -> None:
         # the document says "a file"; whether it is a CHEM CSV or a ROBO zip that keeps every
         # rule is the upload's own validation (422 naming the rule), not the schema's
         excluded.append(positive_data_acceptance)
+    if (case.method, case.operation.path) == ("POST", "/api/v1/competitions"):
+        # a string names a directory; whether a verified bundle is there is the server's check
+        excluded.append(positive_data_acceptance)
     for role in ("organizer", "participant"):  # the same case, sent with each role's token
         response = case.call_and_validate(
             headers={"Authorization": f"Bearer {api.token(role)}"}, excluded_checks=excluded

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from fastapi import APIRouter
+from fastapi import APIRouter, Response, status
 from fastapi.responses import FileResponse
 from sqlalchemy import select
 from sqlalchemy.orm import Session, selectinload
@@ -14,6 +14,7 @@ from server.api.deps import Ctx, Organizer, Viewer
 from server.api.params import DbId
 from server.api.problems import ApiProblemError, responses
 from server.api.schemas.competitions import (
+    CompetitionIn,
     CompetitionOut,
     CompetitionSummary,
     DownloadOut,
@@ -24,7 +25,7 @@ from server.api.schemas.competitions import (
 from server.api.serializers import phase_out
 from server.db.base import utcnow
 from server.db.models import Competition, Track
-from server.services import downloads
+from server.services import competition_setup, downloads
 from server.services import phases as phase_service
 
 router = APIRouter(prefix="/api/v1", tags=["competitions"], responses=responses(404))
@@ -58,6 +59,37 @@ def list_competitions(ctx: Ctx) -> list[CompetitionSummary]:
             CompetitionSummary(slug=c.slug, title=c.title, tracks=[t.name for t in c.tracks])
             for c in rows
         ]
+
+
+@router.post(
+    "/competitions",
+    response_model=CompetitionOut,
+    status_code=status.HTTP_201_CREATED,
+    responses=responses(401, 403, 409, 422),
+)
+def add_competition(
+    body: CompetitionIn, ctx: Ctx, organizer: Organizer, response: Response
+) -> CompetitionOut:
+    """Host another competition from a bundle on the server (``lbd competition add``'s work).
+
+    The bundle must pass ``lbd bundle verify`` (422 ``bundle_invalid`` lists every problem).
+    Adding the bundle of a competition already hosted answers 200 with it; another bundle under
+    a hosted competition's name is 409 ``competition_exists``.
+    """
+    path = Path(body.bundle)
+    if not path.is_absolute():
+        raise ApiProblemError(
+            422,
+            "bundle_invalid",
+            f"{body.bundle!r}: the bundle's path on the server must be absolute",
+        )
+    bundle = competition_setup.verified_bundle(path)
+    with ctx.db.write() as session:
+        competition, created = competition_setup.add_competition(session, bundle, organizer.actor)
+        slug = competition.slug
+    if not created:
+        response.status_code = status.HTTP_200_OK
+    return get_competition(slug, ctx, organizer)
 
 
 @router.get("/competitions/{slug}", response_model=CompetitionOut)

@@ -104,6 +104,18 @@ class CompetitionOut(BaseModel):
     tracks: list[TrackOut]
 
 
+class CompetitionIn(BaseModel):
+    """A competition to host: its bundle, a directory on the server (what ``lbd bundle new``
+    wrote, or a copied bundle), read by the API and every worker at that path."""
+
+    bundle: str = Field(
+        min_length=1,
+        max_length=1000,
+        pattern=NO_NUL,
+        description="absolute path of the bundle's directory on the server",
+    )
+
+
 class CompetitionSummary(BaseModel):
     slug: str
     title: str
