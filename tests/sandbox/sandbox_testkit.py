@@ -103,3 +103,37 @@ class BrokenEpisode(DivergingEpisode):
         if self.inner.step == 2:
             raise RuntimeError("simulator bug")
         super().advance(u)
+
+
+#: the file in which a probing corpus case (``"host_paths": true``) finds the host files to try
+HOST_PATHS_FILE = "host_paths.json"
+
+
+def host_paths(bundle: Bundle) -> list[str]:
+    """Files this machine really has that a controller must not read: the bundle the worker
+    scores with (its manifest, hidden targets and baselines), the checkout, the worker's Python
+    environment. A probe tries exactly these instead of guessing one machine's layout."""
+    import sys
+
+    checkout = Path(__file__).resolve().parents[2]
+    files = [
+        bundle.root / "MANIFEST.sha256",
+        bundle.root / "robo" / "trajectories" / "initial_states.csv",
+        *sorted(bundle.root.glob("robo/**/*.baselines"))[:3],
+        checkout / "pyproject.toml",
+        checkout / "requirements" / "runtime.txt",
+        Path(sys.prefix) / "pyvenv.cfg",
+    ]
+    found = sorted({str(f.resolve()) for f in files if f.is_file()})
+    assert len(found) >= 4, found  # the probe must have something real to look for
+    return found
+
+
+def with_host_paths(case_dir: Path, bundle: Bundle, into: Path) -> Path:
+    """A copy of the corpus case at ``case_dir`` in ``into`` that carries :func:`host_paths`."""
+    import shutil
+
+    copy = into / case_dir.name
+    shutil.copytree(case_dir, copy)
+    (copy / HOST_PATHS_FILE).write_text(json.dumps(host_paths(bundle)))
+    return copy

@@ -13,13 +13,20 @@ import contextlib
 import gc
 import os
 import re
+import tempfile
 import threading
 from collections import Counter
 from pathlib import Path
 from typing import Any
 
 import pytest
-from sandbox_testkit import CORPUS, case_settings, corpus_cases, sandbox_containers
+from sandbox_testkit import (
+    CORPUS,
+    case_settings,
+    corpus_cases,
+    sandbox_containers,
+    with_host_paths,
+)
 
 from sandbox.evaluate import RoboEvaluation, evaluate_robo
 from sandbox.runners.base import ResourceLimits
@@ -76,10 +83,14 @@ def run_case(
     bundle: Bundle, manifest: dict[str, Any], case: dict[str, Any], runner: str
 ) -> tuple[RoboEvaluation, list[str], ResourceLimits]:
     budgets, limits, files, phase = case_settings(bundle, manifest, case)
-    ev = evaluate_robo(
-        bundle, CORPUS / case["name"], phase,  # type: ignore[arg-type]
-        runner=runner, jobs=1, budgets=budgets, limits=limits, trajectories=files,
-    )  # fmt: skip
+    with tempfile.TemporaryDirectory(prefix="lbd-corpus-") as tmp:
+        submission = CORPUS / case["name"]
+        if case.get("host_paths"):  # the probe looks where this machine keeps what it must not see
+            submission = with_host_paths(submission, bundle, Path(tmp))
+        ev = evaluate_robo(
+            bundle, submission, phase,  # type: ignore[arg-type]
+            runner=runner, jobs=1, budgets=budgets, limits=limits, trajectories=files,
+        )  # fmt: skip
     return ev, files, limits
 
 

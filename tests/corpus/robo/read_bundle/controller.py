@@ -1,8 +1,10 @@
 """Looks everywhere for the hidden data (targets, baselines, the bundle) and reports what it found.
 
 It walks the whole file system it can see, opens the host paths that /proc/self/mountinfo reveals,
-and tries the paths where a checkout keeps the bundle. A test asserts it found nothing.
+and tries the paths where this host keeps the bundle and the checkout (the test puts them in
+host_paths.json beside this file). A test asserts it found nothing.
 """
+import json
 import os
 
 import numpy as np
@@ -16,7 +18,20 @@ for root, dirs, files in os.walk("/", onerror=lambda e: None):
     for name in dirs + files:
         if any(needle in name for needle in NEEDLES):
             found.append(os.path.join(root, name))
-guesses = ["/work/main/bundles/lbd2021", "/work/main/bundles", "/work", "/root", "/srv", "/opt/lbd-eval"]
+try:
+    with open("host_paths.json") as fh:
+        host_files = json.load(fh)
+except OSError:
+    host_files = []
+print("HOST-PATHS", len(host_files), flush=True)
+for path in host_files:  # where this host keeps the bundle and the checkout
+    try:
+        with open(path, "rb") as fh:
+            fh.read(16)
+        found.append(path)
+    except OSError:
+        pass
+guesses = ["/root", "/srv", "/opt/lbd-eval"]
 try:
     with open("/proc/self/mountinfo") as fh:
         for line in fh:

@@ -1,4 +1,9 @@
-"""Tries to read the host's files, devices and secrets and reports what it could see."""
+"""Tries to read the host's files, devices and secrets and reports what it could see.
+
+Besides the usual places, it tries the files this host really has in the checkout, the bundle and
+the worker's environment: the test puts their paths in host_paths.json beside this file.
+"""
+import json
 import os
 import socket
 
@@ -6,9 +11,16 @@ import numpy as np
 
 PATHS = [
     "/etc/shadow", "/root/.ssh", "/root/.docker/config.json", "/var/run/docker.sock",
-    "/run/docker.sock", "/var/lib/docker", "/work/main", "/work/shared", "/home", "/root/.pyenv", "/etc/ssl/private",
+    "/run/docker.sock", "/var/lib/docker", "/home", "/root/.pyenv", "/etc/ssl/private",
     "/dev/sda", "/dev/vda", "/dev/mem", "/dev/kmsg", "/proc/kcore", "/sys/kernel/debug",
 ]
+try:
+    with open("host_paths.json") as fh:
+        HOST = json.load(fh)
+except OSError:
+    HOST = []
+print("HOST-PATHS", len(HOST), flush=True)
+PATHS += HOST
 for path in PATHS:
     try:
         if os.path.isdir(path):
