@@ -23,6 +23,7 @@ from typing import Any, Final
 import numpy as np
 
 from simulators.bundle import (
+    IMAGE_POLICY_FILE,
     Bundle,
     FloatArray,
     RoboSystem,
@@ -298,4 +299,6 @@ def assemble(source: Bundle, track: RoboTrack, robots: Sequence[RobotFiles]) -> 
     files["robo/systems.json"] = json_text(systems_json(source.json("robo/systems.json"), track))
     files["robo/phases.json"] = json_text(phases_json(track))
     files["robo/harness.json"] = source.data("robo/harness.json")
+    if IMAGE_POLICY_FILE in set(source.files()):  # the same runtimes accepted as the source's
+        files[IMAGE_POLICY_FILE] = source.data(IMAGE_POLICY_FILE)
     return files

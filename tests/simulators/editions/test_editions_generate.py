@@ -76,6 +76,9 @@ def test_layout_is_the_2021_one(edition7: Bundle) -> None:
         "checksum": lbd2021.checksum,
     }
     assert edition7.competition.phases == lbd2021.competition.phases
+    # the same runtimes: a 2021 zip naming the competition's image runs on an edition too
+    assert edition7.data("robo/images.json") == lbd2021.data("robo/images.json")
+    assert edition7.image_policy == lbd2021.image_policy
 
 
 def test_chem_systems_pairs_phases_and_targets(edition7: Bundle) -> None:
