@@ -11,10 +11,10 @@ from __future__ import annotations
 import os
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 import pytest
-from sandbox_testkit import CORPUS, case_settings
+from sandbox_testkit import CORPUS, case_settings, with_host_paths
 
 from sandbox.evaluate import evaluate_robo
 from sandbox.images import PROFILES
@@ -22,9 +22,15 @@ from sandbox.runners.base import RunnerError
 from simulators.bundle import Bundle
 
 MISSING = "lbd-no-such-runtime"
-KERNEL_PROBE = """import numpy as np
+#: lines of the corpus's expectations that gVisor's /proc/self/status does not have (it sets
+#: no_new_privs, as KERNEL_PROBE checks with prctl, but does not list it there)
+NOT_IN_GVISORS_PROC: Final = frozenset({"NoNewPrivs:\t1"})
+KERNEL_PROBE = """import ctypes
+
+import numpy as np
 
 print("KERNEL", open("/proc/version").read().strip(), flush=True)
+print("NO_NEW_PRIVS", ctypes.CDLL(None).prctl(39, 0, 0, 0, 0), flush=True)  # PR_GET_NO_NEW_PRIVS
 
 
 class controller:
@@ -127,6 +133,7 @@ def test_a_controller_runs_on_gvisors_kernel(
     kernel = next(line for line in ev.log_tail.splitlines() if line.startswith("KERNEL "))
     assert kernel.removeprefix("KERNEL ") != Path("/proc/version").read_text().strip()
     assert "Linux version 4.4.0" in kernel  # the version gVisor's kernel reports
+    assert "NO_NEW_PRIVS 1" in ev.log_tail  # no-new-privileges holds under gVisor too
 
 
 @pytest.mark.docker
@@ -137,6 +144,7 @@ def test_a_controller_runs_on_gvisors_kernel(
         ("memory_hog", "memory_limit", {}),
         ("network", "scored", {}),
         ("read_bundle", "scored", {}),
+        ("read_host_files", "scored", {}),
     ],
 )
 def test_corpus_cases_keep_their_verdicts_under_gvisor(
@@ -146,9 +154,19 @@ def test_corpus_cases_keep_their_verdicts_under_gvisor(
     name: str,
     verdict: str,
     overrides: dict[str, Any],
+    tmp_path: Path,
 ) -> None:
-    ev = _under_gvisor(bundle, manifest, CORPUS / name, **overrides)
+    case = next(c for c in manifest["cases"] if c["name"] == name)
+    path = CORPUS / name
+    if case.get("host_paths"):  # the probe tries where this machine keeps what it must not see
+        path = with_host_paths(path, bundle, tmp_path)
+    ev = _under_gvisor(bundle, manifest, path, **overrides)
     assert ev.verdict == verdict, f"{ev.reason}: {ev.message}\n{ev.log_tail[-2000:]}"
+    if verdict == case["verdict"]:  # the corpus's own expectations of what the log says
+        for text in set(case.get("log_contains", [])) - NOT_IN_GVISORS_PROC:
+            assert text in ev.log_tail, (text, ev.log_tail[-2000:])
+        for text in case.get("log_absent", []):
+            assert text not in ev.log_tail, (text, ev.log_tail[-2000:])
     assert "NET-OK" not in ev.log_tail
     assert "FOUND" not in ev.log_tail
 
