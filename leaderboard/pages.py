@@ -14,10 +14,10 @@ from pathlib import Path
 from typing import Any
 
 from jinja2 import Environment, FileSystemLoader, StrictUndefined
-from markupsafe import Markup
+from markupsafe import Markup, escape
 
 from leaderboard import formatting, urls
-from leaderboard.board import Board
+from leaderboard.board import Board, BoardRow
 from leaderboard.frame import Frame
 from leaderboard.organizer_page import ResultSetsPage, StatusPage
 from leaderboard.participant_page import MePage
@@ -76,9 +76,17 @@ def render(template: str, frame: Frame, **context: Any) -> str:
     return environment().get_template(template).render(frame=frame, **context)
 
 
-#: One board row as display text: rank, team, link, score, extra cells, submissions, time, ISO
-#: time. Only the team and the link may hold user-chosen characters (the template escapes them).
-BoardLine = tuple[str, str, str, str, tuple[str, ...], int, str, str]
+#: One board row as display text: the row's opening tag, rank, team, link, the team cell's title
+#: attribute, score, extra cells, submissions, time, ISO time. Only the team, its title and the
+#: link may hold user-chosen characters (the title is escaped here, the template escapes the rest).
+BoardLine = tuple[str, str, str, str, str, str, tuple[str, ...], int, str, str]
+
+#: Team names longer than this may be cut off on screen: their cell carries the full name in a
+#: ``title`` (the link text itself is always the whole name, for screen readers and search).
+LONG_TEAM = 20
+#: The opening tag of a row whose team has no scored submission: listed last, without a rank.
+UNRANKED_ROW = '<tr class="unranked">'
+MY_ROW_ID = "my-team"
 
 
 def board_lines(board: Board) -> list[BoardLine]:
@@ -104,52 +112,97 @@ def board_lines(board: Board) -> list[BoardLine]:
     for r in board.rows:
         when = minute(r.submitted_at)
         sid = r.submission_id
+        team = r.team
+        score = r.score
+        ranked = score is not None and score == score
         append(
             (
-                "" if r.rank is None else str(r.rank),
-                r.team,
+                "<tr>" if ranked else UNRANKED_ROW,
+                missing if r.rank is None or not ranked else str(r.rank),
+                team,
                 ""
                 if sid is None
                 else f"/submissions/{sid}"
                 if type(sid) is int
                 else submission(sid),
-                number(r.score),
+                f' title="{escape(team)}"' if len(team) > LONG_TEAM else "",
+                number(score),
                 tuple(map(number, r.columns)),
                 r.submissions,
-                f"{when} UTC" if when else missing,
+                when or missing,
                 f"{when[:10]}T{when[11:]}Z" if when else "",
             )
         )
     return lines
 
 
+def ranked_count(board: Board) -> int:
+    """Rows with a score (the others are listed after them, unranked)."""
+    return sum(1 for r in board.rows if r.score is not None and r.score == r.score)
+
+
 def render_board_region(board: Board) -> Markup:
     """The board's ``#board-region``: the row count and the table (or why there is none).
 
     It depends on the board alone, never on the viewer, so the server renders it once per board
-    generation and reuses it (:mod:`server.web.board_pages`); it is the 10,000-row part.
+    generation and reuses it (:mod:`server.web.board_pages`); it is the 10,000-row part. The
+    signed-in team's row is marked per request (:func:`mark_row`).
     """
     labels = [c.label for c in board.columns]
+    rows = [] if board.hidden else board_lines(board)
     html = (
         environment()
         .get_template("board_region.html.j2")
         .render(
             board=board,
-            rows=[] if board.hidden else board_lines(board),
+            rows=rows,
+            unranked=sum(1 for line in rows if line[0] == UNRANKED_ROW),
             columns_caption="per-column means (" + ", ".join(labels) + ")",
         )
     )
     return Markup(html)  # rendered by the autoescaping environment above
 
 
-def render_board(board: Board, frame: Frame, *, region: Markup | None = None) -> str:
+def mark_row(region: Markup, row: BoardRow | None) -> Markup:
+    """``region`` with the row of ``row`` (found by its submission link) marked as the viewer's:
+    highlighted, ``aria-current``, and the target of the page's "your row" link."""
+    if row is None or row.submission_id is None:
+        return region
+    link = f'<a href="{escape(urls.submission(row.submission_id))}"'
+    at = region.find(link)
+    start = region.rfind("<tr", 0, at) if at >= 0 else -1
+    if start < 0:
+        return region
+    end = region.index(">", start)
+    opening = region[start:end]
+    classes = "unranked mine" if 'class="unranked"' in opening else "mine"
+    marked = f'<tr class="{classes}" id="{MY_ROW_ID}" aria-current="true"'
+    text = str(region)  # plain text: Markup + str would escape the new tag
+    return Markup(text[:start] + marked + text[end:])
+
+
+def my_row(board: Board, team: str | None) -> BoardRow | None:
+    """The board row of ``team`` (the signed-in viewer's), if it is on the board."""
+    if team is None or board.hidden:
+        return None
+    return next((r for r in board.rows if r.team == team), None)
+
+
+def render_board(
+    board: Board, frame: Frame, *, region: Markup | None = None, mine: BoardRow | None = None
+) -> str:
     """The leaderboard page of one track and phase; ``region`` is a cached
-    :func:`render_board_region` of this very board (rendered here when not given)."""
+    :func:`render_board_region` of this very board (rendered here when not given); ``mine`` the
+    signed-in team's row, highlighted."""
+    shown = render_board_region(board) if region is None else region
     return render(
         "leaderboard.html.j2",
         frame,
         board=board,
-        region=render_board_region(board) if region is None else region,
+        region=mark_row(shown, mine),
+        mine=mine,
+        my_row_id=MY_ROW_ID,
+        ranked=ranked_count(board) if mine is not None else 0,
         rule_text=RULE_TEXT.get(board.counting_rule, board.counting_rule),
         current_board=(board.track, board.phase),
     )

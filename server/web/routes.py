@@ -162,11 +162,13 @@ def _board_page(request: Request, phase: Phase | None, q: str, session: Session)
         (phase.id, organizer), current, build
     )
     frame = _frame(session, web, board_view.organizer_notice(phase, organizer))
+    team = web.principal.team if web.principal is not None else None
     if q.strip():
         board = cached.board.search(q)
-        body = pages.render_board(board, frame)
+        body = pages.render_board(board, frame, mine=pages.my_row(board, team))
     else:
-        body = pages.render_board(cached.board, frame, region=cached.region)
+        mine = pages.my_row(cached.board, team)
+        body = pages.render_board(cached.board, frame, region=cached.region, mine=mine)
     return _html(body, private=web.principal is not None)
 
 

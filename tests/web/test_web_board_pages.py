@@ -74,7 +74,7 @@ def test_one_computation_per_generation_and_every_change_shows_at_once(site: Sit
         assert counted is not None
         at = counted.created_at
     assert f'<time datetime="{at.strftime("%Y-%m-%dT%H:%M")}' in row
-    assert f">{at.strftime('%Y-%m-%d %H:%M')} UTC</time>" in row
+    assert f">{at.strftime('%Y-%m-%d %H:%M')}</time>" in row
 
     # a worse second submission, still queued: counted at once, and the page says it is live
     upload(alice, "validation", zero_controls())
@@ -89,7 +89,7 @@ def test_one_computation_per_generation_and_every_change_shows_at_once(site: Sit
     done = valid_page(anon.get(BOARD))
     row = row_of(done, "Team &lt;Alice&gt; &amp; co")
     assert re.findall(r'<td class="num">([^<]*)</td>', row)[0] == "0.0841"
-    assert f">{at.strftime('%Y-%m-%d %H:%M')} UTC</time>" in row
+    assert f">{at.strftime('%Y-%m-%d %H:%M')}</time>" in row
     assert 'data-live-active="0"' in done
     # the status the page polls agrees with the version the page was rendered with
     version = re.search(r'data-live-version="([0-9a-f]+)"', done)

@@ -3,6 +3,7 @@ board carries no score at all."""
 
 from __future__ import annotations
 
+import dataclasses
 import re
 
 import page_fixtures as fx
@@ -206,3 +207,48 @@ def test_me_page_upload_form_only_for_open_phases() -> None:
     row = re.search(r'<a href="/submissions/8">8</a>.*?</tr>', html)
     assert row is not None
     assert "hidden" in row.group(0)
+
+
+def test_unranked_teams_come_last_without_a_rank() -> None:
+    bundle = load_bundle(default_bundle_path())
+    board = fx.chem_board(tuple(s.name for s in bundle.chem.systems_for("validation")))
+    html = pages.render_board(board, fx.frame())
+    body = html[html.index("<tbody>") : html.index("</tbody>")]
+    rows = re.findall(r"(<tr[^>]*>)<td>([^<]*)</td><th[^>]*>.*?>([^<]+)</a>", body)
+    assert rows == [
+        ("<tr>", "1", "Ajoo"),
+        ("<tr>", "2", "zero"),
+        ('<tr class="unranked">', "—", "broken"),
+    ]
+    assert "1 team has no scored submission yet" in html
+
+
+def test_long_team_names_carry_the_whole_name_and_the_viewer_s_row_is_marked() -> None:
+    long = "A" * 35 + ' <&> "quoted" ' + "Z" * 21  # 70 characters
+    assert len(long) == 70
+    board = fx.robo_board(4)
+    rows = list(board.rows)
+    rows[2] = dataclasses.replace(rows[2], team=long)
+    board = dataclasses.replace(board, rows=tuple(rows))
+    viewer = dataclasses.replace(fx.participant(), team=long)
+    html = pages.render_board(board, fx.frame(viewer), mine=pages.my_row(board, long))
+    assert check_html(html) == []
+    escaped = "A" * 35 + " &lt;&amp;&gt; &#34;quoted&#34; " + "Z" * 21
+    assert f'<a href="/submissions/102" title="{escaped}">{escaped}</a>' in html
+    marked = re.findall(r'<tr class="mine" id="my-team" aria-current="true"><td>(\d+)</td>', html)
+    assert marked == ["3"]
+    assert html.count('aria-current="true"') == 1
+    assert re.search(r'is ranked <strong>3</strong> of 4\. <a href="#my-team">', html)
+    # short names get no title; nobody else's row is marked
+    assert 'title="team-00001"' not in html
+    anonymous = pages.render_board(board, fx.frame())
+    assert 'id="my-team"' not in anonymous
+
+
+def test_an_unranked_viewer_row_keeps_its_unranked_class() -> None:
+    bundle = load_bundle(default_bundle_path())
+    board = fx.chem_board(tuple(s.name for s in bundle.chem.systems_for("validation")))
+    html = pages.render_board(board, fx.frame(fx.participant()), mine=pages.my_row(board, "broken"))
+    assert '<tr class="unranked mine" id="my-team" aria-current="true"><td>—</td>' in html
+    assert "has no scored submission yet, so it is not ranked" in html
+    assert check_html(html) == []
