@@ -22,7 +22,11 @@ class Viewer:
 
 @dataclass(frozen=True)
 class Frame:
-    """Page chrome. ``csrf`` is the form token of the signed-in session (empty when signed out)."""
+    """Page chrome. ``csrf`` is the form token of the signed-in session (empty when signed out).
+
+    ``notice`` is information the server adds to a page; ``message`` the outcome of the viewer's
+    last action (shown once), an error when ``message_is_error``.
+    """
 
     site: str = "lbd-eval"
     competition: str = ""
@@ -30,3 +34,5 @@ class Frame:
     boards: tuple[PhaseTab, ...] = field(default_factory=tuple)
     csrf: str = ""
     notice: str = ""
+    message: str = ""
+    message_is_error: bool = False

@@ -67,8 +67,9 @@ class PhaseLink:
     track: str
     phase: str
     label: str
-    visibility: str
+    visibility: str  # the code: "public" | "on_publish"
     published: bool
+    visibility_text: str = ""  # the same in words
 
 
 @dataclass(frozen=True)
@@ -128,6 +129,7 @@ class ResultSetsPage:
     published: bool
     precision: int
     sets: tuple[ResultSetLine, ...]
+    visibility_text: str = ""
     diff_from: int | None = None
     diff_to: int | None = None
     diff: tuple[DiffLine, ...] | None = None

@@ -223,6 +223,13 @@ def render_result_sets(page: ResultSetsPage, frame: Frame) -> str:
     return render("result_sets.html.j2", frame, page=page)
 
 
+def render_publish_confirmation(page: ResultSetsPage, frame: Frame) -> str:
+    """The page between the Publish button and publishing: what becomes visible, and the
+    button that does it."""
+    official = next((s for s in page.sets if s.official), None)
+    return render("publish.html.j2", frame, page=page, official=official)
+
+
 def render_me(page: MePage, frame: Frame, *, version: str = "") -> str:
     """The participant's page: quota and upload forms, their submissions, downloads."""
     live = sum(1 for s in page.submissions if s.state in ("queued", "running"))

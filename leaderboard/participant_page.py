@@ -9,6 +9,9 @@ from datetime import datetime
 
 @dataclass(frozen=True)
 class MySubmission:
+    """One of the team's submissions. ``counted``: the one its board row counts (then ``rank`` of
+    ``ranked`` teams, where scores show); ``done``/``total``: live progress while it runs."""
+
     id: int
     track: str
     phase: str
@@ -19,6 +22,23 @@ class MySubmission:
     score: float | None
     score_hidden: bool
     precision: int
+    done: int = 0
+    total: int = 0
+    unit: str = "items"
+    counted: bool = False
+    rank: int | None = None
+    ranked: int | None = None
+    can_cancel: bool = False
+
+    @property
+    def active(self) -> bool:
+        return self.state in ("queued", "running")
+
+    @property
+    def progress_label(self) -> str:
+        if self.state == "running" and self.total > 0:
+            return f"{self.done}/{self.total} {self.unit}"
+        return self.state
 
 
 @dataclass(frozen=True)
@@ -59,7 +79,8 @@ class Download:
 
 @dataclass(frozen=True)
 class Problem:
-    """An RFC 9457 problem as the API returned it, plus where it applies on the page."""
+    """A refused upload: what went wrong in words (``title``), the API's own ``detail`` and
+    ``code`` verbatim, where in the file, and ``help`` lines on what would be accepted."""
 
     title: str
     detail: str
@@ -68,6 +89,7 @@ class Problem:
     where: str = ""
     track: str = ""
     phase: str = ""
+    help: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -81,3 +103,8 @@ class MePage:
     problem: Problem | None = None
     accepted: int | None = None  # id of a submission just accepted
     warnings: tuple[str, ...] = ()
+    chosen: str = ""  # the upload form's pre-selected "track/phase"
+
+    @property
+    def open_slots(self) -> tuple[PhaseSlot, ...]:
+        return tuple(s for s in self.slots if s.can_upload)

@@ -47,6 +47,34 @@ class PlotImage:
 
 
 @dataclass(frozen=True)
+class Fact:
+    """One line of a submission's provenance; ``note`` explains it where it needs explaining."""
+
+    label: str
+    value: str
+    note: str = ""
+
+
+@dataclass(frozen=True)
+class FactGroup:
+    title: str
+    facts: tuple[Fact, ...]
+
+
+@dataclass(frozen=True)
+class Actions:
+    """What the viewer may do with the submission from its page (empty: nothing)."""
+
+    cancel: bool = False  # stop its evaluation (the team while it waits or runs; organizers)
+    organizer: bool = False  # organizers: cancel with or without refund, disqualify, rerun
+    disqualified: bool = False
+
+    @property
+    def any(self) -> bool:
+        return self.cancel or self.organizer
+
+
+@dataclass(frozen=True)
 class Choice:
     value: str
     label: str
@@ -86,13 +114,15 @@ class SubmissionPage:
     systems: tuple[SystemLine, ...] = ()
     warnings: tuple[WarningLine, ...] = ()
     log_tail: str | None = None
-    provenance: tuple[tuple[str, str], ...] = ()
+    provenance: tuple[FactGroup, ...] = ()
+    provenance_more: tuple[Fact, ...] = ()
     plots: tuple[PlotImage, ...] = ()
     picker: Picker | None = None
     private: bool = False
     queue_position: int | None = None
     version: str = ""
     notes: tuple[str, ...] = field(default_factory=tuple)
+    actions: Actions = field(default_factory=Actions)
 
     @property
     def active(self) -> bool:

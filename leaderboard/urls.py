@@ -68,6 +68,16 @@ def upload(track: str, phase: str) -> str:
     return f"/me/tracks/{quote(track, safe='')}/phases/{quote(phase, safe='')}/submissions"
 
 
+def upload_chosen() -> str:
+    """POST target of /me's upload form (the phase is a field: ``track/phase``)."""
+    return "/me/submissions"
+
+
+def cancel_mine(submission_id: int | str) -> str:
+    """POST: a team cancels its own waiting or running submission."""
+    return f"/me/submissions/{quote(str(submission_id), safe='')}/cancel"
+
+
 def organizer() -> str:
     return "/organizer"
 
@@ -84,6 +94,16 @@ def result_sets(track: str, phase: str) -> str:
 def result_set_action(track: str, phase: str, action: str) -> str:
     """POST target of an organizer action (``promote``, ``publish``) on a phase's result sets."""
     return f"{result_sets(track, phase)}/{quote(action, safe='')}"
+
+
+def publish_confirmation(track: str, phase: str) -> str:
+    """GET: what publishing a phase shows, with the button that does it."""
+    return result_set_action(track, phase, "publish")
+
+
+def submission_action(submission_id: int | str, action: str) -> str:
+    """POST target of an organizer action (``cancel``, ``disqualify``, ``rerun``) on a submission."""
+    return f"/organizer/submissions/{quote(str(submission_id), safe='')}/{quote(action, safe='')}"
 
 
 def static(name: str, version: str = "") -> str:

@@ -12,6 +12,7 @@ from contextlib import asynccontextmanager
 import anyio.to_thread
 from fastapi import FastAPI
 
+import server.web.errors
 import server.web.routes
 from server.api import body_limit, problems
 from server.api.routes import accounts, competitions, leaderboards, organizer, submissions, system
@@ -53,6 +54,7 @@ def create_app(
     )
     app.state.ctx = ctx
     problems.install(app)
+    server.web.errors.install(app)  # unknown page URLs get an HTML page in a browser
     body_limit.install(app, settings.max_upload_bytes)
     for router in (
         system.router,

@@ -124,9 +124,25 @@
     }
   }
 
+  // ---------------------------------------------------------------- upload picker
+  // The file chooser offers the chosen phase's file types (the form accepts every track's).
+  function enhanceAcceptPicker(select) {
+    if (select.dataset.enhanced) return;
+    select.dataset.enhanced = "1";
+    const input = document.getElementById(select.dataset.acceptFor);
+    if (!input) return;
+    const update = () => {
+      const option = select.selectedOptions[0];
+      if (option && option.dataset.accept) input.accept = option.dataset.accept;
+    };
+    select.addEventListener("change", update);
+    update();
+  }
+
   function enhance(root) {
     root.querySelectorAll("table[data-sortable]").forEach(enhanceSortable);
     root.querySelectorAll("input[data-filter]").forEach(enhanceFilter);
+    root.querySelectorAll("select[data-accept-for]").forEach(enhanceAcceptPicker);
   }
 
   // ---------------------------------------------------------------- live updates

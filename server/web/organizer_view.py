@@ -7,6 +7,7 @@ from datetime import datetime
 
 from sqlalchemy.orm import Session
 
+from leaderboard.formatting import precision_for
 from leaderboard.organizer_page import (
     DiffLine,
     FailureCount,
@@ -27,7 +28,11 @@ from server.web import queries
 from server.web.board_view import label
 
 FAILURE_WINDOW_DAYS = 7
-DIFF_PRECISION = 6
+#: A phase's visibility in words (``Visibility`` values).
+VISIBILITY_WORDS = {
+    "public": "public: scores show as soon as they are computed",
+    "on_publish": "hidden until published: only organizers see scores before",
+}
 
 
 def status(ctx: ServiceContext, session: Session, now: datetime) -> StatusPage:
@@ -45,6 +50,7 @@ def status(ctx: ServiceContext, session: Session, now: datetime) -> StatusPage:
                 label(phase.track.name, phase.name),
                 phase.visibility.value,
                 bool(rs and rs.published),
+                VISIBILITY_WORDS.get(phase.visibility.value, phase.visibility.value),
             )
         )
     return StatusPage(
@@ -133,10 +139,13 @@ def result_sets(
         )
     official = next((rs for rs in sets if rs.official), None)
     by_id = {rs.id: rs for rs in sets}
-    if diff_from is None and official is not None:
-        diff_from = official.id
-    if diff_to is None and sets:
-        diff_to = sets[-1].id
+    if diff_from is None and diff_to is None and len(sets) >= 2:
+        # by default, the official set against the newest other one: two different sets
+        base = official or sets[-2]
+        diff_from = base.id
+        diff_to = next(rs.id for rs in reversed(sets) if rs.id != base.id)
+    elif diff_from is None or diff_to is None:
+        diff_from = diff_to = None
     diff: tuple[DiffLine, ...] | None = None
     error = ""
     if diff_from is not None and diff_to is not None:
@@ -162,8 +171,9 @@ def result_sets(
         phase=phase.name,
         title=label(phase.track.name, phase.name),
         visibility=phase.visibility.value,
+        visibility_text=VISIBILITY_WORDS.get(phase.visibility.value, phase.visibility.value),
         published=bool(official and official.published),
-        precision=DIFF_PRECISION,
+        precision=precision_for(phase.track.name),
         sets=tuple(lines),
         diff_from=diff_from,
         diff_to=diff_to,

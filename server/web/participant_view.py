@@ -3,12 +3,14 @@ its submissions with scores only where visible, the downloads, and a refused upl
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
 from datetime import datetime
-from http import HTTPStatus
 from typing import Any
 
 from sqlalchemy.orm import Session
 
+from leaderboard.board import Board
 from leaderboard.formatting import precision_for, timestamp
 from leaderboard.participant_page import Download, MePage, MySubmission, PhaseSlot, Problem
 from sandbox.verdicts import Verdict
@@ -19,13 +21,21 @@ from server.services import downloads, quota
 from server.services.errors import ServiceError
 from server.services.phases import is_open
 from server.services.visibility import scores_visible
+from server.settings import Settings
 from server.web import queries, submission_view
 from server.web.board_view import label
 from server.web.submission_view import where_text
 
 UPLOAD_KIND = {
-    "chem": (".csv,text/csv", "a CHEM control CSV"),
-    "robo": (".zip,.py,application/zip", "a ROBO zip or controller.py"),
+    "chem": (
+        ".csv,text/csv",
+        "a CSV with one row per instance and its U1..U8 (the layout of the submission template)",
+    ),
+    "robo": (
+        ".zip,.py,application/zip",
+        "a zip with controller.py at its top (or the 2021 layout: start.sh and metadata), "
+        "or a bare controller.py",
+    ),
 }
 
 
@@ -74,20 +84,65 @@ def slots(session: Session, team_id: int | None, now: datetime) -> tuple[PhaseSl
     return tuple(out)
 
 
-def my_submissions(session: Session, team_id: int | None) -> tuple[MySubmission, ...]:
+#: A phase's public board as the viewer's page may use it (``None``: not available).
+BoardOf = Callable[[Phase], Board | None]
+
+
+@dataclass(frozen=True)
+class _Standing:
+    """Where the team stands on a phase's board: its counted submission and rank."""
+
+    submission_id: int | str | None
+    rank: int | None
+    ranked: int
+
+
+def _standing(board: Board | None, team: str | None) -> _Standing | None:
+    if board is None or board.hidden or team is None:
+        return None
+    ranked = 0
+    mine = None
+    for r in board.rows:
+        if r.score is not None and r.score == r.score:
+            ranked += 1
+        if r.team == team:
+            mine = r
+    if mine is None:
+        return None
+    scored = mine.score is not None and mine.score == mine.score
+    return _Standing(mine.submission_id, mine.rank if scored else None, ranked)
+
+
+def my_submissions(
+    session: Session,
+    team_id: int | None,
+    *,
+    team: str | None = None,
+    board_of: BoardOf | None = None,
+) -> tuple[MySubmission, ...]:
+    """The team's submissions, newest first, scores only where visible; with ``board_of``, the
+    counted one of each phase marked with the team's rank."""
     if team_id is None:
         return ()
     out = []
     visible: dict[int, bool] = {}
+    standings: dict[int, _Standing | None] = {}
     for row in queries.team_submissions(session, team_id):
         s, e = row.submission, row.evaluation
         if s.phase_id not in visible:
             visible[s.phase_id] = scores_visible(
                 s.phase, queries.official(session, s.phase_id), organizer=False
             )
+            standings[s.phase_id] = (
+                _standing(board_of(s.phase), team)
+                if board_of is not None and visible[s.phase_id]
+                else None
+            )
         state = submission_view.state_of(s, e)
         verdict = e.verdict if e is not None else None
         shown = visible[s.phase_id]
+        standing = standings[s.phase_id]
+        counted = standing is not None and standing.submission_id == s.id
         out.append(
             MySubmission(
                 id=s.id,
@@ -102,6 +157,13 @@ def my_submissions(session: Session, team_id: int | None) -> tuple[MySubmission,
                 ),
                 score_hidden=not shown and verdict is not None,
                 precision=precision_for(row.track),
+                done=e.progress_done if e is not None else 0,
+                total=e.progress_total if e is not None else 0,
+                unit=submission_view.unit_of(row.track),
+                counted=counted,
+                rank=standing.rank if counted and standing is not None else None,
+                ranked=standing.ranked if counted and standing is not None else None,
+                can_cancel=state in ("queued", "running"),
             )
         )
     return tuple(out)
@@ -127,18 +189,64 @@ def download_list(ctx: ServiceContext, session: Session) -> tuple[Download, ...]
     return tuple(out)
 
 
-def problem_of(error: ServiceError, track: str, phase: str) -> Problem:
-    """The API's problem for a refused upload, as the page shows it (same code, same detail)."""
+#: What went wrong, in words, by HTTP status (the API's own detail follows verbatim).
+PROBLEM_TITLES: dict[int, str] = {
+    400: "This upload could not be used",
+    401: "You are signed out",
+    403: "This upload is not allowed",
+    404: "There is no such phase",
+    409: "This upload cannot be taken now",
+    413: "The file is too large",
+    415: "This kind of file is not accepted",
+    422: "The file was refused",
+    429: "No uploads left in this phase",
+}
+
+
+def image_help(settings: Settings) -> tuple[str, ...]:
+    """What a submission's ``metadata`` file may name (the runner allowlist, in words)."""
+    allowlist = settings.image_allowlist()
+    by_profile: dict[str, list[str]] = {}
+    for pattern, profile in allowlist.entries:
+        by_profile.setdefault(profile, []).append(pattern)
+    lines = [
+        "The first word of metadata names the image your controller runs in; only these names "
+        "are accepted (* matches anything, [0-9] any digit):"
+    ]
+    for name, patterns in by_profile.items():
+        lines.append(f"{', '.join(patterns)}: {RUNTIME_WORDS.get(name, name)}.")
+    lines.append(
+        "Without a metadata file (or a bare controller.py) your controller runs in the "
+        f"{RUNTIME_WORDS.get(allowlist.default_profile, allowlist.default_profile)} image."
+    )
+    return tuple(lines)
+
+
+#: Runner profiles in words (sandbox.images.PROFILES).
+RUNTIME_WORDS = {
+    "current": "Python 3.11 with today's numpy, scipy and scikit-learn",
+    "2021": "Python 3.8 with the 2021 competition's library versions",
+}
+
+
+def problem_of(
+    error: ServiceError, track: str, phase: str, settings: Settings | None = None
+) -> Problem:
+    """A refused upload as the page shows it: a title in words, the API's detail and code."""
     extra: dict[str, Any] = error.extra
     location = extra.get("location")
+    help_lines: tuple[str, ...] = ()
+    if error.code == "unknown_image" and settings is not None:
+        help_lines = image_help(settings)
     return Problem(
-        title=HTTPStatus(error.status).phrase,
+        title=PROBLEM_TITLES.get(error.status, "The upload was refused"),
         detail=error.detail,
         code=error.code,
         status=error.status,
         where=where_text(location) if isinstance(location, dict) else "",
         track=track,
         phase=phase,
+        help=help_lines,
     )
 
 
@@ -150,18 +258,24 @@ def build(
     *,
     problem: Problem | None = None,
     accepted: int | None = None,
+    board_of: BoardOf | None = None,
+    chosen: str = "",
 ) -> MePage:
     return MePage(
         name=principal.name,
         team=principal.team,
         now=now,
         slots=slots(session, principal.team_id, now),
-        submissions=my_submissions(session, principal.team_id),
+        submissions=my_submissions(
+            session, principal.team_id, team=principal.team, board_of=board_of
+        ),
         downloads=download_list(ctx, session),
         problem=problem,
         accepted=accepted,
+        chosen=chosen,
     )
 
 
-def version(page: MePage) -> str:
-    return ";".join(f"{s.id}:{s.state}:{s.verdict}" for s in page.submissions)
+def version(submissions: tuple[MySubmission, ...]) -> str:
+    """Changes whenever the list would: a state, a verdict, the progress of a running one."""
+    return ";".join(f"{s.id}:{s.state}:{s.verdict}:{s.done}/{s.total}" for s in submissions)

@@ -31,6 +31,7 @@ from server.services.errors import ServiceError
 from server.web import (
     board_pages,
     board_view,
+    flash,
     organizer_view,
     participant_view,
     plot_data,
@@ -63,23 +64,42 @@ def _ctx(request: Request) -> ServiceContext:
     return ctx
 
 
-def _frame(session: Session, web: WebSession, notice: str = "") -> Frame:
+def _frame(
+    session: Session, web: WebSession, notice: str = "", *, request: Request | None = None
+) -> Frame:
+    """The page chrome; with ``request``, the outcome of the viewer's last action is shown (and
+    the response made by :func:`_html` with the same ``request`` clears it)."""
     comp = queries.competition(session)
     infos = board_view.phase_infos(session)
     p = web.principal
+    shown = flash.take(request) if request is not None else None
     return Frame(
         competition=comp.title if comp is not None else "",
         viewer=Viewer(p.name, p.team, p.role.value) if p is not None else None,
         boards=board_view.tabs(infos),
         csrf=web.csrf,
         notice=notice,
+        message=shown.text if shown is not None else "",
+        message_is_error=shown is not None and shown.is_error,
     )
 
 
-def _html(body: str, status: int = 200, *, private: bool = True) -> HTMLResponse:
+def _html(
+    body: str, status: int = 200, *, private: bool = True, request: Request | None = None
+) -> HTMLResponse:
     headers = dict(SECURITY_HEADERS)
     headers["Cache-Control"] = "no-store" if private else "no-cache"
-    return HTMLResponse(body, status_code=status, headers=headers)
+    response = HTMLResponse(body, status_code=status, headers=headers)
+    if request is not None and flash.pending(request):
+        flash.clear(response)  # shown once
+    return response
+
+
+def _done(request: Request, url: str, kind: flash.Kind, text: str) -> RedirectResponse:
+    """Redirect after a form action; the next page says ``text`` (an error if ``kind``)."""
+    response = RedirectResponse(url, status_code=303)
+    flash.attach(response, request, kind, text)
+    return response
 
 
 def _json(data: dict[str, Any]) -> JSONResponse:
@@ -93,6 +113,11 @@ def _message(
         _frame(session, web), title=title, detail=detail, status=status, **link
     )
     return _html(body, status)
+
+
+#: for :mod:`server.web.errors`, which answers unknown page URLs with a page
+app_context = _ctx
+message_page = _message
 
 
 def _not_found(session: Session, web: WebSession, what: str) -> HTMLResponse:
@@ -145,22 +170,31 @@ def static_file(name: str) -> Response:
 # ------------------------------------------------------------------------------------ boards
 
 
-def _board_page(request: Request, phase: Phase | None, q: str, session: Session) -> HTMLResponse:
+def _cached_board(
+    request: Request, session: Session, phase: Phase, *, organizer: bool
+) -> BoardPage:
+    """The phase's board and rendered table as ``organizer`` (or anyone else) sees it, computed
+    once per board generation and kept per process (:mod:`server.web.board_pages`)."""
     ctx = _ctx(request)
-    web = web_session.current(ctx, request)
-    if phase is None:
-        return _not_found(session, web, "such leaderboard")
     # the generation first: the board served is at least as new as every change committed before
     current = board_cache.generation(session, phase.id)
-    organizer = web.organizer
 
     def build() -> BoardPage:
         built = board_view.build(ctx, session, phase, organizer=organizer).search("")
         return BoardPage(current, built, pages.render_board_region(built))
 
-    cached = board_pages.of(request.app.state, enabled=ctx.boards.enabled).get(
+    return board_pages.of(request.app.state, enabled=ctx.boards.enabled).get(
         (phase.id, organizer), current, build
     )
+
+
+def _board_page(request: Request, phase: Phase | None, q: str, session: Session) -> HTMLResponse:
+    ctx = _ctx(request)
+    web = web_session.current(ctx, request)
+    if phase is None:
+        return _not_found(session, web, "such leaderboard")
+    organizer = web.organizer
+    cached = _cached_board(request, session, phase, organizer=organizer)
     frame = _frame(session, web, board_view.organizer_notice(phase, organizer))
     team = web.principal.team if web.principal is not None else None
     if q.strip():
@@ -225,7 +259,8 @@ def submission_page(
         page = submission_view.build(
             ctx, session, submission, web, seen, chosen=trajectory or instance
         )
-        return _html(pages.render_submission(page, _frame(session, web)))
+        frame = _frame(session, web, request=request)
+        return _html(pages.render_submission(page, frame), request=request)
 
 
 @router.get("/submissions/{submission_id}/progress.json")
@@ -363,17 +398,25 @@ def _me_response(
     ctx = _ctx(request)
     assert web.principal is not None
     with ctx.db.read() as session:
-        page = participant_view.build(ctx, session, web.principal, utcnow(), **kwargs)
-        body = pages.render_me(page, _frame(session, web), version=participant_view.version(page))
-    return _html(body, status)
+        page = participant_view.build(
+            ctx,
+            session,
+            web.principal,
+            utcnow(),
+            board_of=lambda phase: _cached_board(request, session, phase, organizer=False).board,
+            **kwargs,
+        )
+        frame = _frame(session, web, request=request)
+        body = pages.render_me(page, frame, version=participant_view.version(page.submissions))
+    return _html(body, status, request=request)
 
 
 @router.get("/me", response_class=HTMLResponse)
-def me(request: Request, accepted: int | None = None) -> Response:
+def me(request: Request) -> Response:
     web = web_session.current(_ctx(request), request)
     if web.principal is None:
         return _sign_in_redirect(request)
-    return _me_response(request, web, accepted=accepted)
+    return _me_response(request, web)
 
 
 @router.get("/me/status.json")
@@ -384,20 +427,12 @@ def me_status(request: Request) -> JSONResponse:
         return JSONResponse({"detail": "sign in"}, status_code=401)
     with ctx.db.read() as session:
         subs = participant_view.my_submissions(session, web.principal.team_id)
-    active = sum(1 for s in subs if s.state in ("queued", "running"))
-    version = ";".join(f"{s.id}:{s.state}:{s.verdict}" for s in subs)
-    return _json({"active": active, "version": version})
+    active = sum(1 for s in subs if s.active)
+    return _json({"active": active, "version": participant_view.version(subs)})
 
 
-@router.post("/me/tracks/{track}/phases/{phase}/submissions", response_class=HTMLResponse)
-def upload(
-    request: Request,
-    track: str,
-    phase: str,
-    file: Annotated[UploadFile, File()],
-    csrf: Annotated[str, Form(max_length=200)] = "",
-) -> Response:
-    """The upload form: the same service calls (and so the same errors) as the API's upload."""
+def _upload(request: Request, track: str, phase: str, file: UploadFile, csrf: str) -> Response:
+    """An upload from a page: the same service calls (and so the same errors) as the API's."""
     ctx = _ctx(request)
     web = web_session.current(ctx, request)
     if web.principal is None:
@@ -417,12 +452,76 @@ def upload(
             actor=user.actor,
         )
     except ServiceError as error:
-        problem = participant_view.problem_of(error, track, phase)
-        return _me_response(request, web, status=error.status, problem=problem)
+        problem = participant_view.problem_of(error, track, phase, ctx.settings)
+        return _me_response(
+            request, web, status=error.status, problem=problem, chosen=f"{track}/{phase}"
+        )
     if uploaded is None:
         with ctx.db.read() as session:
             return _not_found(session, web, "such phase")
     return RedirectResponse(urls.submission(uploaded.accepted.submission_id), status_code=303)
+
+
+@router.post("/me/submissions", response_class=HTMLResponse)
+def upload_chosen(
+    request: Request,
+    file: Annotated[UploadFile, File()],
+    phase: Annotated[str, Form(max_length=200)] = "",
+    csrf: Annotated[str, Form(max_length=200)] = "",
+) -> Response:
+    """The upload form of /me: one file, and the track and phase picked beside it."""
+    track_name, _, phase_name = phase.partition("/")
+    return _upload(request, track_name, phase_name, file, csrf)
+
+
+@router.post("/me/tracks/{track}/phases/{phase}/submissions", response_class=HTMLResponse)
+def upload(
+    request: Request,
+    track: str,
+    phase: str,
+    file: Annotated[UploadFile, File()],
+    csrf: Annotated[str, Form(max_length=200)] = "",
+) -> Response:
+    """An upload to one phase (the form's target before the picker; kept for scripts)."""
+    return _upload(request, track, phase, file, csrf)
+
+
+@router.post("/me/submissions/{submission_id}/cancel")
+def cancel_mine(
+    request: Request, submission_id: int, csrf: Annotated[str, Form(max_length=200)] = ""
+) -> Response:
+    """A team cancels its own submission while it waits or runs. One still waiting gets its
+    upload back; a running one's is spent (it used the workers' time)."""
+    ctx = _ctx(request)
+    web = web_session.current(ctx, request)
+    if web.principal is None:
+        return _sign_in_redirect(request)
+    if _csrf_refused(request, web, csrf):
+        with ctx.db.read() as session:
+            return _message(session, web, 403, "Form expired", "Reload the page and try again.")
+    user = web.principal
+    back = urls.me()
+    with ctx.db.write() as session:
+        submission = queries.submission_with_context(session, submission_id)
+        if submission is None or submission.team_id != user.team_id:
+            return _not_found(session, web, f"submission {submission_id} of your team")
+        evaluation = queries.evaluation_for(session, submission, organizer=False)
+        state = submission_view.state_of(submission, evaluation)
+        if state not in ("queued", "running"):
+            return _done(
+                request,
+                back,
+                "error",
+                f"Submission {submission_id} was not cancelled: it is {state}, and only a "
+                "submission that is waiting or running can be cancelled.",
+            )
+        queued = state == "queued"
+        try:
+            submission_service.cancel(session, submission, refund=queued, actor=user.actor)
+        except ServiceError as error:
+            return _done(request, back, "error", f"Not cancelled: {error.detail}.")
+    spent = "its upload was given back" if queued else "it had started, so its upload is spent"
+    return _done(request, back, "ok", f"Submission {submission_id} is cancelled; {spent}.")
 
 
 # ------------------------------------------------------------------------------------ organizer
@@ -446,7 +545,8 @@ def organizer(request: Request) -> Response:
         return refused
     with ctx.db.read() as session:
         page = organizer_view.status(ctx, session, utcnow())
-        return _html(pages.render_status(page, _frame(session, web)))
+        frame = _frame(session, web, request=request)
+        return _html(pages.render_status(page, frame), request=request)
 
 
 @router.get("/organizer/status.json")
@@ -466,7 +566,6 @@ def result_sets(
     phase: str,
     diff_from: Annotated[int | None, Query(alias="from")] = None,
     diff_to: Annotated[int | None, Query(alias="to")] = None,
-    notice: Annotated[str, Query(max_length=300)] = "",
 ) -> Response:
     ctx = _ctx(request)
     web = web_session.current(ctx, request)
@@ -478,7 +577,26 @@ def result_sets(
         if found is None:
             return _not_found(session, web, "such phase")
         page = organizer_view.result_sets(session, found, diff_from=diff_from, diff_to=diff_to)
-        return _html(pages.render_result_sets(page, _frame(session, web, notice)))
+        frame = _frame(session, web, request=request)
+        return _html(pages.render_result_sets(page, frame), request=request)
+
+
+@router.get(
+    "/organizer/tracks/{track}/phases/{phase}/result-sets/publish", response_class=HTMLResponse
+)
+def publish_confirmation(request: Request, track: str, phase: str) -> Response:
+    """What publishing will show, and the one button that does it (it cannot be undone)."""
+    ctx = _ctx(request)
+    web = web_session.current(ctx, request)
+    refused = _organizer_gate(request, web)
+    if refused is not None:
+        return refused
+    with ctx.db.read() as session:
+        found = _phase(session, track, phase)
+        if found is None:
+            return _not_found(session, web, "such phase")
+        page = organizer_view.result_sets(session, found, diff_from=None, diff_to=None)
+        return _html(pages.render_publish_confirmation(page, _frame(session, web)))
 
 
 @router.post("/organizer/tracks/{track}/phases/{phase}/result-sets/{action}")
@@ -489,9 +607,10 @@ def result_set_action(
     action: str,
     csrf: Annotated[str, Form(max_length=200)] = "",
     result_set: Annotated[int | None, Form()] = None,
+    confirm: Annotated[str, Form(max_length=10)] = "",
 ) -> Response:
     """Rerun the phase into a new result set, promote a result set to official, or publish the
-    phase's official scores (all audited by the service layer)."""
+    phase's official scores (after the confirmation page); all audited by the service layer."""
     ctx = _ctx(request)
     web = web_session.current(ctx, request)
     refused = _organizer_gate(request, web)
@@ -502,11 +621,14 @@ def result_set_action(
         with ctx.db.read() as session:
             return _message(session, web, 403, "Form expired", "Reload the page and try again.")
     back = urls.result_sets(track, phase)
+    if action == "publish" and confirm != "yes":
+        return RedirectResponse(urls.publish_confirmation(track, phase), status_code=303)
+    what = {"promote": "Not promoted", "rerun": "No rerun started", "publish": "Not published"}
     try:
         with ctx.db.write() as session:
             found = _phase(session, track, phase)
             if found is None:
-                return Response("no such phase", status_code=404)
+                return _not_found(session, web, "such phase")
             if action == "promote" and result_set is not None:
                 rs = reruns.get_result_set(session, result_set)
                 if rs.phase_id != found.id:
@@ -514,7 +636,7 @@ def result_set_action(
                         "that result set belongs to another phase", code="wrong_phase"
                     )
                 reruns.promote(session, rs, web.principal.actor)
-                notice = f"Result set {rs.id} is now official."
+                text = f"Result set {rs.id} is now official."
             elif action == "rerun":
                 rs, queued = reruns.create_rerun(
                     session,
@@ -526,15 +648,79 @@ def result_set_action(
                     note="rerun from the organizer page",
                     actor=web.principal.actor,
                 )
-                notice = (
+                text = (
                     f"Result set {rs.id} created with {len(queued)} evaluations queued; "
                     "promote it when they are done."
                 )
             elif action == "publish":
                 rs = reruns.publish(session, found, web.principal.actor)
-                notice = f"Published: participants now see the scores of result set {rs.id}."
+                text = f"Published: participants now see the scores of result set {rs.id}."
             else:
-                return Response("unknown action", status_code=404)
+                return _not_found(session, web, "such action")
     except ServiceError as error:
-        notice = f"Not done: {error.detail}"
-    return RedirectResponse(f"{back}?{urlencode({'notice': notice})}", status_code=303)
+        return _done(request, back, "error", f"{what.get(action, 'Not done')}: {error.detail}.")
+    return _done(request, back, "ok", text)
+
+
+@router.post("/organizer/submissions/{submission_id}/{action}")
+def submission_action(
+    request: Request,
+    submission_id: int,
+    action: str,
+    csrf: Annotated[str, Form(max_length=200)] = "",
+    reason: Annotated[str, Form(max_length=500)] = "",
+    refund: Annotated[str, Form(max_length=10)] = "",
+) -> Response:
+    """An organizer's action on one submission, from its page: cancel its evaluation (with or
+    without giving the upload back), disqualify it, or rerun it alone into a new result set."""
+    ctx = _ctx(request)
+    web = web_session.current(ctx, request)
+    refused = _organizer_gate(request, web)
+    if refused is not None:
+        return refused
+    assert web.principal is not None
+    if _csrf_refused(request, web, csrf):
+        with ctx.db.read() as session:
+            return _message(session, web, 403, "Form expired", "Reload the page and try again.")
+    back = urls.submission(submission_id)
+    actor = web.principal.actor
+    try:
+        with ctx.db.write() as session:
+            submission = submission_service.get_submission(session, submission_id)
+            if action == "cancel":
+                n = submission_service.cancel(
+                    session, submission, refund=refund == "yes", actor=actor
+                )
+                text = (
+                    f"Submission {submission_id} cancelled ({n} evaluation{'s' if n != 1 else ''} stopped)"
+                    + ("; its upload was given back." if refund == "yes" else ".")
+                )
+            elif action == "disqualify":
+                if not reason.strip():
+                    raise ServiceError("say why (the team sees the reason)", code="reason_missing")
+                submission_service.disqualify(session, submission, reason.strip(), actor)
+                text = f"Submission {submission_id} is disqualified: it counts on no leaderboard."
+            elif action == "rerun":
+                rs, _ = reruns.create_rerun(
+                    session,
+                    ctx.settings,
+                    ctx.dispatcher,
+                    submission.phase,
+                    submission_ids=[submission_id],
+                    name=None,
+                    note=f"rerun of submission {submission_id} from its page",
+                    actor=actor,
+                )
+                track, phase = submission.phase.track.name, submission.phase.name
+                return _done(
+                    request,
+                    urls.result_sets(track, phase),
+                    "ok",
+                    f"Result set {rs.id} created: submission {submission_id} is evaluated again "
+                    "into it, the other results are copied; promote it when it is done.",
+                )
+            else:
+                return _not_found(session, web, "such action")
+    except ServiceError as error:
+        return _done(request, back, "error", f"Not done: {error.detail}.")
+    return _done(request, back, "ok", text)

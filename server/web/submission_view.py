@@ -3,7 +3,6 @@ visibility rules first: who may open it at all, which parts are private, whether
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -14,7 +13,10 @@ from sqlalchemy.orm import Session
 from leaderboard import urls
 from leaderboard.formatting import precision_for
 from leaderboard.submission_page import (
+    Actions,
     Choice,
+    Fact,
+    FactGroup,
     Picker,
     PlotImage,
     SubmissionPage,
@@ -25,7 +27,7 @@ from sandbox.verdicts import VERDICT_HELP, Verdict
 from server.context import ServiceContext
 from server.db.models import Evaluation, EvaluationState, ItemResult, Submission
 from server.services.visibility import can_see_submission, scores_visible
-from server.web import queries
+from server.web import provenance_view, queries
 from server.web.plot_data import size_px
 from server.web.session import WebSession
 from simulators.errors import Location
@@ -33,7 +35,6 @@ from simulators.errors import Location
 #: Detail plots shown by default: the worst items, so bad ones are in front of the reader.
 DEFAULT_DETAILS = 3
 TERM_ORDER = ("j_dev", "j_ctrl", "dev", "scaled_dev", "ctrl", "scaled_ctrl")
-PROVENANCE_VALUE_CAP = 20_000
 HIDDEN_SCORE = "Scores of this phase are hidden until the organizers publish them."
 
 
@@ -115,40 +116,23 @@ def _warnings(submission: Submission, evaluation: Evaluation | None) -> tuple[Wa
     return tuple(out)
 
 
-def _flat(prefix: str, value: Any) -> list[tuple[str, str]]:
-    if isinstance(value, Mapping):
-        out = []
-        for k in sorted(value):
-            out += _flat(f"{prefix}.{k}" if prefix else str(k), value[k])
-        return out
-    if isinstance(value, list | tuple):
-        text = json.dumps(value, default=str)
-        if len(text) > PROVENANCE_VALUE_CAP:
-            text = text[:PROVENANCE_VALUE_CAP] + f"… ({len(value)} entries)"
-        return [(prefix, text)]
-    return [(prefix, "" if value is None else str(value))]
-
-
 def _provenance(
     submission: Submission, evaluation: Evaluation | None
-) -> tuple[tuple[str, str], ...]:
-    recorded = dict(evaluation.provenance or {}) if evaluation is not None else {}
-    out = [("size", f"{submission.size} bytes")]
-    if "submission_sha256" not in recorded:
-        out.insert(0, ("submission_sha256", submission.sha256))
-    if evaluation is not None:
-        out += [
-            ("evaluation", str(evaluation.id)),
-            ("result_set", str(evaluation.result_set_id)),
-            ("attempts", str(evaluation.attempts)),
-        ]
-        if "evaluator_version" not in recorded:
-            out.append(("evaluator_version", evaluation.evaluator_version))
-        out += _flat("", recorded)
-    return tuple(out)
+) -> tuple[tuple[FactGroup, ...], tuple[Fact, ...]]:
+    if evaluation is None:
+        return (FactGroup("Submission", (Fact("sha256", submission.sha256),)),), ()
+    return provenance_view.groups(
+        evaluation.provenance or {},
+        submission_size=submission.size,
+        evaluation_id=evaluation.id,
+        result_set_id=evaluation.result_set_id,
+        attempts=evaluation.attempts,
+        verdict=evaluation.verdict,
+        db_sha256=submission.sha256,
+    )
 
 
-def _unit(track: str) -> str:
+def unit_of(track: str) -> str:
     return "trajectories" if track == "robo" else "instances"
 
 
@@ -283,6 +267,13 @@ def build(
     private = seen.private
     # like the API: an evaluation's warnings, message, log and provenance only where scores show
     detail = private and seen.scores and evaluation is not None
+    provenance = _provenance(submission, evaluation) if detail else ((), ())
+    active = state in ("queued", "running")
+    actions = Actions(
+        cancel=active and (web.organizer or private),
+        organizer=web.organizer,
+        disqualified=submission.disqualified_at is not None,
+    )
     return SubmissionPage(
         id=submission.id,
         track=track,
@@ -294,7 +285,7 @@ def build(
         filename=submission.filename if private else "",
         done=evaluation.progress_done if evaluation is not None else 0,
         total=evaluation.progress_total if evaluation is not None else 0,
-        unit=_unit(track),
+        unit=unit_of(track),
         verdict=verdict,
         verdict_help=help_text,
         message=(evaluation.message or "") if (done and detail and evaluation) else "",
@@ -306,7 +297,8 @@ def build(
         systems=systems,
         warnings=_warnings(submission, evaluation if detail else None) if private else (),
         log_tail=evaluation.log_tail if (detail and evaluation is not None) else None,
-        provenance=_provenance(submission, evaluation) if detail else (),
+        provenance=provenance[0],
+        provenance_more=provenance[1],
         plots=plots,
         picker=picker,
         private=private,
@@ -317,6 +309,7 @@ def build(
         ),
         version=progress_version(evaluation, state),
         notes=tuple(notes),
+        actions=actions,
     )
 
 
@@ -341,7 +334,7 @@ def progress(session: Session, submission: Submission, web: WebSession) -> dict[
     done = evaluation.progress_done if evaluation is not None else 0
     total = evaluation.progress_total if evaluation is not None else 0
     active = state in ("queued", "running")
-    unit = _unit(submission.phase.track.name)
+    unit = unit_of(submission.phase.track.name)
     if state == "queued" and evaluation is not None:
         label = f"queued (position {queries.queue_position(session, evaluation)})"
     elif total > 0:

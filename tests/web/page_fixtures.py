@@ -22,6 +22,8 @@ from leaderboard.organizer_page import (
 from leaderboard.participant_page import Download, MePage, MySubmission, PhaseSlot, Problem
 from leaderboard.submission_page import (
     Choice,
+    Fact,
+    FactGroup,
     Picker,
     PlotImage,
     SubmissionPage,
@@ -122,7 +124,14 @@ def submission_page(**overrides: object) -> SubmissionPage:
         ),
         "warnings": (WarningLine("clipped", "U1 clipped to [-10, 10]", 3, "line 4, column U1"),),
         "log_tail": "Traceback <most recent call last>\n  & more",
-        "provenance": (("sha256", "ab" * 32), ("runner image", "sha256:cd")),
+        "provenance": (
+            FactGroup("Submission", (Fact("sha256", "ab" * 32), Fact("Size", "3.2 KiB"))),
+            FactGroup(
+                "Controller run",
+                (Fact("Image", "lbd-runner:current"), Fact("Controller exit", "exit 137", HOSTILE)),
+            ),
+        ),
+        "provenance_more": (Fact("run_id", HOSTILE),),
         "plots": (
             PlotImage(
                 "/submissions/101/plots/grid.png", "thumbnails", "All trajectories", 900, 600, True

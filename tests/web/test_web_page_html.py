@@ -197,16 +197,65 @@ def test_result_sets_page_has_actions_with_csrf() -> None:
     assert 'id="diff-empty"' in html
 
 
-def test_me_page_upload_form_only_for_open_phases() -> None:
+def test_me_page_has_one_upload_form_with_the_open_phases() -> None:
     html = pages.render_me(fx.me_page(), fx.frame(fx.participant()))
-    assert 'action="/me/tracks/chem/phases/validation/submissions"' in html
+    assert html.count('enctype="multipart/form-data"') == 1
+    assert 'action="/me/submissions"' in html
+    options = re.findall(
+        r'<option value="([^"]+)" data-accept="([^"]+)"[^>]*>([^<]+)</option>', html
+    )
+    assert options == [("chem/validation", ".csv", "CHEM · validation (8 of 10 uploads left)")]
     assert 'action="/me/tracks/robo/phases/final/submissions"' not in html
-    assert "8 of 10 uploads left" in html
-    assert 'enctype="multipart/form-data"' in html
     # the hidden final score of submission 8 is not shown
     row = re.search(r'<a href="/submissions/8">8</a>.*?</tr>', html)
     assert row is not None
     assert "hidden" in row.group(0)
+
+
+def test_me_page_shows_progress_counted_rank_and_cancel() -> None:
+    page = fx.me_page()
+    subs = list(page.submissions)
+    subs[0] = dataclasses.replace(subs[0], counted=True, rank=3, ranked=40)
+    subs[2] = dataclasses.replace(
+        subs[2], done=137, total=240, unit="trajectories", can_cancel=True
+    )
+    html = pages.render_me(
+        dataclasses.replace(page, submissions=tuple(subs)), fx.frame(fx.participant())
+    )
+    assert check_html(html) == []
+    counted = re.search(
+        r'<tr class="counted"><td class="num"><a href="/submissions/7">.*?</tr>', html
+    )
+    assert counted is not None
+    assert "counted · rank 3 of 40" in counted.group(0)
+    running = re.search(r'<a href="/submissions/9">9</a>.*?</tr>', html, re.S)
+    assert running is not None
+    assert '<progress max="240" value="137"' in running.group(0)
+    assert "137/240 trajectories" in running.group(0)
+    assert 'action="/me/submissions/9/cancel"' in running.group(0)
+    assert html.count("/cancel") == 1  # only the running one can be cancelled
+
+
+def test_unknown_image_problem_says_what_metadata_may_name() -> None:
+    from server.services.errors import InvalidUploadError
+    from server.settings import Settings
+    from server.web.participant_view import problem_of
+
+    error = InvalidUploadError(
+        "the image 'tensorflow:2.4' named in metadata is not allowed", code="unknown_image"
+    )
+    problem = problem_of(error, "robo", "validation", Settings(database_url="sqlite://"))
+    assert problem.title == "The file was refused"
+    html = pages.render_me(fx.me_page(problem), fx.frame(fx.participant()))
+    shown = re.search(
+        r'<div class="problem" role="alert" id="upload-problem">(.*?)</div>', html, re.S
+    )
+    assert shown is not None
+    assert "<strong>The file was refused.</strong>" in shown.group(1)
+    assert "Unprocessable" not in html
+    assert "python:3.8*" in shown.group(1)
+    assert "Python 3.8 with the 2021 competition" in shown.group(1)
+    assert "Without a metadata file" in shown.group(1)
 
 
 def test_unranked_teams_come_last_without_a_rank() -> None:

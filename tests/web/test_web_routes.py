@@ -188,12 +188,30 @@ def test_hidden_final_phase_never_shows_scores_until_published(site: Site) -> No
     assert "because you are an organizer" in organizer_view
 
     sets = valid_page(olga.get("/organizer/tracks/chem/phases/final/result-sets"))
-    published = olga.post(
+    # the Publish button leads to a confirmation page; a POST without the confirmation only
+    # leads there too, and changes nothing
+    assert 'href="/organizer/tracks/chem/phases/final/result-sets/publish"' in sets
+    unconfirmed = olga.post(
         "/organizer/tracks/chem/phases/final/result-sets/publish", data={"csrf": csrf_of(sets)}
+    )
+    assert unconfirmed.status_code == 303
+    assert (
+        unconfirmed.headers["location"] == "/organizer/tracks/chem/phases/final/result-sets/publish"
+    )
+    assert "Scores are hidden" in valid_page(anon.get("/tracks/chem/phases/final"))
+    confirm = valid_page(olga.get(unconfirmed.headers["location"]))
+    assert "This cannot be undone." in confirm
+    published = olga.post(
+        "/organizer/tracks/chem/phases/final/result-sets/publish",
+        data={"csrf": csrf_of(confirm), "confirm": "yes"},
     )
     assert published.status_code == 303
     after = valid_page(olga.get(published.headers["location"]))
-    assert "Published" in after
+    assert re.search(
+        r'<p class="notice" role="status" id="flash">Published: participants now see', after
+    )
+    # shown once: the next view of the page has no message left
+    assert 'id="flash"' not in valid_page(olga.get(published.headers["location"]))
     board = valid_page(anon.get("/tracks/chem/phases/final"))
     assert ">0.0890<" in board
     assert 'id="score">0.0890<' in valid_page(alice.get(f"/submissions/{sid}"))
@@ -374,11 +392,15 @@ def test_a_rerun_that_changes_scores_shows_its_diff_and_promoting_it_changes_the
     assert diff is not None, page
     assert re.search(rf"Rank and score changes from set \d+ to set {rerun_id}<", diff.group(0))
     lines = dict(re.findall(r'<th scope="row">([^<]+)</th>(.*?)</tr>', diff.group(0)))
-    numbers_of = {t: re.findall(r'<td class="num">([^<]*)</td>', c) for t, c in lines.items()}
+    cell = r'<td class="num"(?: title="([^"]*)")?>([^<]*)</td>'
+    numbers_of = {t: [v for _, v in re.findall(cell, c)] for t, c in lines.items()}
+    # printed as the board prints them (4 decimals for CHEM), the exact value in the title
     assert numbers_of == {
-        "Team &lt;Alice&gt; &amp; co": ["1", "2", "-1", "0.084143", "1.084143"],
-        "bobcats": ["2", "1", "+1", "0.945252", "0.945252"],
+        "Team &lt;Alice&gt; &amp; co": ["1", "2", "-1", "0.0841", "1.0841"],
+        "bobcats": ["2", "1", "+1", "0.9453", "0.9453"],
     }
+    exact = [t for t, _ in re.findall(cell, lines["Team &lt;Alice&gt; &amp; co"]) if t]
+    assert [float(t) for t in exact] == pytest.approx([0.0841433490361742, 1.0841433490361742])
     # the official board is untouched until the rerun is promoted (and then changes at once)
     anon = site.client()
     first = re.search(r"<tr><td>1</td><th[^>]*>.*?</th>", valid_page(anon.get(BOARD)))
@@ -430,7 +452,7 @@ def test_me_page_quota_next_slot_and_downloads(site: Site) -> None:
     row = re.search(r'<th scope="row">CHEM · validation</th>.*?</tr>', quota.group(0))
     assert row is not None
     assert re.findall(r'<td class="num">([^<]*)</td>', row.group(0)) == ["0", "1"]
-    assert row.group(0).endswith("<td>now</td></tr>")
+    assert row.group(0).endswith('<td class="wrap">now</td></tr>')
     assert "1 of 1 uploads left" in before
 
     submitted(upload(alice, "chem", "validation", AJOO.read_bytes()))
@@ -439,7 +461,7 @@ def test_me_page_quota_next_slot_and_downloads(site: Site) -> None:
     assert row is not None
     assert re.findall(r'<td class="num">([^<]*)</td>', row.group(0)) == ["1", "1"]
     assert "none left in this phase" in row.group(0)
-    assert 'action="/me/tracks/chem/phases/validation/submissions"' not in after  # no form
+    assert '<option value="chem/validation"' not in after  # not offered in the upload form
     # posting anyway (an old tab): the API's quota problem, nothing stored
     refused = alice.post(
         "/me/tracks/chem/phases/validation/submissions",
@@ -487,7 +509,7 @@ def test_organizer_sees_the_running_evaluation_its_worker_lease_and_the_oldest_w
     assert running is not None
     row = re.search(rf'<a href="/submissions/{first}">{first}</a>.*?</tr>', running.group(0))
     assert row is not None
-    assert "<td>worker-under-watch</td>" in row.group(0)
+    assert '<td class="wrap-any">worker-under-watch</td>' in row.group(0)
     lease = re.search(r'<time datetime="[^"]+">in (\d+) s</time>', row.group(0))
     assert lease is not None  # the lease expires within the configured lease time
     assert 0 < int(lease.group(1)) <= site.settings.lease_seconds

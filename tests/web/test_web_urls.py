@@ -24,12 +24,19 @@ LINKS = {
     "organizer": urls.organizer(),
     "organizer status": urls.organizer_status(),
     "result sets": urls.result_sets("chem", "final"),
+    "publish confirmation": urls.publish_confirmation("chem", "final"),
     "static": urls.static("lbd.css", "abc"),
 }
 POSTS = {
     "sign out": urls.sign_out(),
     "upload": urls.upload("chem", "validation"),
     "promote": urls.result_set_action("chem", "final", "promote"),
+    "publish": urls.result_set_action("chem", "final", "publish"),
+    "upload (picker)": urls.upload_chosen(),
+    "cancel mine": urls.cancel_mine(5),
+    "cancel": urls.submission_action(5, "cancel"),
+    "disqualify": urls.submission_action(5, "disqualify"),
+    "rerun one": urls.submission_action(5, "rerun"),
 }
 
 
