@@ -6,4 +6,4 @@ cached images of old results are re-rendered instead of served stale.
 
 from __future__ import annotations
 
-PLOT_VERSION = "2"
+PLOT_VERSION = "3"

@@ -29,6 +29,17 @@ class ItemOutcome:
 
 
 @dataclass(frozen=True)
+class RenderedPlot:
+    """One plot image of the result, rendered by the worker (``server.plots.stored``)."""
+
+    kind: str
+    item: str  # "" for a plot of every item
+    fmt: str
+    data: bytes
+    version: str
+
+
+@dataclass(frozen=True)
 class Outcome:
     verdict: Verdict
     score: float | None = None
@@ -40,6 +51,7 @@ class Outcome:
     warnings: tuple[dict[str, Any], ...] = ()
     log_tail: str | None = None
     provenance: dict[str, Any] = field(default_factory=dict)
+    plots: tuple[RenderedPlot, ...] = ()
 
     @classmethod
     def platform_error(cls, message: str, **provenance: Any) -> Outcome:

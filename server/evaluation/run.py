@@ -102,11 +102,13 @@ def evaluate_chem(job: EvaluationJob, progress: ProgressFn, should_stop: StopFn)
         )
     progress(total, total)
     curves = scored.curves
+    row_of = {inst.id: i for i, inst in enumerate(track.instances)}
     items = []
     for j, inst in enumerate(scored.instances):
         blob = None
         if curves is not None:  # the fine grid is the bundle's: the pages recompute it
-            blob = series.encode({"y": curves[j]})
+            # the curve and the controls submitted for the instance (its plot shows both)
+            blob = series.encode({"y": curves[j], "u": parsed.controls[row_of[inst.id]]})
         items.append(
             ItemOutcome(
                 item=inst.id,
@@ -160,6 +162,16 @@ def bounded_tail(output: bytes | str | None, max_bytes: int) -> str | None:
     return encoded[len(encoded) - max_bytes :].decode("utf-8", "ignore")
 
 
+def _step_times(run: Any) -> dict[str, Any]:
+    """A trajectory's per-step answer times and late steps (for its timing plot), from the
+    harness's run: ``answer_s`` per step, ``late`` the steps whose answer missed its budget."""
+    wait = getattr(run, "wait_s", None)
+    if wait is None:
+        return {}
+    late = [late.step for late in getattr(run, "late_steps", ())]
+    return {"answer_s": wait, "late": late}
+
+
 def robo_outcome(result: Any, bundle: Bundle, keep_curves: bool, log_tail_bytes: int) -> Outcome:
     """Translate the sandbox's ``RoboEvaluation`` into an :class:`Outcome`."""
     verdict = Verdict(str(getattr(result, "verdict", Verdict.PLATFORM_ERROR)))
@@ -184,10 +196,13 @@ def robo_outcome(result: Any, bundle: Bundle, keep_curves: bool, log_tail_bytes:
     if controller_seconds is not None:
         summary["controller_seconds"] = controller_seconds
     items = []
+    runs = {str(run.file): run for run in getattr(result, "runs", ()) or ()}
     for t in getattr(result, "trajectories", ()) or ():
         blob = None
         if keep_curves and getattr(t, "positions", None) is not None:
-            blob = series.encode({"positions": t.positions, "controls": t.controls})
+            blob = series.encode(
+                {"positions": t.positions, "controls": t.controls, **_step_times(runs.get(t.file))}
+            )
         terms = {k: v for k, v in t.as_dict().items() if k not in ("file", "system", "kind")}
         items.append(
             ItemOutcome(

@@ -17,7 +17,14 @@ from sqlalchemy.orm import Session
 
 from sandbox.verdicts import Verdict
 from server.db.engine import rowcount
-from server.db.models import Evaluation, EvaluationState, ItemResult, Submission, SystemResult
+from server.db.models import (
+    Evaluation,
+    EvaluationState,
+    ItemResult,
+    PlotImage,
+    Submission,
+    SystemResult,
+)
 from server.queue.deadlines import dispatch_deadline
 from server.queue.leases import Claim
 from server.services import audit, board_cache, quota
@@ -146,6 +153,17 @@ def record(
             series=i.series,
         )
         for i in outcome.items
+    )
+    session.add_all(  # the page's plots, rendered by the worker (server.plots.stored)
+        PlotImage(
+            evaluation_id=lease.evaluation_id,
+            kind=p.kind,
+            item=p.item,
+            fmt=p.fmt,
+            version=p.version,
+            data=p.data,
+        )
+        for p in getattr(outcome, "plots", ())
     )
     refunded = False
     if verdict.is_platform_fault:

@@ -36,6 +36,7 @@ from server.db.models import Competition, Evaluation, Phase, Submission, Track, 
 from server.evaluation.bundles import local_bundle_path
 from server.evaluation.job import EvaluationJob
 from server.evaluation.outcome import Outcome
+from server.plots import stored as stored_plots
 from server.queue import leases, recording
 from server.queue.capabilities import Capabilities
 from server.queue.dispatch import Dispatcher
@@ -267,6 +268,7 @@ class Worker:
                     f"evaluator crashed: {type(exc).__name__}: {exc}",
                     traceback=traceback.format_exc(limit=8)[-4000:],
                 )
+            outcome = stored_plots.attach(outcome, job)  # the page's plots, drawn here once
             finished_at = utcnow()
             outcome = self._with_provenance(outcome, job, claimed_at, finished_at, started)
             with self.db.write() as session:

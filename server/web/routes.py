@@ -24,6 +24,8 @@ from leaderboard.static_files import asset
 from server.context import ServiceContext
 from server.db.base import utcnow
 from server.db.models import EvaluationState, Phase
+from server.plots import data as plot_data
+from server.plots import stored as stored_plots
 from server.services import board_cache, reruns
 from server.services import phases as phase_service
 from server.services import submissions as submission_service
@@ -34,7 +36,6 @@ from server.web import (
     flash,
     organizer_view,
     participant_view,
-    plot_data,
     queries,
     submission_view,
 )
@@ -289,7 +290,9 @@ def plot(
     plot: str,
     item: Annotated[str | None, Query(max_length=200)] = None,
 ) -> Response:
-    """One plot image of the submission's shown evaluation, rendered once and cached on disk."""
+    """One plot image of the submission's shown evaluation, served from this process's disk cache:
+    filled from the image the worker stored with the result, or (a plot not in the page's default
+    set, a result recorded without images) drawn here once."""
     kind, _, fmt = plot.rpartition(".")
     ctx = _ctx(request)
     web = web_session.current(ctx, request)
@@ -316,16 +319,23 @@ def plot(
         ):
             return Response("no such plot", status_code=404, media_type="text/plain")
         comp = submission.phase.track.competition
-        bundle = ctx.bundle(comp.bundle_path, comp.bundle_checksum)
         evaluation_id = evaluation.id
+        phase = submission.phase
 
         def render() -> bytes:
+            stored = stored_plots.load(session, evaluation_id, kind, item or "", fmt)
+            if stored is not None:
+                return stored
+            bundle = ctx.bundle(comp.bundle_path, comp.bundle_checksum)
             if kind in plot_data.ITEM_KINDS:
                 row = queries.item_result(session, evaluation_id, item or "")
                 rows = [row] if row is not None else []
             else:
-                rows = queries.item_results(session, evaluation_id, with_series=(kind == "grid"))
-            return plot_data.render(bundle, track, kind, rows, fmt, item)
+                series = kind in plot_data.SERIES_KINDS
+                rows = queries.item_results(session, evaluation_id, with_series=series)
+            return plot_data.render(
+                bundle, track, kind, rows, fmt, item, phase=phase.name, budgets=phase.budgets
+            )
 
         try:
             path = _plot_cache(ctx).get_or_render(str(evaluation_id), kind, fmt, render, item=item)

@@ -3,7 +3,6 @@ visibility rules first: who may open it at all, which parts are private, whether
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -26,14 +25,13 @@ from leaderboard.submission_page import (
 from sandbox.verdicts import VERDICT_HELP, Verdict
 from server.context import ServiceContext
 from server.db.models import Evaluation, EvaluationState, ItemResult, Submission
+from server.plots import stored as stored_plots
+from server.plots.data import size_px
 from server.services.visibility import can_see_submission, scores_visible
 from server.web import provenance_view, queries
-from server.web.plot_data import size_px
 from server.web.session import WebSession
 from simulators.errors import Location
 
-#: Detail plots shown by default: the worst items, so bad ones are in front of the reader.
-DEFAULT_DETAILS = 3
 TERM_ORDER = ("j_dev", "j_ctrl", "dev", "scaled_dev", "ctrl", "scaled_ctrl")
 HIDDEN_SCORE = "Scores of this phase are hidden until the organizers publish them."
 
@@ -136,51 +134,71 @@ def unit_of(track: str) -> str:
     return "trajectories" if track == "robo" else "instances"
 
 
+#: (caption, alt text) of the plots of every item; ``{n}`` is the number of items
+OVERVIEW_TEXT = {
+    "grid": (
+        "All trajectories",
+        "Thumbnails of all {n} trajectories: target dashed, realized path solid, loss printed; "
+        "trajectories with a high loss are framed in red",
+    ),
+    "timing": (
+        "Answer time per step, all trajectories",
+        "Answer time of every step over the {n} trajectories on a log scale: median, slowest and "
+        "the range between, the per-step budget as a dashed line, late steps marked with crosses",
+    ),
+    "distribution": (
+        "J_dev and J_ctrl per system, beside the zero control",
+        "Distribution of J_dev and J_ctrl over the {n} instances per system on log axes, each "
+        "instance a dot, the zero control's J_dev drawn in grey beside each system",
+    ),
+    "controls": (
+        "Controls submitted, against their bounds",
+        "The submitted U1 to U8 of the {n} instances, one dot each, with the bounds they are "
+        "clipped to as dashed lines; values beyond them in orange",
+    ),
+}
+
+
 def _picker_and_plots(
+    session: Session,
     submission: Submission,
     evaluation: Evaluation,
     items: Sequence[ItemResult],
     n_systems: int,
     chosen: str,
 ) -> tuple[Picker | None, tuple[PlotImage, ...]]:
+    """The plots the page shows: those the worker stored with the result (a result recorded
+    without them gets the default set, drawn on request), or the item the reader picked."""
     track = submission.phase.track.name
     sid = submission.id
-    if not items:
+    if not items or track not in stored_plots.OVERVIEWS:
         return None, ()
-    overview = "grid" if track == "robo" else "distribution"
-    detail = "trajectory" if track == "robo" else "instance"
-    w, h = size_px(track, overview, len(items), n_systems)
-    plots = [
-        PlotImage(
-            url=urls.plot(sid, overview),
-            alt=(
-                f"Thumbnails of all {len(items)} trajectories: target dashed, realized path solid, "
-                "loss printed; trajectories with a high loss are framed in red"
-                if track == "robo"
-                else f"Distribution of J_dev and J_ctrl over the {len(items)} instances, per system"
-            ),
-            caption="All trajectories" if track == "robo" else "J_dev and J_ctrl per system",
-            width=w,
-            height=h,
-            wide=True,
-            svg_url=urls.plot(sid, overview, "svg"),
+    stored = stored_plots.stored_keys(session, evaluation.id)
+    plots = []
+    for kind in stored_plots.OVERVIEWS[track]:
+        if stored and (kind, "", stored_plots.PAGE_FORMAT) not in stored:
+            continue  # the worker could not draw it (e.g. no answer times were recorded)
+        if not stored and kind == "timing":
+            continue  # unknown whether the result has answer times: not offered
+        w, h = size_px(track, kind, len(items), n_systems)
+        caption, alt = OVERVIEW_TEXT[kind]
+        plots.append(
+            PlotImage(
+                url=urls.plot(sid, kind),
+                alt=alt.format(n=len(items)),
+                caption=caption,
+                width=w,
+                height=h,
+                wide=True,
+                svg_url=urls.plot(sid, kind, "svg"),
+            )
         )
-    ]
-
-    def badness(r: ItemResult) -> float:
-        return math.inf if r.score is None or not math.isfinite(r.score) else r.score
-
     by_item = {r.item: r for r in items}
     if chosen and chosen in by_item:
         details = [by_item[chosen]]
-    elif track == "chem":  # the worst instance of each system
-        worst: dict[str, ItemResult] = {}
-        for r in items:
-            if r.system not in worst or badness(r) > badness(worst[r.system]):
-                worst[r.system] = r
-        details = [worst[s] for s in sorted(worst)]
     else:
-        details = sorted(items, key=badness, reverse=True)[:DEFAULT_DETAILS]
+        details = list(stored_plots.default_details(track, items))
+    detail = stored_plots.DETAIL[track]
     dw, dh = size_px(track, detail, 1, n_systems)
     for r in details:
         loss = "—" if r.score is None else f"{r.score:.{precision_for(track)}f}"
@@ -188,14 +206,16 @@ def _picker_and_plots(
             PlotImage(
                 url=urls.plot(sid, detail, item=r.item),
                 alt=(
-                    f"Trajectory {r.item}: target and realized end-effector path, tracking error "
-                    f"and control effort over time; loss {loss}"
+                    f"Trajectory {r.item}: target and realized end-effector path, tracking error, "
+                    f"each control component and each step's answer time; loss {loss}"
                     if track == "robo"
-                    else f"Instance {r.item} of {r.system}: Y(t) against the target; loss {loss}"
+                    else f"Instance {r.item} of {r.system}: Y(t) against the target and the zero "
+                    f"control's Y(t), and the controls submitted for it; loss {loss}"
                 ),
                 caption=f"{r.item} · {r.system} · loss {loss}",
                 width=dw,
                 height=dh,
+                wide=True,
                 svg_url=urls.plot(sid, detail, "svg", item=r.item),
             )
         )
@@ -203,7 +223,7 @@ def _picker_and_plots(
         Choice(
             r.item, f"{r.item} · {r.system} · loss {'—' if r.score is None else f'{r.score:.3f}'}"
         )
-        for r in sorted(items, key=badness, reverse=True)
+        for r in sorted(items, key=stored_plots.badness, reverse=True)
     )
     picker = Picker(
         name=detail,
@@ -263,7 +283,9 @@ def build(
             )
             for r in results
         )
-        picker, plots = _picker_and_plots(submission, evaluation, items, len(results), chosen)
+        picker, plots = _picker_and_plots(
+            session, submission, evaluation, items, len(results), chosen
+        )
     private = seen.private
     # like the API: an evaluation's warnings, message, log and provenance only where scores show
     detail = private and seen.scores and evaluation is not None

@@ -12,17 +12,19 @@ import io
 import re
 
 import numpy as np
+import pytest
 from conftest import Site, csrf_of, valid_page
 from PIL import Image
 
 from leaderboard.plots.robo import control_effort, tracking_error
 from sandbox.verdicts import Verdict
+from server.db.models import PlotImage
 from server.evaluation import series
 from server.evaluation.job import EvaluationJob
 from server.evaluation.outcome import ItemOutcome, Outcome, SystemOutcome
+from server.plots import data as plot_data
 from server.queue.capabilities import Capabilities
 from server.queue.worker import Worker
-from server.web import plot_data
 from simulators.bundle import KIND_NICKNAMES, default_bundle_path, load_bundle
 
 CONTROLLER = b"class controller:\n    def __init__(self, system, d_control):\n        self.p = d_control\n    def get_input(self, state, position, target):\n        return [0.0] * self.p\n"
@@ -38,13 +40,18 @@ def robo_outcome(job: EvaluationJob, progress, should_stop) -> Outcome:  # type:
         p = bundle.robo.system(t.system).control_dim
         positions = t.target + 0.01 * i
         controls = np.full((bundle.robo.n_steps, p), 0.1 * i)
+        answer = np.full(bundle.robo.n_steps, 0.0005 * (i + 1))
+        late = [17] if i == 2 else []
+        answer[late] = 0.08
         items.append(
             ItemOutcome(
                 item=t.key,
                 system=t.system,
                 score=float(1 + 10 * i),
                 terms={"loss": 1 + 10 * i, "dev": 0.01 * i, "ctrl": 0.1 * i},
-                series=series.encode({"positions": positions, "controls": controls}),
+                series=series.encode(
+                    {"positions": positions, "controls": controls, "answer_s": answer, "late": late}
+                ),
             )
         )
         progress(i + 1, len(chosen))
@@ -101,11 +108,20 @@ def upload_controller(client) -> int:  # type: ignore[no-untyped-def]
     return int(response.headers["location"].rsplit("/", 1)[1])
 
 
-def test_robo_result_pages(site: Site) -> None:
+def test_robo_result_pages(site: Site, monkeypatch: pytest.MonkeyPatch) -> None:
     alice = site.client("alice")
     sid = upload_controller(alice)
     worker = robo_worker(site, robo_outcome)
     assert worker.process() is not None
+    # the worker drew the page's plots when it recorded the result; no page view draws one
+    with site.ctx.db.read() as session:
+        stored = session.query(PlotImage.kind, PlotImage.item).order_by(PlotImage.id).all()
+    assert [k for k, _ in stored] == ["grid", "timing", "trajectory", "trajectory", "trajectory"]
+
+    def no_drawing(*args: object, **kwargs: object) -> bytes:
+        raise AssertionError("a page view drew a figure")
+
+    monkeypatch.setattr(plot_data, "render", no_drawing)
 
     bundle = load_bundle(default_bundle_path())
     chosen = bundle.robo.trajectories_for("validation")[:N_TRAJECTORIES]
@@ -116,16 +132,22 @@ def test_robo_result_pages(site: Site) -> None:
     plots = re.findall(
         r'<img class="plot" src="([^"]+)" alt="[^"]+" width="(\d+)" height="(\d+)"', page
     )
-    assert len(plots) == 1 + 3  # the grid and the three worst trajectories
+    assert len(plots) == 2 + 3  # the grid, the answer times and the three worst trajectories
     worst = [t.key for t in chosen][::-1][:3]
-    assert [u for u, _, _ in plots[1:]] == [
+    assert [u for u, _, _ in plots[:2]] == [
+        f"/submissions/{sid}/plots/grid.png",
+        f"/submissions/{sid}/plots/timing.png",
+    ]
+    assert [u for u, _, _ in plots[2:]] == [
         f"/submissions/{sid}/plots/trajectory.png?item={k}" for k in worst
     ]
+    assert [k for _, k in stored[2:]] == worst
     for url, width, height in plots:
         response = alice.get(url)
         assert response.status_code == 200
         image = Image.open(io.BytesIO(response.content))
-        assert image.size == (int(width), int(height))
+        assert image.size == (2 * int(width), 2 * int(height))  # drawn at twice the page size
+    monkeypatch.undo()
     # what the plots draw is what was recorded, against the bundle's target
     with site.recorded_items(sid) as rows:
         traces = {r.item: plot_data.robo_trace(bundle, r) for r in rows}
@@ -138,11 +160,17 @@ def test_robo_result_pages(site: Site) -> None:
         p = bundle.robo.system(t.system).control_dim
         np.testing.assert_allclose(control_effort(trace), 0.1 * i * np.sqrt(p))
         assert trace.loss == 1 + 10 * i
+        assert trace.timing is not None
+        np.testing.assert_allclose(trace.timing.answer_s[:3], 0.0005 * (i + 1))
+        assert trace.timing.late == ((17,) if i == 2 else ())
+        assert trace.timing.step_budget_s == 0.08  # the phase's budget
     # the picker lists every trajectory, worst first, and shows the one chosen
     options = re.findall(r'<option value="([^"]+)"', page)
     assert options == worst + [t.key for t in chosen][::-1][3:]
     picked = valid_page(alice.get(f"/submissions/{sid}", params={"trajectory": chosen[0].key}))
-    assert len(re.findall(r'<img class="plot"', picked)) == 2
+    shown = re.findall(r'<img class="plot" src="([^"]+)"', picked)
+    assert shown[2:] == [f"/submissions/{sid}/plots/trajectory.png?item={chosen[0].key}"]
+    assert len(shown) == 3  # the two plots of every trajectory and the one picked
 
     board = valid_page(site.client().get("/tracks/robo/phases/validation"))
     for label in ("Bumblebee", "Beetle", "Butterfly"):

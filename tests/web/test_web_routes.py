@@ -12,13 +12,14 @@ import pytest
 from conftest import AJOO, Site, csrf_of, valid_page
 from PIL import Image
 
-from server.db.models import Evaluation, Phase, QuotaCounter
+from server.db.models import Evaluation, Phase, PlotImage, QuotaCounter
 from server.evaluation.run import evaluate
+from server.plots import data as plot_data
 from server.queue.capabilities import Capabilities
 from server.queue.worker import Worker
 from server.services.audit import SYSTEM
 from server.services.phases import update_phase
-from server.web import plot_data, queries, routes
+from server.web import queries, routes
 from simulators.bundle import default_bundle_path, load_bundle
 from simulators.chem.loss import deviation_start_index, j_dev
 
@@ -80,13 +81,20 @@ def test_upload_evaluate_and_see_it_everywhere(site: Site) -> None:
     plots = re.findall(
         r'<img class="plot" src="([^"]+)" alt="[^"]+" width="(\d+)" height="(\d+)"', page
     )
-    assert len(plots) == 1 + 6  # the distribution and the worst instance of each system
+    # the distribution, the controls and the worst instance of each system
+    assert [u.split("/")[-1].split("?")[0] for u, _, _ in plots] == [
+        "distribution.png",
+        "controls.png",
+        *["instance.png"] * 6,
+    ]
+    with site.ctx.db.read() as session:  # drawn by the worker, served from what it stored
+        assert session.query(PlotImage).count() == len(plots)
     for url, width, height in plots:
         response = alice.get(url.replace("&amp;", "&"))
         assert response.status_code == 200
         assert response.headers["content-type"] == "image/png"
         image = Image.open(io.BytesIO(response.content))
-        assert image.size == (int(width), int(height))
+        assert image.size == (2 * int(width), 2 * int(height))
     cache = routes._plot_cache(site.ctx)
     rendered = cache.renders
     for url, _, _ in plots:  # cached per result: nothing is drawn again
@@ -122,8 +130,11 @@ def test_pick_an_instance_to_plot(site: Site) -> None:
     wanted = bundle.chem.instances_for("validation")[17].id
     page = valid_page(alice.get(f"/submissions/{sid}", params={"instance": wanted}))
     plots = re.findall(r'<img class="plot" src="([^"]+)"', page)
-    assert len(plots) == 2
-    assert plots[1] == f"/submissions/{sid}/plots/instance.png?item={wanted.replace('!', '%21')}"
+    assert len(plots) == 3  # the two plots of every instance and the one picked
+    assert plots[2] == f"/submissions/{sid}/plots/instance.png?item={wanted.replace('!', '%21')}"
+    picked = alice.get(plots[2])  # not among the stored ones: drawn on request
+    assert picked.status_code == 200
+    assert Image.open(io.BytesIO(picked.content)).size == (2300, 840)
     assert f'<option value="{wanted}" selected>' in page
     assert (
         alice.get(f"/submissions/{sid}/plots/instance.png", params={"item": "nope"}).status_code
@@ -427,7 +438,7 @@ def test_parse_warnings_show_on_the_team_s_submission_page_only(site: Site) -> N
     page = valid_page(alice.get(f"/submissions/{sid}"))
     assert 'id="verdict">scored<' in page
     assert 'id="score">0.9453<' in page
-    warnings = re.search(r'<ul id="warnings">(.*?)</ul>', page, re.S)
+    warnings = re.search(r'<ul id="warnings" class="plain">(.*?)</ul>', page, re.S)
     assert warnings is not None
     empty = re.search(
         r"<li class=\"warning\"><code>chem.empty_value</code>: (.*?)</li>", warnings.group(1)

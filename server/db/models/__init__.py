@@ -12,7 +12,7 @@ from server.db.models.competition import (
     Track,
     Visibility,
 )
-from server.db.models.results import ItemResult, SystemResult
+from server.db.models.results import ItemResult, PlotImage, SystemResult
 from server.db.models.submissions import (
     ACTIVE_STATES,
     Evaluation,
@@ -33,6 +33,7 @@ __all__ = [
     "EvaluationState",
     "ItemResult",
     "Phase",
+    "PlotImage",
     "QuotaCounter",
     "ResultSet",
     "Role",
