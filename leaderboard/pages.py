@@ -20,6 +20,7 @@ from leaderboard import formatting, urls
 from leaderboard.board import Board, BoardRow
 from leaderboard.frame import Frame
 from leaderboard.organizer_page import ResultSetsPage, StatusPage
+from leaderboard.overview_page import OverviewPage
 from leaderboard.participant_page import MePage
 from leaderboard.static_files import version
 from leaderboard.submission_page import SubmissionPage
@@ -259,6 +260,11 @@ def render_message(
         link_url=link_url,
         link_text=link_text,
     )
+
+
+def render_overview(page: OverviewPage, frame: Frame) -> str:
+    """The competition's front page: tasks, scoring, timeline, rules, data, how to take part."""
+    return render("overview.html.j2", frame, page=page)
 
 
 def render_home(frame: Frame) -> str:

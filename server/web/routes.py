@@ -35,6 +35,7 @@ from server.web import (
     board_view,
     flash,
     organizer_view,
+    overview_view,
     participant_view,
     queries,
     submission_view,
@@ -208,16 +209,26 @@ def _board_page(request: Request, phase: Phase | None, q: str, session: Session)
 
 
 @router.get("/", response_class=HTMLResponse)
-def home(request: Request, q: Annotated[str, Query(max_length=200)] = "") -> HTMLResponse:
-    """The first leaderboard whose scores everyone can see (CHEM validation for 2021)."""
+def home(request: Request) -> HTMLResponse:
+    """The competition's overview: each track's task, scoring, timeline, rules, data and how to
+    take part (the boards are one click away)."""
     ctx = _ctx(request)
+    web = web_session.current(ctx, request)
     with ctx.db.read() as session:
-        infos = board_view.phase_infos(session)
-        if not infos:
-            web = web_session.current(ctx, request)
-            return _html(pages.render_home(_frame(session, web)))
-        chosen = next((i for i in infos if not i.hidden_from_participants), infos[0])
-        return _board_page(request, chosen.phase, q, session)
+        page = overview_view.build(
+            ctx,
+            session,
+            utcnow(),
+            site_url=str(request.base_url),
+            board_of=lambda phase: _cached_board(request, session, phase, organizer=False).board,
+            signed_in=web.principal is not None,
+        )
+        frame = _frame(session, web, request=request)
+        if page is None:
+            return _html(pages.render_home(frame), request=request)
+        return _html(
+            pages.render_overview(page, frame), private=web.principal is not None, request=request
+        )
 
 
 @router.get("/tracks/{track}/phases/{phase}", response_class=HTMLResponse)

@@ -19,6 +19,7 @@ from leaderboard.organizer_page import (
     WaitingLine,
     WorkerLine,
 )
+from leaderboard.overview_page import OverviewPage, PhaseSummary, Rule, TrackOverview
 from leaderboard.participant_page import Download, MePage, MySubmission, PhaseSlot, Problem
 from leaderboard.submission_page import (
     Choice,
@@ -208,3 +209,49 @@ def me_page(problem: Problem | None = None) -> MePage:
         ),
         problem=problem,
     )  # fmt: skip
+
+
+def overview_page(signed_in: bool = False) -> OverviewPage:
+    leaders = (
+        BoardRow(1, HOSTILE, 0.0841, (), 2, NOW, 7),
+        BoardRow(2, "zero", 0.9453, (), 1, NOW, 8),
+    )
+
+    def phase(
+        track: str, name: str, title: str, visibility: str, quota: int, pid: int
+    ) -> PhaseSummary:
+        return PhaseSummary(
+            track, name, f"{track.upper()} · {name}", title, None, NOW + timedelta(days=3), True,
+            visibility, False, "the best scored submission", quota, "300 instances of 6 systems",
+            pid, leaders if visibility == "public" else (), 2, 4,
+        )  # fmt: skip
+
+    tracks = tuple(
+        TrackOverview(
+            name,
+            f"{name.upper()}: a track",
+            (
+                phase(name, "validation", "Validation (leaderboard)", "public", 100, 1 + 2 * i),
+                phase(name, "final", "Final (hidden systems)", "on_publish", 10, 2 + 2 * i),
+            ),
+            (Rule("Uploads", "100 per team"), Rule("Runtimes", HOSTILE)),
+            (Download(name, "x.zip", "training data", f"/api/v1/x/{name}/x.zip", 2048),),
+            {
+                "systems": "12",
+                "per_system": "50",
+                "control_dim": "8",
+                "impulse": "1.00",
+                "horizon": "80",
+                "clip_lo": "-10",
+                "clip_hi": "10",
+                "robots": "24",
+                "kinds": "8 bumblebees",
+                "controls": "2 to 3",
+                "dt": "0.01",
+                "steps": "200",
+                "seconds": "2",
+            },  # fmt: skip
+        )
+        for i, name in enumerate(("chem", "robo"))
+    )
+    return OverviewPage("Learning by Doing 2021", NOW, tracks, "http://example.org", signed_in)

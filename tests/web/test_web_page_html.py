@@ -58,6 +58,9 @@ RENDERERS = {
     "sign-in": lambda: pages.render_sign_in(fx.frame(), error="That token <is> not valid."),
     "message": lambda: pages.render_message(fx.frame(), title="Not found", detail=fx.HOSTILE, status=404),
     "home": lambda: pages.render_home(fx.frame()),
+    "overview": lambda: pages.render_overview(fx.overview_page(), fx.frame()),
+    "overview-signed-in": lambda: pages.render_overview(fx.overview_page(True), fx.frame(fx.participant())),
+    "publish": lambda: pages.render_publish_confirmation(fx.result_sets_page(), fx.frame(fx.organizer())),
 }  # fmt: skip
 
 

@@ -111,7 +111,12 @@ def test_upload_evaluate_and_see_it_everywhere(site: Site) -> None:
     assert f'href="/submissions/{sid}"' in row.group(0)
     cells = re.findall(r'<td class="num">([^<]*)</td>', row.group(0))
     assert cells[:7] == ["0.0841", *AJOO_VALIDATION.values()]
-    assert valid_page(site.client().get("/")) == board  # the front page is this board
+    # the front page is the overview; its CHEM validation leaders are this board's first rows
+    overview = valid_page(site.client().get("/"))
+    leaders = re.search(r'<table class="phases" id="phases-chem">.*?</table>', overview, re.S)
+    assert leaders is not None
+    assert re.search(r"<li><span class=\"team-name\">Team &lt;Alice&gt; &amp; co</span> "
+                     r'<span class="num">0.0841</span></li>', leaders.group(0))  # fmt: skip
 
     # another team sees the public part: scores and plots, but no file, log or provenance
     bob = site.client("bob")
@@ -554,3 +559,41 @@ def test_static_assets_and_unknown_pages(site: Site) -> None:
 @pytest.mark.parametrize("path", ["/", "/tracks/chem/phases/final", "/sign-in"])
 def test_anonymous_pages_are_valid(site: Site, path: str) -> None:
     valid_page(site.client().get(path))
+
+
+def test_the_overview_says_what_to_do_and_how(site: Site) -> None:
+    """The front page: each track's task and formula, the phases with what is public when, the
+    rules with the phase's figures, the data downloadable without signing in, and how to submit
+    (form, CLI, HTTP) with this site's address and the phases' API ids."""
+    anon = site.client()
+    page = valid_page(anon.get("/"))
+    for track in ("chem", "robo"):
+        assert f'<section id="track-{track}"' in page
+    assert "<var>J</var><sub>dev</sub> = √(" in page  # the CHEM formula
+    assert "(dev ⁄ <var>d</var><sub>LQR</sub>)" in page  # the ROBO loss
+    assert "300 instances of 6 systems" in page
+    assert "240 trajectories of 12 robots" in page
+    assert "hidden until the organizers publish the final ranking" in page
+    assert "public as soon as computed" in page
+    assert "the best scored submission" in page and "the last scored submission" in page
+    rules = re.search(r'<dl class="kv rules" id="rules-robo">(.*?)</dl>', page, re.S)
+    assert rules is not None
+    for words in ("within 16 s", "within 80 ms", "10 late answers in a row", "without network",
+                  "Python 3.8 with the 2021 competition", "python:3.8*"):  # fmt: skip
+        assert words in rules.group(1), words
+    assert "no score yet" in page  # ROBO validation has no scored submission
+    downloads = re.findall(
+        r'<a href="(/api/v1/competitions/[^"]+/downloads/[^"]+)" download>', page
+    )
+    assert {u.rsplit("/", 1)[1] for u in downloads} >= {"submission_template.csv", "controller.py"}
+    for url in downloads:
+        if url.endswith((".csv", ".py")):
+            assert anon.get(url).status_code == 200  # no sign-in needed
+    assert "export LBD_URL=http://testserver" in page
+    with site.ctx.db.read() as session:
+        ids = {(p.track.name, p.name): p.id for p in session.query(Phase).all()}
+    assert f"http://testserver/api/v1/phases/{ids['robo', 'final']}/submissions" in page
+    assert 'href="/sign-in">sign in</a>' in page
+    signed_in = valid_page(site.client("alice").get("/"))
+    assert "you are signed in" in signed_in
+    assert "Sign out" in signed_in

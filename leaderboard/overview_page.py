@@ -1,0 +1,67 @@
+"""The competition's front page as data: each track's task, how it is scored, its phases (when
+they are open, what is public when, which submission counts, the quota), the rules a submission
+runs under, the data to download, the current leaders of the public boards, and how to submit.
+
+The tasks and the scoring formulas are those of the two Learning-by-Doing track kinds this server
+evaluates (CHEM, ROBO); the figures on the page (systems, instances, budgets, limits, dates) come
+from the loaded competition.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from datetime import datetime
+
+from leaderboard.board import BoardRow
+from leaderboard.participant_page import Download
+
+
+@dataclass(frozen=True)
+class Rule:
+    """One line of a track's rules: what is limited and to what, in words."""
+
+    label: str
+    value: str
+
+
+@dataclass(frozen=True)
+class PhaseSummary:
+    track: str
+    phase: str
+    label: str
+    title: str
+    opens_at: datetime | None
+    closes_at: datetime | None
+    is_open: bool
+    visibility: str  # "public" | "on_publish"
+    published: bool
+    counting: str  # in words: "the best scored submission"
+    quota: int | None
+    scope: str  # what is scored, in words: "300 instances of 6 systems"
+    api_id: int  # the phase's id in the API's URLs
+    leaders: tuple[BoardRow, ...] = ()  # the first rows of its board, where scores are public
+    ranked: int = 0  # teams with a score on that board
+    precision: int = 4
+
+    @property
+    def scores_public(self) -> bool:
+        return self.visibility == "public" or self.published
+
+
+@dataclass(frozen=True)
+class TrackOverview:
+    name: str  # "chem" | "robo"
+    title: str
+    phases: tuple[PhaseSummary, ...]
+    rules: tuple[Rule, ...]
+    downloads: tuple[Download, ...]
+    facts: dict[str, str] = field(default_factory=dict)  # figures the task text quotes
+
+
+@dataclass(frozen=True)
+class OverviewPage:
+    competition: str
+    now: datetime
+    tracks: tuple[TrackOverview, ...]
+    site_url: str  # what the command-line examples point at
+    signed_in: bool = False
