@@ -250,7 +250,7 @@ def overview_page(signed_in: bool = False) -> OverviewPage:
                 "dt": "0.01",
                 "steps": "200",
                 "seconds": "2",
-            },  # fmt: skip
+            },
         )
         for i, name in enumerate(("chem", "robo"))
     )

@@ -575,7 +575,8 @@ def test_the_overview_says_what_to_do_and_how(site: Site) -> None:
     assert "240 trajectories of 12 robots" in page
     assert "hidden until the organizers publish the final ranking" in page
     assert "public as soon as computed" in page
-    assert "the best scored submission" in page and "the last scored submission" in page
+    assert "the best scored submission" in page
+    assert "the last scored submission" in page
     rules = re.search(r'<dl class="kv rules" id="rules-robo">(.*?)</dl>', page, re.S)
     assert rules is not None
     for words in ("within 16 s", "within 80 ms", "10 late answers in a row", "without network",
