@@ -11,36 +11,28 @@ from __future__ import annotations
 
 import csv
 import io
-import os
 import re
-import signal
-import socket
-import subprocess
-import sys
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
 
 import httpx
 import pytest
-from _repo_on_path import REPO
+from browser_support import (
+    Server,
+    chromium,
+    form_upload,
+    serve,
+    shot,
+    sign_in,
+    signed_in_http,
+    wait_done,
+)
 from conftest import AJOO
 from playwright.sync_api import Browser, FilePayload, Page
 from playwright.sync_api import Error as PlaywrightError
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
-SHOTS = REPO / "test-artifacts" / "screenshots"
 BAD_CSV = b"ID,System,U1\n1!,system_01,0.5\n"
 ZERO_CONTROLLER = (
     b"class controller:\n"
@@ -51,107 +43,10 @@ ZERO_CONTROLLER = (
 )
 
 
-def chromium_path() -> str:
-    return os.environ.get("LBD_TEST_CHROMIUM") or "/usr/bin/chromium"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-@dataclass
-class Server:
-    url: str
-    env: dict[str, str]
-    organizer_token: str
-    process: subprocess.Popen[str]
-
-    def create_user(self, name: str, team: str) -> str:
-        out = subprocess.run(
-            [sys.executable, "-m", "server.cli.main", "admin", "create-user", name, "--team", team, "--role", "participant"],
-            env=self.env, capture_output=True, text=True, check=True, timeout=60, cwd=REPO,
-        )  # fmt: skip
-        return out.stdout.strip().splitlines()[-1]
-
-
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
-    data = tmp_path_factory.mktemp("lbd-serve")
-    port = free_port()
-    env = {
-        **os.environ,
-        "LBD_DATA_DIR": str(data),
-        "LBD_WORKERS": "1",
-        "LBD_PORT": str(port),
-        "LBD_HOST": "127.0.0.1",
-        "LBD_POLL_SECONDS": "0.2",
-        "LBD_HEARTBEAT_SECONDS": "1",  # progress reaches the database with each heartbeat
-        # ROBO runs our own trusted zero controller here: the local runner is explicitly allowed
-        "LBD_RUNNER": "local",
-        "LBD_ALLOW_LOCAL_RUNNER": "true",
-        "PYTHONUNBUFFERED": "1",
-    }
-    log = (data / "serve.log").open("w")
-    process = subprocess.Popen(
-        [sys.executable, "-m", "server.cli.main", "serve"],
-        env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=log, text=True, start_new_session=True,
-    )  # fmt: skip
-    url = f"http://127.0.0.1:{port}"
-    token = ""
-    try:
-        assert process.stdout is not None
-        deadline = time.monotonic() + 90
-        line = process.stdout.readline()
-        match = re.search(r"(lbd_[A-Za-z0-9_-]+)", line)
-        assert match, f"no organizer token printed: {line!r}"
-        token = match.group(1)
-        while time.monotonic() < deadline:
-            try:
-                if httpx.get(f"{url}/healthz", timeout=2).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                time.sleep(0.3)
-        else:
-            pytest.fail("lbd serve did not answer /healthz: " + (data / "serve.log").read_text())
-        yield Server(url, env, token, process)
-    finally:
-        process.terminate()
-        try:
-            process.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            os.killpg(process.pid, signal.SIGKILL)
-            process.wait(timeout=10)
-        log.close()
-
-
-def signed_in_http(server: Server, token: str) -> httpx.Client:
-    client = httpx.Client(base_url=server.url, follow_redirects=False, timeout=30)
-    assert client.post("/sign-in", data={"token": token}).status_code == 303
-    return client
-
-
-def form_upload(client: httpx.Client, phase: str, data: bytes, name: str) -> int:
-    csrf = re.search(r'name="csrf" value="([0-9a-f]{64})"', client.get("/me").text)
-    assert csrf
-    response = client.post(
-        f"/me/tracks/chem/phases/{phase}/submissions",
-        data={"csrf": csrf.group(1)},
-        files={"file": (name, data, "text/csv")},
-    )
-    assert response.status_code == 303, response.text[:2000]
-    return int(response.headers["location"].rsplit("/", 1)[1])
-
-
-def wait_done(client: httpx.Client, sid: int, timeout: float = 120) -> dict[str, object]:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        status = client.get(f"/submissions/{sid}/progress.json").json()
-        if status["state"] == "done":
-            return status  # type: ignore[no-any-return]
-        time.sleep(0.3)
-    pytest.fail(f"submission {sid} did not finish")
+    with serve(tmp_path_factory.mktemp("lbd-serve")) as running:
+        yield running
 
 
 def zero_controls() -> bytes:
@@ -170,33 +65,22 @@ def zero_controls() -> bytes:
 
 @pytest.fixture(scope="module")
 def browser() -> Iterator[Browser]:
-    from playwright.sync_api import sync_playwright
-
-    SHOTS.mkdir(parents=True, exist_ok=True)
-    with sync_playwright() as p:
-        instance = p.chromium.launch(
-            executable_path=chromium_path(), args=CHROMIUM_ARGS, headless=True
-        )
+    with chromium() as instance:
         yield instance
-        instance.close()
 
 
-def shot(page: Page, name: str) -> None:
-    page.screenshot(path=str(SHOTS / f"{name}.png"), full_page=True)
+def upload_in_page(page: Page, track: str, phase: str, name: str, data: bytes) -> None:
+    """The /me upload form: pick the track and phase, choose the file, upload."""
+    page.locator("#upload-phase").select_option(f"{track}/{phase}")
+    mime = "text/csv" if name.endswith(".csv") else "application/octet-stream"
+    page.locator("#upload-file").set_input_files(
+        files=FilePayload(name=name, mimeType=mime, buffer=data)
+    )
+    page.locator("#upload-form").get_by_role("button", name="Upload").click()
 
 
-def upload_in_page(page: Page, name: str, data: bytes) -> None:
-    field = page.locator("#file-chem-validation")
-    field.set_input_files(files=FilePayload(name=name, mimeType="text/csv", buffer=data))
-    field.locator("xpath=ancestor::form").get_by_role("button", name="Upload").click()
-
-
-def sign_in(page: Page, server: Server, token: str) -> None:
-    page.goto(f"{server.url}/sign-in")
-    shot(page, "sign-in")
-    page.get_by_label("API token").fill(token)
-    page.get_by_role("button", name="Sign in").click()
-    page.wait_for_url(f"{server.url}/me")
+def uploads_left(page: Page, track: str, phase: str) -> str:
+    return page.locator(f'#upload-phase option[value="{track}/{phase}"]').inner_text()
 
 
 def test_pages_in_a_real_browser(server: Server, browser: Browser) -> None:
@@ -205,17 +89,19 @@ def test_pages_in_a_real_browser(server: Server, browser: Browser) -> None:
     carol = signed_in_http(server, server.create_user("carol", "carolina"))
 
     # two teams submit first, so alice's submission waits in the queue behind them
-    bob_sid = form_upload(bob, "validation", zero_controls(), "zero.csv")
-    carol_sid = form_upload(carol, "validation", AJOO.read_bytes(), "ajoo.csv")
+    bob_sid = form_upload(bob, "chem", "validation", zero_controls(), "zero.csv")
+    carol_sid = form_upload(carol, "chem", "validation", AJOO.read_bytes(), "ajoo.csv")
 
     context = browser.new_context(viewport={"width": 1280, "height": 900})
     page = context.new_page()
     errors: list[str] = []
     page.on("pageerror", lambda exc: errors.append(str(exc)))
+    page.goto(f"{server.url}/sign-in")
+    shot(page, "sign-in")
     sign_in(page, server, alice_token)
 
     # --- upload through the form, then watch the progress on the submission page
-    upload_in_page(page, "ajoo.csv", AJOO.read_bytes())
+    upload_in_page(page, "chem", "validation", "ajoo.csv", AJOO.read_bytes())
     page.wait_for_url(re.compile(r".*/submissions/\d+$"))
     alice_sid = int(page.url.rsplit("/", 1)[1])
     shot(page, "submission-waiting")
@@ -240,16 +126,22 @@ def test_pages_in_a_real_browser(server: Server, browser: Browser) -> None:
     assert page.locator("#verdict").inner_text() == "scored"
     assert page.locator("#score").inner_text() == "0.0841"  # ACCEPTANCE.md, validation 0.084143
 
-    # --- plots: one distribution and the worst instance of each of the 6 systems, all drawn
+    # --- plots: the distribution, the controls and the worst instance of each of the 6 systems,
+    # drawn by the worker at twice their page size
+    page.evaluate(
+        "document.querySelectorAll('img[loading=lazy]').forEach(i => i.loading = 'eager')"
+    )
     page.wait_for_function(
         "() => [...document.querySelectorAll('img.plot')].every(i => i.complete && i.naturalWidth > 0)",
         timeout=60_000,
     )
     sizes = page.eval_on_selector_all(
-        "img.plot", "imgs => imgs.map(i => [i.naturalWidth, i.naturalHeight])"
+        "img.plot",
+        "imgs => imgs.map(i => [i.naturalWidth, i.naturalHeight,"
+        " +i.getAttribute('width'), +i.getAttribute('height')])",
     )
-    assert len(sizes) == 7
-    assert all(w > 100 and h > 100 for w, h in sizes)
+    assert len(sizes) == 8
+    assert all(w == 2 * cw and h == 2 * ch and cw > 500 for w, h, cw, ch in sizes), sizes
     shot(page, "submission-done")
 
     wait_done(bob, bob_sid)
@@ -304,7 +196,7 @@ def test_pages_in_a_real_browser(server: Server, browser: Browser) -> None:
 
     # --- the board refreshes itself while an evaluation runs
     second = signed_in_http(server, server.create_user("dave", "dave's"))
-    dave_sid = form_upload(second, "validation", AJOO.read_bytes(), "ajoo.csv")
+    dave_sid = form_upload(second, "chem", "validation", AJOO.read_bytes(), "ajoo.csv")
     page.goto(f"{server.url}/tracks/chem/phases/validation")
     page.evaluate("window.__noReload = 43")
     page.wait_for_function(
@@ -315,8 +207,8 @@ def test_pages_in_a_real_browser(server: Server, browser: Browser) -> None:
 
     # --- a bad upload shows the API's problem and costs nothing
     page.goto(f"{server.url}/me")
-    before = page.locator("#file-chem-validation-quota").inner_text()
-    upload_in_page(page, "bad.csv", BAD_CSV)
+    before = uploads_left(page, "chem", "validation")
+    upload_in_page(page, "chem", "validation", "bad.csv", BAD_CSV)
     page.wait_for_selector("#upload-problem")
     problem = page.locator("#upload-problem").inner_text()
     api = httpx.post(
@@ -327,12 +219,13 @@ def test_pages_in_a_real_browser(server: Server, browser: Browser) -> None:
     assert api["code"] in problem
     assert api["detail"] in problem
     assert "cost no quota" in problem
-    assert page.locator("#file-chem-validation-quota").inner_text() == before
+    assert "Unprocessable" not in problem
+    assert uploads_left(page, "chem", "validation") == before
     shot(page, "me-bad-upload")
 
     # --- a hidden final phase shows no scores to a participant
     final_sid = form_upload(
-        signed_in_http(server, alice_token), "final", AJOO.read_bytes(), "ajoo.csv"
+        signed_in_http(server, alice_token), "chem", "final", AJOO.read_bytes(), "ajoo.csv"
     )
     wait_done(signed_in_http(server, alice_token), final_sid)
     page.goto(f"{server.url}/tracks/chem/phases/final")
@@ -357,8 +250,11 @@ def test_pages_in_a_real_browser(server: Server, browser: Browser) -> None:
     shot(organizer, "organizer")
     organizer.goto(f"{server.url}/organizer/tracks/chem/phases/final/result-sets")
     shot(organizer, "result-sets")
-    organizer.get_by_role("button", name="Publish the official scores").click()
-    organizer.wait_for_selector("text=Published")
+    organizer.get_by_role("link", name="Publish the official scores…").click()
+    organizer.wait_for_selector("text=This cannot be undone.")
+    shot(organizer, "publish-confirmation")
+    organizer.get_by_role("button", name="Yes, publish the official scores").click()
+    organizer.wait_for_selector("#flash >> text=Published")
     page.goto(f"{server.url}/tracks/chem/phases/final")
     assert page.locator("#board tbody tr").count() == 1
     assert "0.0890" in page.inner_text("#board")  # ACCEPTANCE.md: Ajoo final 0.08900573360205216
@@ -400,11 +296,7 @@ def test_robo_progress_advances_and_plots_render(server: Server, browser: Browse
     errors: list[str] = []
     page.on("pageerror", lambda exc: errors.append(str(exc)))
     sign_in(page, server, token)
-    field = page.locator("#file-robo-validation")
-    field.set_input_files(
-        files=FilePayload(name="controller.py", mimeType="text/x-python", buffer=ZERO_CONTROLLER)
-    )
-    field.locator("xpath=ancestor::form").get_by_role("button", name="Upload").click()
+    upload_in_page(page, "robo", "validation", "controller.py", ZERO_CONTROLLER)
     page.wait_for_url(re.compile(r".*/submissions/\d+$"))
     done: list[int] = []
     deadline = time.monotonic() + 300
@@ -433,6 +325,9 @@ def test_robo_progress_advances_and_plots_render(server: Server, browser: Browse
     assert len(done) >= 4, f"the bar did not advance in steps: {done}"
     assert 0 < done[len(done) // 2] < 240
     assert page.locator("#score").inner_text() == "100.000"  # ACCEPTANCE.md: zero controller
+    page.evaluate(
+        "document.querySelectorAll('img[loading=lazy]').forEach(i => i.loading = 'eager')"
+    )
     page.wait_for_function(
         "() => [...document.querySelectorAll('img.plot')].every(i => i.complete && i.naturalWidth > 0)",
         timeout=120_000,
@@ -440,8 +335,8 @@ def test_robo_progress_advances_and_plots_render(server: Server, browser: Browse
     sizes = page.eval_on_selector_all(
         "img.plot", "imgs => imgs.map(i => [i.naturalWidth, i.naturalHeight])"
     )
-    assert len(sizes) == 1 + 3  # the thumbnail grid and the three worst trajectories
-    assert sizes[0][1] > 600  # 240 cells
+    assert len(sizes) == 2 + 3  # the grid, the answer times, the three worst trajectories
+    assert sizes[0][1] > 1200  # 240 cells, at twice the page size
     shot(page, "submission-robo-done")
     page.goto(f"{server.url}/tracks/robo/phases/validation")
     row = page.locator("#board tbody tr").first.inner_text()
