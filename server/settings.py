@@ -183,7 +183,9 @@ class Settings(BaseSettings):
     janitor_seconds: float = Field(default=5.0, gt=0, description="interval of the janitor sweep")
     poll_seconds: float = Field(default=2.0, gt=0, description="idle workers look for queued rows")
     keep_curves: bool = Field(
-        default=True, description="store CHEM Y(t) and ROBO paths for the pages"
+        default=True,
+        description="store what the plots draw: CHEM Y(t) and controls, ROBO paths, controls and "
+        "answer times",
     )
     log_tail_bytes: int = Field(
         default=8192, ge=0, description="ROBO controller output kept with a result (the tail)"
