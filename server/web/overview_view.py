@@ -15,11 +15,12 @@ from leaderboard.formatting import duration, precision_for
 from leaderboard.overview_page import OverviewPage, PhaseSummary, Rule, TrackOverview
 from leaderboard.pages import RULE_TEXT
 from sandbox.budgets import Budgets
+from sandbox.images import ImagePolicy
 from server.context import ServiceContext
 from server.db.models import Phase, Visibility
 from server.services.phases import is_open
 from server.web import queries
-from server.web.participant_view import RUNTIME_WORDS, UPLOAD_KIND, download_list
+from server.web.participant_view import UPLOAD_KIND, download_list, runtime_words, runtimes
 from simulators.bundle import KIND_NICKNAMES, Bundle
 
 #: rows of a public board shown on the front page
@@ -84,6 +85,10 @@ def _facts(bundle: Bundle, track: str) -> dict[str, str]:
     }
 
 
+def image_policy_of(ctx: ServiceContext, bundle: Bundle) -> ImagePolicy:
+    return ImagePolicy.combine(bundle.image_policy, ctx.settings.image_allowlist())
+
+
 def _seconds(value: float) -> str:
     return (
         f"{value * 1000:g} ms" if value < 1 else duration(value) if value >= 60 else f"{value:g} s"
@@ -141,18 +146,15 @@ def _rules(
             "file system but for a small /tmp; the hidden targets never enter it.",
         )
     )
-    allowlist = ctx.settings.image_allowlist()
-    by_profile: dict[str, list[str]] = {}
-    for pattern, profile in allowlist.entries:
-        by_profile.setdefault(profile, []).append(pattern)
+    policy = image_policy_of(ctx, bundle)
+    named = "; ".join(
+        f"{words} (metadata naming {', '.join(names)})" for words, names in runtimes(policy)
+    )
     out.append(
         Rule(
             "Runtimes",
-            "; ".join(
-                f"{RUNTIME_WORDS.get(p, p)} (metadata naming {', '.join(patterns)})"
-                for p, patterns in by_profile.items()
-            )
-            + f". Without metadata: {RUNTIME_WORDS.get(allowlist.default_profile, allowlist.default_profile)}.",
+            f"{named}. Without metadata, or for a bare controller.py: "
+            f"{runtime_words(policy.default_profile)}.",
         )
     )
     return tuple(out)

@@ -13,6 +13,7 @@ from sqlalchemy.orm import Session
 from leaderboard.board import Board
 from leaderboard.formatting import precision_for, timestamp
 from leaderboard.participant_page import Download, MePage, MySubmission, PhaseSlot, Problem
+from sandbox.images import ImagePolicy
 from sandbox.verdicts import Verdict
 from server.api.deps import Principal
 from server.context import ServiceContext
@@ -21,15 +22,15 @@ from server.services import downloads, quota
 from server.services.errors import ServiceError
 from server.services.phases import is_open
 from server.services.visibility import scores_visible
-from server.settings import Settings
 from server.web import queries, submission_view
 from server.web.board_view import label
 from server.web.submission_view import where_text
 
 UPLOAD_KIND = {
     "chem": (
-        ".csv,text/csv",
-        "a CSV with one row per instance and its U1..U8 (the layout of the submission template)",
+        ".csv,.zip,text/csv,application/zip",
+        "a CHEM control CSV, or a zip holding one: one row per instance with its U1..U8 (the "
+        "layout of the submission template)",
     ),
     "robo": (
         ".zip,.py,application/zip",
@@ -203,41 +204,69 @@ PROBLEM_TITLES: dict[int, str] = {
 }
 
 
-def image_help(settings: Settings) -> tuple[str, ...]:
-    """What a submission's ``metadata`` file may name (the runner allowlist, in words)."""
-    allowlist = settings.image_allowlist()
+def image_policy(ctx: ServiceContext, session: Session) -> ImagePolicy:
+    """The names a ROBO ``metadata`` may give, as uploads are checked against them: the
+    organizer's allowlist, then the competition's ``robo/images.json``, then our built-in ones."""
+    comp = queries.competition(session)
+    bundle = ctx.bundle(comp.bundle_path, comp.bundle_checksum) if comp is not None else None
+    return ImagePolicy.combine(
+        bundle.image_policy if bundle is not None else None, ctx.settings.image_allowlist()
+    )
+
+
+#: Runner profiles in words (sandbox.images.PROFILES; imported ones are named by the organizer).
+RUNTIME_WORDS = {
+    "current": "Python 3.11 with today's numpy, scipy and scikit-learn",
+    "2021": "Python 3.8 with the 2021 competition's library versions",
+    "r": "R with jsonlite and pbdZMQ (an rzmq-compatible package)",
+}
+
+
+def runtime_words(profile: str) -> str:
+    return RUNTIME_WORDS.get(profile, f"the organizers' image {profile}")
+
+
+def runtimes(policy: ImagePolicy) -> list[tuple[str, list[str]]]:
+    """(the runtime in words, the names that select it), in the policy's order."""
     by_profile: dict[str, list[str]] = {}
-    for pattern, profile in allowlist.entries:
-        by_profile.setdefault(profile, []).append(pattern)
+    for entry in policy.entries:
+        names = by_profile.setdefault(entry.profile, [])
+        if entry.written not in names:
+            names.append(entry.written)
+    return [(runtime_words(profile), names) for profile, names in by_profile.items()]
+
+
+def image_help(policy: ImagePolicy) -> tuple[str, ...]:
+    """What a submission's ``metadata`` file may name, in words."""
     lines = [
-        "The first word of metadata names the image your controller runs in; only these names "
-        "are accepted (* matches anything, [0-9] any digit):"
+        "The first word of metadata names the image your controller runs in; these names are "
+        "accepted (* matches anything, [0-9] any digit):"
     ]
-    for name, patterns in by_profile.items():
-        lines.append(f"{', '.join(patterns)}: {RUNTIME_WORDS.get(name, name)}.")
+    lines += [f"{', '.join(names)}: {words}." for words, names in runtimes(policy)]
+    if policy.unknown.action == "run" and policy.unknown.profile is not None:
+        lines.append(
+            f"Any other name runs on {runtime_words(policy.unknown.profile)}, with a warning."
+        )
     lines.append(
-        "Without a metadata file (or a bare controller.py) your controller runs in the "
-        f"{RUNTIME_WORDS.get(allowlist.default_profile, allowlist.default_profile)} image."
+        "Without a metadata file (or a bare controller.py) your controller runs on "
+        f"{runtime_words(policy.default_profile)}."
     )
     return tuple(lines)
 
 
-#: Runner profiles in words (sandbox.images.PROFILES).
-RUNTIME_WORDS = {
-    "current": "Python 3.11 with today's numpy, scipy and scikit-learn",
-    "2021": "Python 3.8 with the 2021 competition's library versions",
-}
+#: the rules of a refused upload whose page says what ``metadata`` may name
+IMAGE_RULES = frozenset({"unknown_image", "image_runtime_mismatch", "image_name_invalid"})
 
 
 def problem_of(
-    error: ServiceError, track: str, phase: str, settings: Settings | None = None
+    error: ServiceError, track: str, phase: str, policy: ImagePolicy | None = None
 ) -> Problem:
     """A refused upload as the page shows it: a title in words, the API's detail and code."""
     extra: dict[str, Any] = error.extra
     location = extra.get("location")
     help_lines: tuple[str, ...] = ()
-    if error.code == "unknown_image" and settings is not None:
-        help_lines = image_help(settings)
+    if (error.code in IMAGE_RULES or "image" in error.code) and policy is not None:
+        help_lines = image_help(policy)
     return Problem(
         title=PROBLEM_TITLES.get(error.status, "The upload was refused"),
         detail=error.detail,

@@ -240,14 +240,14 @@ def test_me_page_shows_progress_counted_rank_and_cancel() -> None:
 
 
 def test_unknown_image_problem_says_what_metadata_may_name() -> None:
+    from sandbox.images import ImagePolicy
     from server.services.errors import InvalidUploadError
-    from server.settings import Settings
     from server.web.participant_view import problem_of
 
     error = InvalidUploadError(
         "the image 'tensorflow:2.4' named in metadata is not allowed", code="unknown_image"
     )
-    problem = problem_of(error, "robo", "validation", Settings(database_url="sqlite://"))
+    problem = problem_of(error, "robo", "validation", ImagePolicy.default())
     assert problem.title == "The file was refused"
     html = pages.render_me(fx.me_page(problem), fx.frame(fx.participant()))
     shown = re.search(
@@ -258,6 +258,7 @@ def test_unknown_image_problem_says_what_metadata_may_name() -> None:
     assert "Unprocessable" not in html
     assert "python:3.8*" in shown.group(1)
     assert "Python 3.8 with the 2021 competition" in shown.group(1)
+    assert "r-base:*" in shown.group(1)
     assert "Without a metadata file" in shown.group(1)
 
 

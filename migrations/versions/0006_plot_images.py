@@ -2,8 +2,8 @@
 result, so that pages serve stored files instead of drawing figures on a view. On PostgreSQL the
 images (PNG, already compressed) are stored without pglz compression.
 
-Revision ID: 0004
-Revises: 0003
+Revision ID: 0006
+Revises: 0005
 Create Date: 2026-12-19 21:02:58.182082
 """
 
@@ -16,8 +16,8 @@ from alembic import op
 
 import server.db.base
 
-revision: str = "0004"
-down_revision: str | None = "0003"
+revision: str = "0006"
+down_revision: str | None = "0005"
 branch_labels: str | Sequence[str] | None = None
 depends_on: str | Sequence[str] | None = None
 
