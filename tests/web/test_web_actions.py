@@ -57,7 +57,10 @@ def test_one_form_uploads_to_the_phase_picked(site: Site) -> None:
     assert problem is not None
     assert "<strong>The file was refused.</strong>" in problem.group(1)
     assert "Unprocessable" not in html
-    assert '<option value="chem/validation" data-accept=".csv,.zip,text/csv,application/zip" selected>' in html
+    assert (
+        '<option value="chem/validation" data-accept=".csv,.zip,text/csv,application/zip" selected>'
+        in html
+    )
     # a phase that does not exist is not found, and nothing is stored
     assert pick_upload(alice, "chem/nope", AJOO.read_bytes()).status_code == 404
     with site.ctx.db.read() as session:
