@@ -413,7 +413,7 @@ def main() -> None:
 
     html = pages.render_board(board, frame)
     naive_html = naive.render(board=board, url=urls.submission, full=formatting.full)
-    assert html.count("<tr>") - 1 == args.teams  # header row + one per team
+    assert html.count("<tr") - 1 == args.teams  # header row + one per team (unranked ones too)
     assert naive_html.count("<tr") - 1 == args.teams
 
     render_med, render_min, render_cpu = timings_ms(

@@ -77,10 +77,9 @@ def render(template: str, frame: Frame, **context: Any) -> str:
     return environment().get_template(template).render(frame=frame, **context)
 
 
-#: One board row as display text: the row's opening tag, rank, team, link, the team cell's title
-#: attribute, score, extra cells, submissions, time, ISO time. Only the team, its title and the
-#: link may hold user-chosen characters (the title is escaped here, the template escapes the rest).
-BoardLine = tuple[str, str, str, str, str, str, tuple[str, ...], int, str, str]
+#: One board row: whether its team is unranked (no scored submission), and the row's HTML. Only
+#: the team name and the submission link come from users; both are escaped here.
+BoardLine = tuple[bool, str]
 
 #: Team names longer than this may be cut off on screen: their cell carries the full name in a
 #: ``title`` (the link text itself is always the whole name, for screen readers and search).
@@ -91,11 +90,12 @@ MY_ROW_ID = "my-team"
 
 
 def board_lines(board: Board) -> list[BoardLine]:
-    """The board's rows as display strings, in rank order.
+    """The board's rows as HTML, in rank order.
 
     The page's script sorts numeric columns by their printed text (missing values last) and the
     score column by rank, which the ranking computed at full precision. This loop runs 10,000
-    times per page (bench/leaderboard_render.py), hence the local names and plain tuples.
+    times per page (bench/leaderboard_render.py), hence the local names and one f-string per row:
+    a row built in the template cost a third more.
     """
     spec = f".{board.precision}f"
     missing = formatting.MISSING
@@ -113,25 +113,24 @@ def board_lines(board: Board) -> list[BoardLine]:
     for r in board.rows:
         when = minute(r.submitted_at)
         sid = r.submission_id
-        team = r.team
+        team = escape(r.team)
         score = r.score
         ranked = score is not None and score == score
+        title = f' title="{team}"' if len(r.team) > LONG_TEAM else ""
+        if sid is None:
+            name = f"<span{title}>{team}</span>"
+        else:
+            href = f"/submissions/{sid}" if type(sid) is int else escape(submission(sid))
+            name = f'<a href="{href}"{title}>{team}</a>'
+        cells = "".join([f'<td class="num">{number(v)}</td>' for v in r.columns])
+        counted = f'<time datetime="{when[:10]}T{when[11:]}Z">{when}</time>' if when else missing
         append(
             (
-                "<tr>" if ranked else UNRANKED_ROW,
-                missing if r.rank is None or not ranked else str(r.rank),
-                team,
-                ""
-                if sid is None
-                else f"/submissions/{sid}"
-                if type(sid) is int
-                else submission(sid),
-                f' title="{escape(team)}"' if len(team) > LONG_TEAM else "",
-                number(score),
-                tuple(map(number, r.columns)),
-                r.submissions,
-                when or missing,
-                f"{when[:10]}T{when[11:]}Z" if when else "",
+                not ranked,
+                f"{'<tr>' if ranked else UNRANKED_ROW}"
+                f"<td>{r.rank if ranked and r.rank is not None else missing}</td>"
+                f'<th scope="row">{name}</th><td class="num">{number(score)}</td>{cells}'
+                f'<td class="num">{r.submissions}</td><td>{counted}</td></tr>',
             )
         )
     return lines
@@ -157,7 +156,7 @@ def render_board_region(board: Board) -> Markup:
         .render(
             board=board,
             rows=rows,
-            unranked=sum(1 for line in rows if line[0] == UNRANKED_ROW),
+            unranked=sum(1 for unranked, _ in rows if unranked),
             columns_caption="per-column means (" + ", ".join(labels) + ")",
         )
     )
