@@ -111,12 +111,15 @@ def test_pages_in_a_real_browser(server: Server, browser: Browser) -> None:
         if page.locator("#verdict").count():
             break
         label = page.locator("#progress-text")
-        if label.count():
-            text = label.inner_text()
-            if not seen or seen[-1] != text:
-                seen.append(text)
-            value = page.eval_on_selector("#progress-bar", "b => [b.value, b.max]")
-            assert 0 <= value[0] <= value[1]
+        try:
+            if label.count():
+                text = label.inner_text(timeout=2000)
+                if not seen or seen[-1] != text:
+                    seen.append(text)
+                value = page.eval_on_selector("#progress-bar", "b => [b.value, b.max]")
+                assert 0 <= value[0] <= value[1]
+        except PlaywrightError:  # the page reloaded with the verdict while we read it
+            pass
         time.sleep(0.1)
     else:
         pytest.fail(f"the page never showed a verdict; progress seen: {seen}")
