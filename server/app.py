@@ -14,7 +14,7 @@ from fastapi import FastAPI
 
 import server.web.errors
 import server.web.routes
-from server.api import body_limit, problems
+from server.api import body_limit, nul_guard, openapi, problems
 from server.api.routes import accounts, competitions, leaderboards, organizer, submissions, system
 from server.context import ServiceContext
 from server.db.engine import Database
@@ -56,6 +56,7 @@ def create_app(
     problems.install(app)
     server.web.errors.install(app)  # unknown page URLs get an HTML page in a browser
     body_limit.install(app, settings.max_upload_bytes)
+    nul_guard.install(app)
     for router in (
         system.router,
         accounts.router,
@@ -66,4 +67,5 @@ def create_app(
     ):
         app.include_router(router)
     app.include_router(server.web.routes.router)
+    openapi.install(app)
     return app

@@ -15,6 +15,7 @@ from leaderboard.formatting import precision_for, timestamp
 from leaderboard.participant_page import Download, MePage, MySubmission, PhaseSlot, Problem
 from sandbox.images import ImagePolicy
 from sandbox.verdicts import Verdict
+from server import filenames
 from server.api.deps import Principal
 from server.context import ServiceContext
 from server.db.models import Phase
@@ -149,7 +150,7 @@ def my_submissions(
                 id=s.id,
                 track=row.track,
                 phase=s.phase.name,
-                filename=s.filename,
+                filename=filenames.shown(s.filename),
                 created_at=s.created_at,
                 state=state,
                 verdict=verdict,

@@ -9,18 +9,23 @@ a cookie session (:mod:`server.web.session`).
 
 from __future__ import annotations
 
+import io
 from typing import Annotated, Any
 from urllib.parse import urlencode
 
-from fastapi import APIRouter, File, Form, Query, Request, UploadFile
+from fastapi import APIRouter, Form, Query, Request
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, RedirectResponse, Response
 from sqlalchemy.orm import Session
+from starlette.concurrency import run_in_threadpool
 
 from leaderboard import pages, urls
 from leaderboard.frame import Frame, Viewer
 from leaderboard.plots.cache import PlotCache
 from leaderboard.plots.render import FORMATS, MEDIA_TYPES
 from leaderboard.static_files import asset
+from server.api.params import DbId
+from server.api.problems import ApiProblemError
+from server.api.uploads import UPLOAD_BODY, UploadForm, read_upload, upload_slot
 from server.context import ServiceContext
 from server.db.base import utcnow
 from server.db.models import EvaluationState, Phase
@@ -262,7 +267,7 @@ def board_status(request: Request, track: str, phase: str) -> JSONResponse:
 @router.get("/submissions/{submission_id}", response_class=HTMLResponse)
 def submission_page(
     request: Request,
-    submission_id: int,
+    submission_id: DbId,
     trajectory: Annotated[str, Query(max_length=200)] = "",
     instance: Annotated[str, Query(max_length=200)] = "",
 ) -> HTMLResponse:
@@ -281,7 +286,7 @@ def submission_page(
 
 
 @router.get("/submissions/{submission_id}/progress.json")
-def submission_progress(request: Request, submission_id: int) -> JSONResponse:
+def submission_progress(request: Request, submission_id: DbId) -> JSONResponse:
     ctx = _ctx(request)
     web = web_session.current(ctx, request)
     with ctx.db.read() as session:
@@ -302,7 +307,7 @@ def _plot_cache(ctx: ServiceContext) -> PlotCache:
 @router.get("/submissions/{submission_id}/plots/{plot}")
 def plot(
     request: Request,
-    submission_id: int,
+    submission_id: DbId,
     plot: str,
     item: Annotated[str | None, Query(max_length=200)] = None,
 ) -> Response:
@@ -460,22 +465,47 @@ def me_status(request: Request) -> JSONResponse:
     return _json({"active": active, "version": participant_view.version(subs)})
 
 
-def _upload(request: Request, track: str, phase: str, file: UploadFile, csrf: str) -> Response:
-    """An upload from a page: the same service calls (and so the same errors) as the API's."""
+async def _upload(request: Request, track: str, phase: str, *, picked: bool) -> Response:
+    """An upload from a page: the same service calls (and so the same errors) as the API's.
+
+    The session is checked before the body is read (:mod:`server.api.uploads`); with ``picked``
+    the track and phase come from the form's ``phase`` field (``track/phase``)."""
     ctx = _ctx(request)
-    web = web_session.current(ctx, request)
+    web = await run_in_threadpool(web_session.current, ctx, request)
     if web.principal is None:
         return _sign_in_redirect(request)
-    if _csrf_refused(request, web, csrf):
+    user = web.principal
+    try:
+        async with upload_slot(user.user_id, ctx.settings.max_concurrent_uploads):
+            form = await read_upload(request, max_bytes=ctx.settings.max_upload_bytes)
+            if picked:
+                track, _, phase = form.fields.get("phase", "")[:200].partition("/")
+            return await run_in_threadpool(_accept_form, request, web, track, phase, form)
+    except ApiProblemError as error:
+        refused = ServiceError(error.detail, code=error.code)
+        refused.status = error.status
+        problem = participant_view.problem_of(refused, track, phase)
+        chosen = f"{track}/{phase}" if track else ""
+        return await run_in_threadpool(
+            _me_response, request, web, status=error.status, problem=problem, chosen=chosen
+        )
+
+
+def _accept_form(
+    request: Request, web: WebSession, track: str, phase: str, form: UploadForm
+) -> Response:
+    ctx = _ctx(request)
+    if _csrf_refused(request, web, form.fields.get("csrf", "")[:200]):
         with ctx.db.read() as session:
             return _message(session, web, 403, "Form expired", "Reload the page and try again.")
     user = web.principal
+    assert user is not None
     try:
         uploaded = submission_service.upload(
             ctx,
             lambda session: _phase(session, track, phase),
-            file.file,
-            file.filename,
+            io.BytesIO(form.data),
+            form.filename,
             user_id=user.user_id,
             team_id=user.team_id,
             actor=user.actor,
@@ -493,33 +523,25 @@ def _upload(request: Request, track: str, phase: str, file: UploadFile, csrf: st
     return RedirectResponse(urls.submission(uploaded.accepted.submission_id), status_code=303)
 
 
-@router.post("/me/submissions", response_class=HTMLResponse)
-def upload_chosen(
-    request: Request,
-    file: Annotated[UploadFile, File()],
-    phase: Annotated[str, Form(max_length=200)] = "",
-    csrf: Annotated[str, Form(max_length=200)] = "",
-) -> Response:
+@router.post("/me/submissions", response_class=HTMLResponse, openapi_extra=UPLOAD_BODY)
+async def upload_chosen(request: Request) -> Response:
     """The upload form of /me: one file, and the track and phase picked beside it."""
-    track_name, _, phase_name = phase.partition("/")
-    return _upload(request, track_name, phase_name, file, csrf)
+    return await _upload(request, "", "", picked=True)
 
 
-@router.post("/me/tracks/{track}/phases/{phase}/submissions", response_class=HTMLResponse)
-def upload(
-    request: Request,
-    track: str,
-    phase: str,
-    file: Annotated[UploadFile, File()],
-    csrf: Annotated[str, Form(max_length=200)] = "",
-) -> Response:
+@router.post(
+    "/me/tracks/{track}/phases/{phase}/submissions",
+    response_class=HTMLResponse,
+    openapi_extra=UPLOAD_BODY,
+)
+async def upload(request: Request, track: str, phase: str) -> Response:
     """An upload to one phase (the form's target before the picker; kept for scripts)."""
-    return _upload(request, track, phase, file, csrf)
+    return await _upload(request, track, phase, picked=False)
 
 
 @router.post("/me/submissions/{submission_id}/cancel")
 def cancel_mine(
-    request: Request, submission_id: int, csrf: Annotated[str, Form(max_length=200)] = ""
+    request: Request, submission_id: DbId, csrf: Annotated[str, Form(max_length=200)] = ""
 ) -> Response:
     """A team cancels its own submission while it waits or runs. One still waiting gets its
     upload back; a running one's is spent (it used the workers' time)."""
@@ -595,8 +617,8 @@ def result_sets(
     request: Request,
     track: str,
     phase: str,
-    diff_from: Annotated[int | None, Query(alias="from")] = None,
-    diff_to: Annotated[int | None, Query(alias="to")] = None,
+    diff_from: Annotated[DbId | None, Query(alias="from")] = None,
+    diff_to: Annotated[DbId | None, Query(alias="to")] = None,
 ) -> Response:
     ctx = _ctx(request)
     web = web_session.current(ctx, request)
@@ -637,7 +659,7 @@ def result_set_action(
     phase: str,
     action: str,
     csrf: Annotated[str, Form(max_length=200)] = "",
-    result_set: Annotated[int | None, Form()] = None,
+    result_set: Annotated[DbId | None, Form()] = None,
     confirm: Annotated[str, Form(max_length=10)] = "",
 ) -> Response:
     """Rerun the phase into a new result set, promote a result set to official, or publish the
@@ -708,7 +730,7 @@ def result_set_action(
 @router.post("/organizer/submissions/{submission_id}/{action}")
 def submission_action(
     request: Request,
-    submission_id: int,
+    submission_id: DbId,
     action: str,
     csrf: Annotated[str, Form(max_length=200)] = "",
     reason: Annotated[str, Form(max_length=500)] = "",
