@@ -200,7 +200,17 @@ def populate(site: Site) -> dict[str, Any]:
             for sid in (chem, robo)
         }
         assert drawn == {chem: 8, robo: 5}, drawn
-    return {"chem": chem, "robo": robo, "failed": failed}
+        stored_kib = {
+            track: sum(
+                len(data)
+                for (data,) in session.query(PlotImage.data)
+                .join(Evaluation, PlotImage.evaluation_id == Evaluation.id)
+                .filter(Evaluation.submission_id == sid)
+            )
+            / 1024
+            for track, sid in (("chem", chem), ("robo", robo))
+        }
+    return {"chem": chem, "robo": robo, "failed": failed, "stored_kib": stored_kib}
 
 
 def worker_render(site: Site, submission_id: int, repeat: int) -> tuple[float, float]:
@@ -344,6 +354,7 @@ def main() -> None:
         for track, (wall, cpu) in render.items():
             print(f"worker_plots_{track}_s: {wall:.2f}")
             print(f"worker_plots_{track}_cpu_s: {cpu:.2f}")
+            print(f"stored_plots_{track}_kib: {ids['stored_kib'][track]:.0f}")
         print(f"load_average: {load:.2f}")
     finally:
         shutil.rmtree(root, ignore_errors=True)

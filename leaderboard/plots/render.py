@@ -17,6 +17,7 @@ from typing import Literal
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from PIL import Image
 
 ImageFormat = Literal["png", "svg"]
 FORMATS: tuple[ImageFormat, ...] = ("png", "svg")
@@ -91,12 +92,24 @@ def new_figure(width_in: float, height_in: float) -> Figure:
 
 
 def to_bytes(fig: Figure, fmt: ImageFormat) -> bytes:
-    """Encode ``fig`` as PNG or SVG. Metadata that changes per run (dates) is left out."""
+    """Encode ``fig`` as PNG or SVG. Metadata that changes per run (dates) is left out.
+
+    PNGs are stored in 256 colours (an octree palette, no dithering): plots are flat colours,
+    lines and text, and the file is a third of the size of full colour (a 240-trajectory grid:
+    300 KB instead of 850 KB), which is what a result's stored images cost in the database."""
     if fmt not in FORMATS:
         raise ValueError(f"unknown image format {fmt!r}: expected one of {', '.join(FORMATS)}")
     buffer = io.BytesIO()
-    metadata: dict[str, str | None] = (
-        {"Software": None} if fmt == "png" else {"Date": None, "Creator": None}
-    )
-    fig.savefig(buffer, format=fmt, metadata=metadata)
+    if fmt == "png":
+        canvas = fig.canvas
+        assert isinstance(canvas, FigureCanvasAgg)
+        canvas.draw()  # type: ignore[no-untyped-call]
+        width, height = canvas.get_width_height()
+        image = Image.frombuffer("RGBA", (width, height), canvas.buffer_rgba(), "raw", "RGBA", 0, 1)  # type: ignore[no-untyped-call]
+        palette = image.convert("RGB").quantize(
+            colors=256, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE
+        )
+        palette.save(buffer, "PNG")
+        return buffer.getvalue()
+    fig.savefig(buffer, format=fmt, metadata={"Date": None, "Creator": None})
     return buffer.getvalue()

@@ -274,7 +274,7 @@ def test_answer_times_of_every_trajectory_with_late_steps_marked() -> None:
     assert late[0].get_label() == "late steps (3): zero control"
     median = next(ln for ln in ax.lines if ln.get_label() == "median")
     assert np.median(median.get_ydata()[1:]) == pytest.approx(0.4)  # ms
-    assert "4 trajectories" in ax.get_title()
+    assert "4 trajectories" in ax.get_title(loc="left")
     assert is_drawn(image_of(to_bytes(fig, "png")))
 
 
@@ -311,7 +311,8 @@ def test_chem_figures_draw_the_instances_own_data(bundle) -> None:  # type: igno
     assert sorted(b.get_ydata()[0] for b in bounds) == [-10.0, 10.0]
     # J_dev and J_ctrl on log axes, each instance on its system's row, the zero control beside
     baseline = [dataclasses.replace(t, j_dev=t.j_dev * 50, j_ctrl=0.0) for t in traces]
-    dev, ctrl = distribution_figure(traces, baseline).axes
+    figure = distribution_figure(traces, baseline)
+    dev, ctrl = figure.axes
     assert dev.get_xscale() == ctrl.get_xscale() == "log"
     systems = sorted({t.system for t in traces})
     for ax, term, offset in ((dev, "j_dev", -0.17), (ctrl, "j_ctrl", 0.0)):
@@ -321,7 +322,7 @@ def test_chem_figures_draw_the_instances_own_data(bundle) -> None:  # type: igno
             expected = [getattr(t, term) for t in traces if t.system == system]
             np.testing.assert_array_equal(line.get_xdata(), expected)
             assert np.all(np.abs(np.asarray(line.get_ydata()) - row - offset) <= 0.1)
-    assert "zero control" in " ".join(t.get_text() for t in dev.get_legend().get_texts())
+    assert "the zero control" in " ".join(t.get_text() for t in figure.legends[0].get_texts())
 
 
 def test_controls_figure_counts_clipped_and_empty_values() -> None:
