@@ -16,7 +16,7 @@ import math
 import tempfile
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 from sandbox.budgets import Budgets
 from sandbox.chem_upload import chem_csv
@@ -169,14 +169,23 @@ def bounded_tail(output: bytes | str | None, max_bytes: int) -> str | None:
     return encoded[len(encoded) - max_bytes :].decode("utf-8", "ignore")
 
 
+#: series array (per step, milliseconds) -> the harness run's field (seconds): the answer's wall
+#: time, and, from harnesses that split it, the controller's own time and the platform's share
+ROBO_STEP_TIMES: Final = {"answer_ms": "wait_s", "own_ms": "own_s", "platform_ms": "platform_s"}
+
+
 def _step_times(run: Any) -> dict[str, Any]:
-    """A trajectory's per-step answer times and late steps (for its timing plot), from the
-    harness's run: ``answer_s`` per step, ``late`` the steps whose answer missed its budget."""
-    wait = getattr(run, "wait_s", None)
-    if wait is None:
+    """A trajectory's per-step times and late steps (for its timing plot), from the harness's
+    run: each of :data:`ROBO_STEP_TIMES` the run has, and ``late``, the steps whose answer missed
+    its budget."""
+    if getattr(run, "wait_s", None) is None:
         return {}
-    late = [late.step for late in getattr(run, "late_steps", ())]
-    return {"answer_s": wait, "late": late}
+    times = {
+        name: getattr(run, field) * 1e3
+        for name, field in ROBO_STEP_TIMES.items()
+        if getattr(run, field, None) is not None
+    }
+    return {**times, "late": [late.step for late in getattr(run, "late_steps", ())]}
 
 
 def robo_outcome(result: Any, bundle: Bundle, keep_curves: bool, log_tail_bytes: int) -> Outcome:

@@ -12,9 +12,9 @@ Plot kinds per track:
 
 An item is anything with ``item``, ``system``, ``score``, ``terms`` and ``series`` (a database row,
 or the worker's outcome before it is recorded). The series names read here are what
-``server.evaluation.run`` stores: ``positions``/``controls``/``answer_s``/``late`` (ROBO; also
-``controller_s``/``platform_s`` once an evaluation records the split of each answer) and
-``y``/``u`` (CHEM).
+``server.evaluation.run`` stores: ``positions``/``controls``/``answer_ms``/``late`` (ROBO; also
+``own_ms``/``platform_ms``, the split of each answer, from a harness that measures it; results
+recorded before hold ``answer_s``, read as well) and ``y``/``u`` (CHEM).
 """
 
 from __future__ import annotations
@@ -109,11 +109,18 @@ def step_budgets(bundle: Bundle, budgets: Mapping[str, Any] | None) -> tuple[flo
     return float(step), float(first)
 
 
+def _ms_as_s(arrays: Mapping[str, FloatArray], ms: str, s: str) -> FloatArray | None:
+    """The series ``ms`` (milliseconds) in seconds, else the series ``s`` (seconds)."""
+    value = _array(arrays, ms)
+    return value / 1e3 if value is not None else _array(arrays, s)
+
+
 def step_timings(
     arrays: Mapping[str, FloatArray], budgets: tuple[float, float]
 ) -> StepTimings | None:
-    """The per-step answer times a trajectory's series holds (None when it holds none)."""
-    answer = _array(arrays, "answer_s")
+    """The per-step answer times a trajectory's series holds (None when it holds none), with
+    the controller's own and the platform's share of each when the harness recorded them."""
+    answer = _ms_as_s(arrays, "answer_ms", "answer_s")
     if answer is None:
         return None
     late = _array(arrays, "late")
@@ -122,8 +129,8 @@ def step_timings(
         late=tuple(int(k) for k in late) if late is not None else (),
         step_budget_s=budgets[0],
         first_budget_s=budgets[1],
-        controller_s=_array(arrays, "controller_s"),
-        platform_s=_array(arrays, "platform_s"),
+        controller_s=_ms_as_s(arrays, "own_ms", "controller_s"),
+        platform_s=_ms_as_s(arrays, "platform_ms", "platform_s"),
     )
 
 

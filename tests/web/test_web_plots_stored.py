@@ -14,6 +14,7 @@ import pytest
 from conftest import AJOO, Site, csrf_of, valid_page
 from PIL import Image
 
+from leaderboard.plots.robo import trajectory_figure
 from sandbox.verdicts import Verdict
 from server.db.models import Evaluation, PlotImage
 from server.evaluation import run, series
@@ -115,6 +116,14 @@ class Run:
 
 
 @dataclass
+class SplitRun(Run):
+    """A run from a harness that splits each answer into the controller's and the platform's."""
+
+    own_s: np.ndarray | None = None
+    platform_s: np.ndarray | None = None
+
+
+@dataclass
 class Trajectory:
     file: str
     system: str
@@ -146,14 +155,45 @@ def test_robo_items_record_each_step_s_answer_time_and_the_late_steps() -> None:
     (item,) = outcome.items
     assert item.series is not None
     arrays = series.decode(item.series)
-    np.testing.assert_array_equal(arrays["answer_s"], wait)
+    np.testing.assert_allclose(arrays["answer_ms"], wait * 1e3)
     np.testing.assert_array_equal(arrays["late"], [42])
+    assert "own_ms" not in arrays
+    assert "platform_ms" not in arrays
     timing = plot_data.step_timings(arrays, (0.08, 16.0))
     assert timing is not None
+    np.testing.assert_allclose(timing.answer_s, wait)
     assert timing.late == (42,)
     assert not timing.split  # the controller/platform split is drawn once it is recorded
-    split = plot_data.step_timings(
-        {**arrays, "controller_s": wait * 0.5, "platform_s": wait * 0.5}, (0.08, 16.0)
+    # results recorded in seconds are read too
+    legacy = plot_data.step_timings({"answer_s": wait, "late": np.array([42.0])}, (0.08, 16.0))
+    assert legacy is not None
+    np.testing.assert_array_equal(legacy.answer_s, wait)
+
+
+def test_robo_items_record_the_controller_and_platform_split_when_the_harness_measures_it() -> None:
+    bundle = load_bundle(default_bundle_path())
+    wait = np.linspace(0.001, 0.002, 200)
+    own, platform = wait * 0.7, wait * 0.3
+    trajectory = bundle.robo.trajectories[0]
+    file = f"{trajectory.key}.csv"
+    result = Result(
+        [Trajectory(file, trajectory.system, np.zeros((201, 2)), np.zeros((200, 2)))],
+        [SplitRun(file, wait, [], own_s=own, platform_s=platform)],
     )
+    (item,) = run.robo_outcome(result, bundle, keep_curves=True, log_tail_bytes=100).items
+    assert item.series is not None
+    arrays = series.decode(item.series)
+    np.testing.assert_allclose(arrays["own_ms"], own * 1e3)
+    np.testing.assert_allclose(arrays["platform_ms"], platform * 1e3)
+    split = plot_data.step_timings(arrays, (0.08, 16.0))
     assert split is not None
     assert split.split
+    assert split.controller_s is not None
+    assert split.platform_s is not None
+    np.testing.assert_allclose(split.controller_s, own)
+    np.testing.assert_allclose(split.platform_s, platform)
+    # and the trajectory's answer-time panel draws the split beside the answer time
+    answers = trajectory_figure(plot_data.robo_trace(bundle, item)).axes[-1]
+    lines = {line.get_label(): line for line in answers.lines}
+    assert {"answer time", "controller's own", "platform"} <= set(lines)
+    np.testing.assert_allclose(lines["controller's own"].get_ydata(), own * 1e3)

@@ -50,7 +50,12 @@ def robo_outcome(job: EvaluationJob, progress, should_stop) -> Outcome:  # type:
                 score=float(1 + 10 * i),
                 terms={"loss": 1 + 10 * i, "dev": 0.01 * i, "ctrl": 0.1 * i},
                 series=series.encode(
-                    {"positions": positions, "controls": controls, "answer_s": answer, "late": late}
+                    {
+                        "positions": positions,
+                        "controls": controls,
+                        "answer_ms": answer * 1e3,
+                        "late": late,
+                    }
                 ),
             )
         )
