@@ -81,7 +81,8 @@ def scaled(factor: float) -> bytes:
 
 def robo_result(job: EvaluationJob, progress: Callable[[int, int], None], stop: object) -> Outcome:
     """240 trajectories with the arrays the sandbox records (paths near the target, controls,
-    answer times of a fast controller with a few late steps)."""
+    per-step answer times of a fast controller with a few late steps, split into the
+    controller's own time and the platform's as a harness that measures the split records it)."""
     bundle = load_bundle(job.bundle_path)
     chosen = bundle.robo.trajectories_for(job.phase)  # type: ignore[arg-type]
     rng = np.random.default_rng(1)
@@ -93,6 +94,7 @@ def robo_result(job: EvaluationJob, progress: Callable[[int, int], None], stop: 
         answer = rng.lognormal(np.log(0.0003), 0.3, bundle.robo.n_steps)
         late = [int(rng.integers(1, 200))] if i % 40 == 0 else []
         answer[late] = 0.08
+        own = answer * rng.uniform(0.5, 0.9, answer.shape)
         loss = float(1 + 99 * (i % 17 == 0) * rng.uniform())
         items.append(
             ItemOutcome(
@@ -101,7 +103,14 @@ def robo_result(job: EvaluationJob, progress: Callable[[int, int], None], stop: 
                 loss,
                 {"loss": loss, "dev": 0.01, "ctrl": 0.1},
                 series.encode(
-                    {"positions": positions, "controls": controls, "answer_s": answer, "late": late}
+                    {
+                        "positions": positions,
+                        "controls": controls,
+                        "answer_ms": answer * 1e3,
+                        "own_ms": own * 1e3,
+                        "platform_ms": (answer - own) * 1e3,
+                        "late": late,
+                    }
                 ),
             )
         )
