@@ -14,12 +14,13 @@ from pathlib import Path
 from typing import Any
 
 from jinja2 import Environment, FileSystemLoader, StrictUndefined
-from markupsafe import Markup
+from markupsafe import Markup, escape
 
 from leaderboard import formatting, urls
-from leaderboard.board import Board
+from leaderboard.board import Board, BoardRow
 from leaderboard.frame import Frame
 from leaderboard.organizer_page import ResultSetsPage, StatusPage
+from leaderboard.overview_page import OverviewPage
 from leaderboard.participant_page import MePage
 from leaderboard.static_files import version
 from leaderboard.submission_page import SubmissionPage
@@ -76,17 +77,25 @@ def render(template: str, frame: Frame, **context: Any) -> str:
     return environment().get_template(template).render(frame=frame, **context)
 
 
-#: One board row as display text: rank, team, link, score, extra cells, submissions, time, ISO
-#: time. Only the team and the link may hold user-chosen characters (the template escapes them).
-BoardLine = tuple[str, str, str, str, tuple[str, ...], int, str, str]
+#: One board row: whether its team is unranked (no scored submission), and the row's HTML. Only
+#: the team name and the submission link come from users; both are escaped here.
+BoardLine = tuple[bool, str]
+
+#: Team names longer than this may be cut off on screen: their cell carries the full name in a
+#: ``title`` (the link text itself is always the whole name, for screen readers and search).
+LONG_TEAM = 20
+#: The opening tag of a row whose team has no scored submission: listed last, without a rank.
+UNRANKED_ROW = '<tr class="unranked">'
+MY_ROW_ID = "my-team"
 
 
 def board_lines(board: Board) -> list[BoardLine]:
-    """The board's rows as display strings, in rank order.
+    """The board's rows as HTML, in rank order.
 
     The page's script sorts numeric columns by their printed text (missing values last) and the
     score column by rank, which the ranking computed at full precision. This loop runs 10,000
-    times per page (bench/leaderboard_render.py), hence the local names and plain tuples.
+    times per page (bench/leaderboard_render.py), hence the local names and one f-string per row:
+    a row built in the template cost a third more.
     """
     spec = f".{board.precision}f"
     missing = formatting.MISSING
@@ -104,52 +113,96 @@ def board_lines(board: Board) -> list[BoardLine]:
     for r in board.rows:
         when = minute(r.submitted_at)
         sid = r.submission_id
+        team = escape(r.team)
+        score = r.score
+        ranked = score is not None and score == score
+        title = f' title="{team}"' if len(r.team) > LONG_TEAM else ""
+        if sid is None:
+            name = f"<span{title}>{team}</span>"
+        else:
+            href = f"/submissions/{sid}" if type(sid) is int else escape(submission(sid))
+            name = f'<a href="{href}"{title}>{team}</a>'
+        cells = "".join([f'<td class="num">{number(v)}</td>' for v in r.columns])
+        counted = f'<time datetime="{when[:10]}T{when[11:]}Z">{when}</time>' if when else missing
         append(
             (
-                "" if r.rank is None else str(r.rank),
-                r.team,
-                ""
-                if sid is None
-                else f"/submissions/{sid}"
-                if type(sid) is int
-                else submission(sid),
-                number(r.score),
-                tuple(map(number, r.columns)),
-                r.submissions,
-                f"{when} UTC" if when else missing,
-                f"{when[:10]}T{when[11:]}Z" if when else "",
+                not ranked,
+                f"{'<tr>' if ranked else UNRANKED_ROW}"
+                f"<td>{r.rank if ranked and r.rank is not None else missing}</td>"
+                f'<th scope="row">{name}</th><td class="num">{number(score)}</td>{cells}'
+                f'<td class="num">{r.submissions}</td><td>{counted}</td></tr>',
             )
         )
     return lines
+
+
+def ranked_count(board: Board) -> int:
+    """Rows with a score (the others are listed after them, unranked)."""
+    return sum(1 for r in board.rows if r.score is not None and r.score == r.score)
 
 
 def render_board_region(board: Board) -> Markup:
     """The board's ``#board-region``: the row count and the table (or why there is none).
 
     It depends on the board alone, never on the viewer, so the server renders it once per board
-    generation and reuses it (:mod:`server.web.board_pages`); it is the 10,000-row part.
+    generation and reuses it (:mod:`server.web.board_pages`); it is the 10,000-row part. The
+    signed-in team's row is marked per request (:func:`mark_row`).
     """
     labels = [c.label for c in board.columns]
+    rows = [] if board.hidden else board_lines(board)
     html = (
         environment()
         .get_template("board_region.html.j2")
         .render(
             board=board,
-            rows=[] if board.hidden else board_lines(board),
+            rows=rows,
+            unranked=sum(1 for unranked, _ in rows if unranked),
             columns_caption="per-column means (" + ", ".join(labels) + ")",
         )
     )
     return Markup(html)  # rendered by the autoescaping environment above
 
 
-def render_board(board: Board, frame: Frame, *, region: Markup | None = None) -> str:
+def mark_row(region: Markup, row: BoardRow | None) -> Markup:
+    """``region`` with the row of ``row`` (found by its submission link) marked as the viewer's:
+    highlighted, ``aria-current``, and the target of the page's "your row" link."""
+    if row is None or row.submission_id is None:
+        return region
+    link = f'<a href="{escape(urls.submission(row.submission_id))}"'
+    at = region.find(link)
+    start = region.rfind("<tr", 0, at) if at >= 0 else -1
+    if start < 0:
+        return region
+    end = region.index(">", start)
+    opening = region[start:end]
+    classes = "unranked mine" if 'class="unranked"' in opening else "mine"
+    marked = f'<tr class="{classes}" id="{MY_ROW_ID}" aria-current="true"'
+    text = str(region)  # plain text: Markup + str would escape the new tag
+    return Markup(text[:start] + marked + text[end:])
+
+
+def my_row(board: Board, team: str | None) -> BoardRow | None:
+    """The board row of ``team`` (the signed-in viewer's), if it is on the board."""
+    if team is None or board.hidden:
+        return None
+    return next((r for r in board.rows if r.team == team), None)
+
+
+def render_board(
+    board: Board, frame: Frame, *, region: Markup | None = None, mine: BoardRow | None = None
+) -> str:
     """The leaderboard page of one track and phase; ``region`` is a cached
-    :func:`render_board_region` of this very board (rendered here when not given)."""
+    :func:`render_board_region` of this very board (rendered here when not given); ``mine`` the
+    signed-in team's row, highlighted."""
+    shown = render_board_region(board) if region is None else region
     return render(
         "leaderboard.html.j2",
         frame,
         board=board,
-        region=render_board_region(board) if region is None else region,
+        region=mark_row(shown, mine),
+        mine=mine,
+        my_row_id=MY_ROW_ID,
+        ranked=ranked_count(board) if mine is not None else 0,
         rule_text=RULE_TEXT.get(board.counting_rule, board.counting_rule),
         current_board=(board.track, board.phase),
     )
@@ -168,6 +221,13 @@ def render_status(page: StatusPage, frame: Frame) -> str:
 def render_result_sets(page: ResultSetsPage, frame: Frame) -> str:
     """A phase's result sets with promote/publish actions and the diff of two of them."""
     return render("result_sets.html.j2", frame, page=page)
+
+
+def render_publish_confirmation(page: ResultSetsPage, frame: Frame) -> str:
+    """The page between the Publish button and publishing: what becomes visible, and the
+    button that does it."""
+    official = next((s for s in page.sets if s.official), None)
+    return render("publish.html.j2", frame, page=page, official=official)
 
 
 def render_me(page: MePage, frame: Frame, *, version: str = "") -> str:
@@ -199,6 +259,11 @@ def render_message(
         link_url=link_url,
         link_text=link_text,
     )
+
+
+def render_overview(page: OverviewPage, frame: Frame) -> str:
+    """The competition's front page: tasks, scoring, timeline, rules, data, how to take part."""
+    return render("overview.html.j2", frame, page=page)
 
 
 def render_home(frame: Frame) -> str:

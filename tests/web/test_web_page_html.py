@@ -3,6 +3,7 @@ board carries no score at all."""
 
 from __future__ import annotations
 
+import dataclasses
 import re
 
 import page_fixtures as fx
@@ -57,6 +58,9 @@ RENDERERS = {
     "sign-in": lambda: pages.render_sign_in(fx.frame(), error="That token <is> not valid."),
     "message": lambda: pages.render_message(fx.frame(), title="Not found", detail=fx.HOSTILE, status=404),
     "home": lambda: pages.render_home(fx.frame()),
+    "overview": lambda: pages.render_overview(fx.overview_page(), fx.frame()),
+    "overview-signed-in": lambda: pages.render_overview(fx.overview_page(True), fx.frame(fx.participant())),
+    "publish": lambda: pages.render_publish_confirmation(fx.result_sets_page(), fx.frame(fx.organizer())),
 }  # fmt: skip
 
 
@@ -196,13 +200,108 @@ def test_result_sets_page_has_actions_with_csrf() -> None:
     assert 'id="diff-empty"' in html
 
 
-def test_me_page_upload_form_only_for_open_phases() -> None:
+def test_me_page_has_one_upload_form_with_the_open_phases() -> None:
     html = pages.render_me(fx.me_page(), fx.frame(fx.participant()))
-    assert 'action="/me/tracks/chem/phases/validation/submissions"' in html
+    assert html.count('enctype="multipart/form-data"') == 1
+    assert 'action="/me/submissions"' in html
+    options = re.findall(
+        r'<option value="([^"]+)" data-accept="([^"]+)"[^>]*>([^<]+)</option>', html
+    )
+    assert options == [("chem/validation", ".csv", "CHEM · validation (8 of 10 uploads left)")]
     assert 'action="/me/tracks/robo/phases/final/submissions"' not in html
-    assert "8 of 10 uploads left" in html
-    assert 'enctype="multipart/form-data"' in html
     # the hidden final score of submission 8 is not shown
     row = re.search(r'<a href="/submissions/8">8</a>.*?</tr>', html)
     assert row is not None
     assert "hidden" in row.group(0)
+
+
+def test_me_page_shows_progress_counted_rank_and_cancel() -> None:
+    page = fx.me_page()
+    subs = list(page.submissions)
+    subs[0] = dataclasses.replace(subs[0], counted=True, rank=3, ranked=40)
+    subs[2] = dataclasses.replace(
+        subs[2], done=137, total=240, unit="trajectories", can_cancel=True
+    )
+    html = pages.render_me(
+        dataclasses.replace(page, submissions=tuple(subs)), fx.frame(fx.participant())
+    )
+    assert check_html(html) == []
+    counted = re.search(
+        r'<tr class="counted"><td class="num"><a href="/submissions/7">.*?</tr>', html
+    )
+    assert counted is not None
+    assert "counted · rank 3 of 40" in counted.group(0)
+    running = re.search(r'<a href="/submissions/9">9</a>.*?</tr>', html, re.S)
+    assert running is not None
+    assert '<progress max="240" value="137"' in running.group(0)
+    assert "137/240 trajectories" in running.group(0)
+    assert 'action="/me/submissions/9/cancel"' in running.group(0)
+    assert html.count("/cancel") == 1  # only the running one can be cancelled
+
+
+def test_unknown_image_problem_says_what_metadata_may_name() -> None:
+    from sandbox.images import ImagePolicy
+    from server.services.errors import InvalidUploadError
+    from server.web.participant_view import problem_of
+
+    error = InvalidUploadError(
+        "the image 'tensorflow:2.4' named in metadata is not allowed", code="unknown_image"
+    )
+    problem = problem_of(error, "robo", "validation", ImagePolicy.default())
+    assert problem.title == "The file was refused"
+    html = pages.render_me(fx.me_page(problem), fx.frame(fx.participant()))
+    shown = re.search(
+        r'<div class="problem" role="alert" id="upload-problem">(.*?)</div>', html, re.S
+    )
+    assert shown is not None
+    assert "<strong>The file was refused.</strong>" in shown.group(1)
+    assert "Unprocessable" not in html
+    assert "python:3.8*" in shown.group(1)
+    assert "Python 3.8 with the 2021 competition" in shown.group(1)
+    assert "r-base:*" in shown.group(1)
+    assert "Without a metadata file" in shown.group(1)
+
+
+def test_unranked_teams_come_last_without_a_rank() -> None:
+    bundle = load_bundle(default_bundle_path())
+    board = fx.chem_board(tuple(s.name for s in bundle.chem.systems_for("validation")))
+    html = pages.render_board(board, fx.frame())
+    body = html[html.index("<tbody>") : html.index("</tbody>")]
+    rows = re.findall(r"(<tr[^>]*>)<td>([^<]*)</td><th[^>]*>.*?>([^<]+)</a>", body)
+    assert rows == [
+        ("<tr>", "1", "Ajoo"),
+        ("<tr>", "2", "zero"),
+        ('<tr class="unranked">', "—", "broken"),
+    ]
+    assert "1 team has no scored submission yet" in html
+
+
+def test_long_team_names_carry_the_whole_name_and_the_viewer_s_row_is_marked() -> None:
+    long = "A" * 35 + ' <&> "quoted" ' + "Z" * 21  # 70 characters
+    assert len(long) == 70
+    board = fx.robo_board(4)
+    rows = list(board.rows)
+    rows[2] = dataclasses.replace(rows[2], team=long)
+    board = dataclasses.replace(board, rows=tuple(rows))
+    viewer = dataclasses.replace(fx.participant(), team=long)
+    html = pages.render_board(board, fx.frame(viewer), mine=pages.my_row(board, long))
+    assert check_html(html) == []
+    escaped = "A" * 35 + " &lt;&amp;&gt; &#34;quoted&#34; " + "Z" * 21
+    assert f'<a href="/submissions/102" title="{escaped}">{escaped}</a>' in html
+    marked = re.findall(r'<tr class="mine" id="my-team" aria-current="true"><td>(\d+)</td>', html)
+    assert marked == ["3"]
+    assert html.count('aria-current="true"') == 1
+    assert re.search(r'is ranked <strong>3</strong> of 4\. <a href="#my-team">', html)
+    # short names get no title; nobody else's row is marked
+    assert 'title="team-00001"' not in html
+    anonymous = pages.render_board(board, fx.frame())
+    assert 'id="my-team"' not in anonymous
+
+
+def test_an_unranked_viewer_row_keeps_its_unranked_class() -> None:
+    bundle = load_bundle(default_bundle_path())
+    board = fx.chem_board(tuple(s.name for s in bundle.chem.systems_for("validation")))
+    html = pages.render_board(board, fx.frame(fx.participant()), mine=pages.my_row(board, "broken"))
+    assert '<tr class="unranked mine" id="my-team" aria-current="true"><td>—</td>' in html
+    assert "has no scored submission yet, so it is not ranked" in html
+    assert check_html(html) == []
