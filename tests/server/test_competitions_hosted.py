@@ -187,3 +187,39 @@ def test_lbd_competition_add_hosts_a_bundle_on_the_database_directly(
 
     missing = runner.invoke(cli, ["competition", "add", str(tmp_path / "nowhere")], env=env)
     assert missing.exit_code != 0
+
+
+def test_the_pages_stay_whole_with_a_second_competition_hosted(
+    client: TestClient,
+    db: Database,
+    settings: Settings,
+    organizer: str,
+    make_user: Callable[..., str],
+    edition: Path,
+) -> None:
+    """The pages show the first competition (lbd2021); a second one hosted beside it, with a
+    scored submission, breaks none of them, and its own submission's page is its own."""
+    added = client.post(
+        "/api/v1/competitions", json={"bundle": str(edition)}, headers=auth(organizer)
+    )
+    new = _phases(added.json())
+    dora = make_user("dora", "team-d")
+    sub = accepted(client, dora, new[("chem", "validation")], _constant_upload(edition, "0.5"))
+    run_queue(db, settings)
+
+    anonymous = ["/", "/tracks/chem/phases/validation", "/tracks/robo/phases/final"]
+    for path in anonymous:
+        assert client.get(path).status_code == 200, path
+    for token, paths in (
+        (dora, ["/me", f"/submissions/{sub['id']}"]),
+        (organizer, ["/organizer", f"/submissions/{sub['id']}", "/me"]),
+    ):
+        client.cookies.clear()
+        assert client.post("/sign-in", data={"token": token}).status_code in (200, 303)
+        for path in paths:
+            page = client.get(path)
+            assert page.status_code == 200, (path, page.text[:500])
+    client.cookies.clear()
+    assert client.post("/sign-in", data={"token": dora}).status_code in (200, 303)
+    own = client.get(f"/submissions/{sub['id']}").text
+    assert "team-d" in own
