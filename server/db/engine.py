@@ -171,6 +171,31 @@ class Database:
         with self.read_sessions() as session:
             yield session
 
+    @contextmanager
+    def statements(self) -> Iterator[Connection]:
+        """A pooled connection on which every statement is its own transaction.
+
+        PostgreSQL: the driver's autocommit, so a statement costs one round trip (no ``BEGIN``
+        before it, no ``COMMIT``/``ROLLBACK`` after); for hot paths that need one read, or
+        one statement that does all its writes at once. SQLite: an ordinary connection
+        (a read transaction around its statements, rolled back at the end; in-process, so
+        nothing to save). Not for several statements that must see or make one consistent
+        state: use :meth:`read` or :meth:`write`.
+        """
+        with self.engine.connect() as conn:
+            if self.dialect != "postgresql":
+                yield conn
+                return
+            driver = conn.connection.driver_connection
+            assert driver is not None
+            driver.autocommit = True  # idle here: the pool rolled back at check-in
+            try:
+                yield conn
+            finally:
+                # idle again (autocommit ends every statement), so this is allowed; the
+                # connection's own rollback at close is then a no-op without a round trip
+                driver.autocommit = False
+
     def checkpoint(self) -> None:
         """Copy the SQLite WAL into the database file as far as readers allow (no-op elsewhere)."""
         if self.dialect != "sqlite":

@@ -21,12 +21,12 @@ from dataclasses import dataclass, field
 from datetime import datetime, timedelta
 from typing import Any, BinaryIO
 
-from sqlalchemy import bindparam, insert, select, update
+from sqlalchemy import JSON, bindparam, insert, select, text, update
 from sqlalchemy.orm import Session
 
 from server import filenames
 from server.context import ServiceContext
-from server.db.base import utcnow
+from server.db.base import UTCDateTime, utcnow
 from server.db.engine import rowcount
 from server.db.hooks import after_commit
 from server.db.models import (
@@ -108,7 +108,7 @@ def upload_filename(client_name: str | None) -> str:
 
 
 def prepare(
-    session: Session,
+    session: Session | None,
     ctx: ServiceContext,
     phase: Phase,
     *,
@@ -117,8 +117,12 @@ def prepare(
     filename: str,
     data: bytes,
     now: datetime,
+    counter: quota.QuotaState | None = None,
 ) -> PreparedUpload:
-    """Every check that needs no write; raises a ServiceError (nothing is stored or charged)."""
+    """Every check that needs no write; raises a ServiceError (nothing is stored or charged).
+
+    ``counter`` is the team's quota counter when the caller has read it already (then no
+    ``session`` is needed for a CHEM upload); otherwise it is read in ``session``."""
     if team_id is None:
         raise ForbiddenError("only members of a team can submit", code="no_team")
     check_open(phase, now)
@@ -151,7 +155,10 @@ def prepare(
         if exc.details:
             extra["details"] = exc.details
         raise InvalidUploadError(exc.message, code=exc.rule, **extra) from exc
-    current = quota.state(session, phase, team_id)
+    if counter is None:
+        assert session is not None
+        counter = quota.state(session, phase, team_id)
+    current = counter
     if current.remaining is not None and current.remaining <= 0:
         raise QuotaExceededError(
             f"the team has used all {current.limit} uploads of this phase",
@@ -159,7 +166,10 @@ def prepare(
             granted=current.granted,
             used=current.used,
         )
-    notices = robo_notices(session, ctx, now) if phase.track.name == "robo" else []
+    notices: list[str] = []
+    if phase.track.name == "robo":
+        assert session is not None
+        notices = robo_notices(session, ctx, now)
     return PreparedUpload(
         phase_id=phase.id,
         track=phase.track.name,
@@ -299,6 +309,116 @@ def accept(session: Session, ctx: ServiceContext, upload: PreparedUpload, actor:
     )
 
 
+_ACTIVE = ", ".join(f"'{state.value}'" for state in ACTIVE_STATES)
+
+#: :func:`accept` as ONE PostgreSQL statement (data-modifying CTEs), for the common case only:
+#: the phase exists with its official result set, no rerun of it is in progress, and its quota
+#: is unlimited or positive. The charge (``q``) is the same upsert as :func:`quota.reserve`
+#: (``ON CONFLICT DO UPDATE`` locks the counter row and re-checks ``used`` against its latest
+#: committed version), and every other row is inserted only from its result: when the quota is
+#: spent, or the case is not the common one, the statement writes nothing and returns no row.
+_ACCEPT_POSTGRES = text(
+    f"""
+WITH ph AS (
+    SELECT p.quota AS quota, rs.id AS rs_id, rs.name AS rs_name, rs.published AS rs_published
+    FROM phases p JOIN result_sets rs ON rs.phase_id = p.id AND rs.official
+    WHERE p.id = :phase_id AND (p.quota IS NULL OR p.quota > 0)
+      AND NOT EXISTS (
+        SELECT 1 FROM result_sets f
+        WHERE f.phase_id = p.id AND f.parent_id = rs.id AND EXISTS (
+            SELECT 1 FROM evaluations fe WHERE fe.result_set_id = f.id AND fe.state IN ({_ACTIVE})
+        )
+      )
+), q AS (
+    INSERT INTO quota_counters AS c (phase_id, team_id, used, granted)
+    SELECT :phase_id, :team_id, 1, 0 FROM ph
+    ON CONFLICT (phase_id, team_id) DO UPDATE SET used = c.used + 1
+    WHERE (SELECT quota FROM ph) IS NULL OR c.used < (SELECT quota FROM ph) + c.granted
+    RETURNING c.used
+), b AS (
+    INSERT INTO blobs (sha256, size, data, created_at)
+    SELECT :sha256, :size, :data, :now FROM q
+    ON CONFLICT DO NOTHING
+), s AS (
+    INSERT INTO submissions
+        (phase_id, team_id, user_id, filename, sha256, size, created_at, charged, selected,
+         upload_info)
+    SELECT :phase_id, :team_id, :user_id, :filename, :sha256, :size, :now, true, false,
+        :upload_info
+    FROM q
+    RETURNING id
+), e AS (
+    INSERT INTO evaluations
+        (submission_id, phase_id, result_set_id, evaluator_version, track, state, priority,
+         rerun, attempts, dispatches, queued_at, deadline_at, progress_done, progress_total,
+         location, summary, warnings, provenance)
+    SELECT s.id, :phase_id, ph.rs_id, :version, :track, '{EvaluationState.QUEUED.value}', 0,
+        false, 0, 0, :now, :deadline, 0, 0, '{{}}', '{{}}', '[]', '{{}}'
+    FROM s, ph
+    RETURNING id
+), a AS (
+    INSERT INTO audit_events (at, actor, actor_user_id, action, subject, details)
+    SELECT :now, :actor, :actor_user_id, 'submission.accepted', 'submission:' || s.id,
+        json_build_object('phase_id', :phase_id, 'sha256', :sha256, 'size', :size,
+                          'evaluation_id', e.id, 'quota_used', q.used)
+    FROM s, e, q
+), g AS (
+    INSERT INTO board_generations (phase_id, generation)
+    SELECT :phase_id, 1 FROM s
+    ON CONFLICT (phase_id) DO UPDATE SET generation = board_generations.generation + 1
+)
+SELECT s.id, e.id, ph.rs_id, ph.rs_name, ph.rs_published, q.used FROM s, e, ph, q
+"""
+).bindparams(bindparam("upload_info", type_=JSON), bindparam("now", type_=UTCDateTime()),
+             bindparam("deadline", type_=UTCDateTime()))  # fmt: skip
+
+
+def accept_in_one_statement(
+    ctx: ServiceContext, upload: PreparedUpload, actor: Actor
+) -> Accepted | None:
+    """:func:`accept` in one round trip on PostgreSQL, committed, and dispatched; None (nothing
+    written) when the upload is not the common case or the quota is spent: the caller then runs
+    :func:`accept`, which raises the rule's error or takes the path with reruns."""
+    if ctx.db.dialect != "postgresql":
+        return None
+    now = utcnow()
+    version = evaluator_version(upload.track)
+    deadline = dispatch_deadline(ctx.settings, now)
+    params = {
+        "phase_id": upload.phase_id,
+        "team_id": upload.team_id,
+        "user_id": upload.user_id,
+        "filename": upload.filename,
+        "sha256": upload.sha256,
+        "size": len(upload.data),
+        "data": upload.data,
+        "now": now,
+        "deadline": deadline,
+        "upload_info": {**upload.info, "warnings": upload.warnings, "notices": upload.notices},
+        "version": version,
+        "track": upload.track,
+        "actor": actor.label,
+        "actor_user_id": actor.user_id,
+    }
+    with ctx.db.statements() as conn:
+        row = conn.execute(_ACCEPT_POSTGRES, params).first()
+    if row is None:
+        return None
+    submission_id, evaluation_id, result_set_id, name, published, used = row
+    ctx.dispatcher.dispatch([evaluation_id], upload.track)  # committed: the statement was all
+    return Accepted(
+        submission_id=submission_id,
+        evaluation_id=evaluation_id,
+        result_set_id=result_set_id,
+        result_set_name=name,
+        result_set_published=bool(published),
+        evaluator_version=version,
+        created_at=now,
+        deadline_at=deadline,
+        quota_used=used,
+    )
+
+
 @dataclass(frozen=True)
 class Uploaded:
     """An accepted upload: the phase it went to, what was checked and what was created."""
@@ -342,6 +462,42 @@ def upload(
         )
     with ctx.db.write() as session:  # quota, bytes, rows and audit: one transaction
         accepted = accept(session, ctx, prepared, actor)
+    return Uploaded(phase=phase, prepared=prepared, accepted=accepted)
+
+
+def upload_to(
+    ctx: ServiceContext,
+    phase: Phase,
+    counter: quota.QuotaState,
+    data: bytes,
+    client_filename: str | None,
+    *,
+    user_id: int,
+    team_id: int | None,
+    actor: Actor,
+) -> Uploaded:
+    """:func:`upload` of a CHEM file whose phase and quota counter were read with the token
+    (:mod:`server.services.upload_target`): the same checks, then the accept in one statement
+    on PostgreSQL (:func:`accept_in_one_statement`), else in one write transaction."""
+    assert phase.track.name != "robo"  # its notices need a read of the workers: upload()
+    cap = upload_limit(ctx, phase)
+    if len(data) > cap:
+        raise PayloadTooLargeError(f"the upload exceeds {cap} bytes", max_bytes=cap)
+    prepared = prepare(
+        None,
+        ctx,
+        phase,
+        user_id=user_id,
+        team_id=team_id,
+        filename=upload_filename(client_filename),
+        data=data,
+        now=utcnow(),
+        counter=counter,
+    )
+    accepted = accept_in_one_statement(ctx, prepared, actor)
+    if accepted is None:
+        with ctx.db.write() as session:  # quota, bytes, rows and audit: one transaction
+            accepted = accept(session, ctx, prepared, actor)
     return Uploaded(phase=phase, prepared=prepared, accepted=accepted)
 
 

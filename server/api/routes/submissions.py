@@ -5,12 +5,13 @@ from __future__ import annotations
 import io
 from typing import Annotated
 
-from fastapi import APIRouter, Query, Request, Response, status
+from fastapi import APIRouter, Depends, Query, Request, Response, status
+from fastapi.security import HTTPAuthorizationCredentials
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
-from server.api.deps import Ctx, CurrentUser, Organizer, Principal
+from server.api.deps import Ctx, CurrentUser, Organizer, Principal, bearer
 from server.api.params import DbCount, DbId
 from server.api.problems import ApiProblemError, responses
 from server.api.schemas.submissions import (
@@ -28,6 +29,9 @@ from server.db.models import Evaluation, ItemResult, Submission, Team
 from server.evaluation import series
 from server.services import phases as phase_service
 from server.services import submissions as submission_service
+from server.services import upload_target
+from server.services.errors import NotFoundError
+from server.services.upload_target import UploadTarget
 from server.services.visibility import can_see_submission, official_result_set, scores_visible
 
 router = APIRouter(prefix="/api/v1", tags=["submissions"], responses=responses(401, 403, 404))
@@ -43,6 +47,21 @@ def _visible_submission(session: Session, submission_id: int, viewer: Principal)
     return submission
 
 
+async def _uploader(
+    phase_id: DbId,
+    ctx: Ctx,
+    credentials: Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)],
+) -> UploadTarget:
+    """The uploader (as :data:`CurrentUser` finds it: the same 401 problems) with the phase and
+    the team's quota counter, in one statement (:mod:`server.services.upload_target`)."""
+    if credentials is None:
+        raise ApiProblemError(401, "unauthenticated", "this endpoint needs an API token")
+    target = await run_in_threadpool(upload_target.read, ctx.db, credentials.credentials, phase_id)
+    if target is None:
+        raise ApiProblemError(401, "invalid_token", "the token is unknown or revoked")
+    return target
+
+
 @router.post(
     "/phases/{phase_id}/submissions",
     response_model=SubmissionOut,
@@ -50,7 +69,12 @@ def _visible_submission(session: Session, submission_id: int, viewer: Principal)
     responses=responses(400, 409, 413, 422, 429),
     openapi_extra=UPLOAD_BODY,
 )
-async def upload(phase_id: DbId, request: Request, ctx: Ctx, user: CurrentUser) -> Response:
+async def upload(
+    phase_id: DbId,
+    request: Request,
+    ctx: Ctx,
+    target: Annotated[UploadTarget, Depends(_uploader)],
+) -> Response:
     """Validate, reserve quota and queue an evaluation, in one transaction.
 
     The body is multipart with one ``file``: a CHEM CSV or a ROBO zip / controller.py. It is read
@@ -59,24 +83,44 @@ async def upload(phase_id: DbId, request: Request, ctx: Ctx, user: CurrentUser) 
     ``code`` is the rule and whose ``location`` says where (file, row, column); it costs no quota
     and nothing is stored.
     """
+    found = target.identity
+    user = Principal(
+        user_id=found.user_id, name=found.name, role=found.role, team_id=found.team_id,
+        team=found.team,
+    )  # fmt: skip
     async with upload_slot(user.user_id, ctx.settings.max_concurrent_uploads):
         form = await read_upload(request, max_bytes=ctx.settings.max_upload_bytes)
-        return await run_in_threadpool(_accept_upload, ctx, phase_id, form, user)
+        return await run_in_threadpool(_accept_upload, ctx, phase_id, target, form, user)
 
 
 def _accept_upload(
-    ctx: ServiceContext, phase_id: int, form: UploadForm, user: Principal
+    ctx: ServiceContext, phase_id: int, target: UploadTarget, form: UploadForm, user: Principal
 ) -> Response:
-    uploaded = submission_service.upload(
-        ctx,
-        lambda session: phase_service.get_phase(session, phase_id),
-        io.BytesIO(form.data),
-        form.filename,
-        user_id=user.user_id,
-        team_id=user.team_id,
-        actor=user.actor,
-    )
-    assert uploaded is not None  # get_phase raises phase_not_found instead
+    if target.phase is None:
+        raise NotFoundError(f"no phase {phase_id}", code="phase_not_found")  # as get_phase
+    if target.phase.track.name == "robo" or target.quota is None:
+        found = submission_service.upload(
+            ctx,
+            lambda session: phase_service.get_phase(session, phase_id),
+            io.BytesIO(form.data),
+            form.filename,
+            user_id=user.user_id,
+            team_id=user.team_id,
+            actor=user.actor,
+        )
+        assert found is not None  # get_phase raises phase_not_found instead
+        uploaded = found
+    else:  # CHEM: the phase and the quota counter came with the token
+        uploaded = submission_service.upload_to(
+            ctx,
+            target.phase,
+            target.quota,
+            form.data,
+            form.filename,
+            user_id=user.user_id,
+            team_id=user.team_id,
+            actor=user.actor,
+        )
     # a SubmissionOut, built and checked from what was created (no re-reading)
     out = accepted_out(uploaded.phase, uploaded.prepared, uploaded.accepted, user)
     return Response(out.model_dump_json(), status_code=201, media_type="application/json")
