@@ -11,10 +11,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from server.evaluation.chem_precheck import is_clean
+from server.evaluation.chem_precheck import _by_strings, _plain_decimals, is_clean
 from server.evaluation.validate import check_chem
 from simulators.bundle import Bundle, load_bundle
-from simulators.chem.submission import parse_submission
+from simulators.chem.submission import DEFAULT_MAX_LINES, parse_submission
 from simulators.errors import SubmissionError
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -71,6 +71,10 @@ TOKENS = [
     "10", "-10", "+1.5", "1e1", "0x10", "1,5", '"1.0"', "\t1", "1.0 ", "\r", "\x00", "\ufeff",
     "é", "0", "-0.0", ".5", "5.", "1e-400", "--1", "system_01", "434987895483454310",
     "434987895483454310!",
+    # number syntax the byte-level fast path reads without float() (and what it must not)
+    "1e-5", "-1.5E-07", "1.e-5", ".5e-3", "+9.5", "9.99999999999999999999", "-9.9", "1e-5.3",
+    "1e-", "e-5", "+e-5", "-.e-5", "1e+1", "1e5", "1e-5e-5", "1-e5", "-", ".", "+-1", "1..5",
+    "99.5", "-10.00000000000000001", "0.5-", "5e-0", "1e--5",
 ]  # fmt: skip
 
 
@@ -128,3 +132,31 @@ def test_every_odd_cell_is_judged_like_the_parser(column: str, token: str) -> No
     data = _with_cell(5, column, token)
     if is_clean(data, bundle().chem, max_bytes=MAX):
         assert full_parse_is_clean(data)
+
+
+#: cells the fast path (no float(), no string per cell) decides itself: plain decimals inside
+#: the box, with negative exponents
+PLAIN = ["1e-5", "-1.5E-07", "1.e-5", ".5e-3", "+9.5", "9.99999999999999999999", "-9.9", "0",
+         "-0.0", ".5", "5.", "5e-0", "1e-400"]  # fmt: skip
+
+
+@pytest.mark.parametrize("token", PLAIN)
+def test_plain_decimals_take_the_fast_path_and_agree(token: str) -> None:
+    data = _with_cell(7, "U2", token)
+    fast = _plain_decimals(data, bundle().chem, max_bytes=MAX, max_lines=DEFAULT_MAX_LINES)
+    assert fast is True
+    assert full_parse_is_clean(data)
+
+
+@pytest.mark.parametrize("token", [t for t in TOKENS if t not in PLAIN])
+def test_the_fast_path_defers_or_agrees_on_odd_cells(token: str) -> None:
+    """On an odd U cell the byte-level check says "clean" only when the parser agrees, and
+    "not clean" only where the string path (float() per cell) says so too."""
+    data = _with_cell(7, "U2", token)
+    fast = _plain_decimals(data, bundle().chem, max_bytes=MAX, max_lines=DEFAULT_MAX_LINES)
+    slow = _by_strings(data, bundle().chem, max_bytes=MAX, max_lines=DEFAULT_MAX_LINES)
+    if fast is True:
+        assert full_parse_is_clean(data)
+    elif fast is False:
+        assert slow is False
+    assert is_clean(data, bundle().chem, max_bytes=MAX) <= full_parse_is_clean(data)
