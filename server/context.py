@@ -28,6 +28,8 @@ class ServiceContext:
     blobs: BlobStore
     dispatcher: Dispatcher = field(default_factory=NullDispatcher)
     boards: BoardCache = field(default_factory=BoardCache)
+    #: :meth:`bundle` by (recorded path, checksum)
+    _bundles: dict[tuple[str, str], Bundle] = field(default_factory=dict, repr=False)
 
     @classmethod
     def build(
@@ -47,10 +49,18 @@ class ServiceContext:
         return GenerationReads(self.db.engine, self.db.url)
 
     def bundle(self, path: str, checksum: str | None = None) -> Bundle:
-        """The competition's bundle: at its recorded path, or (same checksum) at ours."""
-        if checksum is not None:
-            path = str(local_bundle_path(path, checksum, self.settings.resolved_bundle_path()))
-        return cached_bundle(path, checksum)
+        """The competition's bundle: at its recorded path, or (same checksum) at ours.
+
+        With a checksum the answer is kept for the process: the bundle is the one with that
+        checksum wherever it was found, so it cannot go stale (and every upload asks)."""
+        if checksum is None:
+            return cached_bundle(path, checksum)
+        found = self._bundles.get((path, checksum))
+        if found is None:
+            local = str(local_bundle_path(path, checksum, self.settings.resolved_bundle_path()))
+            found = cached_bundle(local, checksum)
+            self._bundles[(path, checksum)] = found
+        return found
 
     @property
     def downloads_dir(self) -> Path:

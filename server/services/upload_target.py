@@ -5,10 +5,12 @@ window, bundle) and the team's quota counter. Read separately these were three t
 a session each (about nine round trips on PostgreSQL and the ORM's loading of three objects);
 here they are one prepared Core statement on a connection that commits per statement
 (:meth:`server.db.engine.Database.statements`): one round trip, no ``BEGIN``/``ROLLBACK``. The
-phase comes back as transient ORM objects (never attached to a session), so the rules code
-(:func:`server.services.phases.check_open`, the serializers) reads it as it reads a loaded one.
+phase comes back as transient ORM objects (never attached to a session, with only the columns the upload
+uses set), so the rules code (:func:`server.services.phases.check_open`, the serializers) reads
+it as it reads a loaded one; the objects built for a row are reused while the phase's row, read
+again by every upload, has the same values.
 
-Nothing is cached: every upload reads the current token, phase and counter, so a revoked
+So nothing is stale: every upload reads the current token, phase and counter, and a revoked
 token, a closed phase or a changed quota takes effect at the next upload as before.
 """
 
@@ -25,9 +27,16 @@ from server.services.accounts import Identity
 from server.services.quota import QuotaState
 from server.services.tokens import hash_token
 
-_PHASE_COLUMNS = tuple(Phase.__table__.c)
-_TRACK_COLUMNS = tuple(Track.__table__.c)
-_COMPETITION_COLUMNS = tuple(Competition.__table__.c)
+#: what an upload reads of its phase (the rules: window, quota, limits, visibility) and of its
+#: track and competition (the bundle); the transient objects have only these set
+_PHASE_COLUMNS = (
+    Phase.id, Phase.name, Phase.opens_at, Phase.closes_at, Phase.visibility, Phase.quota,
+    Phase.limits,
+)  # fmt: skip
+_TRACK_COLUMNS = (Track.id, Track.name)
+_COMPETITION_COLUMNS = (
+    Competition.id, Competition.slug, Competition.bundle_path, Competition.bundle_checksum,
+)  # fmt: skip
 
 #: the token's user (active, unrevoked) and, whether or not the phase exists, its rows
 _TARGET = (
@@ -61,6 +70,13 @@ _TARGET = (
 _P0 = 7
 _T0 = _P0 + len(_PHASE_COLUMNS)
 _C0 = _T0 + len(_TRACK_COLUMNS)
+_PHASE_KEYS = tuple(c.key for c in _PHASE_COLUMNS)
+_TRACK_KEYS = tuple(c.key for c in _TRACK_COLUMNS)
+_COMPETITION_KEYS = tuple(c.key for c in _COMPETITION_COLUMNS)
+
+#: the transient phase built from a row, by phase id, with the row's values: reused only while
+#: the phase's current row (read by every upload) has exactly these values, so never stale
+_phases: dict[int, tuple[tuple[Any, ...], Phase]] = {}
 
 
 @dataclass(frozen=True)
@@ -72,18 +88,24 @@ class UploadTarget:
     quota: QuotaState | None
 
 
-def _keys(model: Any, columns: tuple[Any, ...]) -> tuple[str, ...]:
-    mapper = model.__mapper__
-    return tuple(mapper.get_property_by_column(c).key for c in columns)
+def _phase(values: tuple[Any, ...]) -> Phase:
+    """The phase of a row's values: the one built before for the same values, or a new one.
 
-
-_PHASE_KEYS = _keys(Phase, _PHASE_COLUMNS)
-_TRACK_KEYS = _keys(Track, _TRACK_COLUMNS)
-_COMPETITION_KEYS = _keys(Competition, _COMPETITION_COLUMNS)
-
-
-def _build(model: Any, keys: tuple[str, ...], values: tuple[Any, ...]) -> Any:
-    return model(**dict(zip(keys, values, strict=True)))
+    Only read, never changed or attached to a session (callers treat it as the rules)."""
+    phase_id = values[0]
+    cached = _phases.get(phase_id)
+    if cached is not None and cached[0] == values:
+        return cached[1]
+    phase = Phase(**dict(zip(_PHASE_KEYS, values[: _T0 - _P0], strict=True)))
+    track = Track(**dict(zip(_TRACK_KEYS, values[_T0 - _P0 : _C0 - _P0], strict=True)))
+    track.competition = Competition(
+        **dict(zip(_COMPETITION_KEYS, values[_C0 - _P0 :], strict=True))
+    )
+    phase.track = track
+    if len(_phases) >= 256:
+        _phases.clear()
+    _phases[phase_id] = (values, phase)
+    return phase
 
 
 def read(db: Database, token: str, phase_id: int) -> UploadTarget | None:
@@ -95,10 +117,7 @@ def read(db: Database, token: str, phase_id: int) -> UploadTarget | None:
     identity = Identity(user_id=row[0], name=row[1], role=row[2], team_id=row[3], team=row[4])
     if row[_P0] is None:
         return UploadTarget(identity=identity, phase=None, quota=None)
-    phase = _build(Phase, _PHASE_KEYS, row[_P0:_T0])
-    track = _build(Track, _TRACK_KEYS, row[_T0:_C0])
-    track.competition = _build(Competition, _COMPETITION_KEYS, row[_C0:])
-    phase.track = track
+    phase = _phase(tuple(row[_P0:]))
     used, granted = (row[5], row[6]) if row[5] is not None else (0, 0)
     return UploadTarget(
         identity=identity,
