@@ -11,7 +11,7 @@ A promoted result set holds every active (not cancelled) submission of its phase
 
 * while a rerun is in progress (some of its evaluations queued or running) and its parent is
   still the official set, every upload to the phase is evaluated into it too
-  (:func:`following`, called by the accept transaction);
+  (:func:`evaluated_into`, read by the accept transaction);
 * promoting a set that still lacks some (uploaded after it finished, not finished in the parent
   when a partial rerun was made, or the set has gone stale) first queues them into it and does
   not promote (:func:`promote` returns them; the API answers 409 ``result_set_incomplete``):
@@ -19,6 +19,14 @@ A promoted result set holds every active (not cancelled) submission of its phase
 
 Promotion keeps the phase's publication: if the official set was published, the promoted one is
 published at once (an announced ranking is corrected, not withdrawn); if it was not, it is not.
+
+Concurrency (PostgreSQL, READ COMMITTED): creating a rerun and promoting take the phase row's lock
+``FOR UPDATE`` (:func:`lock_phase`) before reading anything, and an upload's accept transaction
+takes it ``FOR KEY SHARE`` in its first statement and reads the sets it evaluates into after
+that. So a rerun or a promotion waits for the uploads in flight to commit and then sees them, and
+an upload that starts meanwhile waits for it and then sees the new set: no interleaving leaves
+an upload out of a set it belongs in. (Uploads do not wait for one another: their locks share.
+SQLite serialises every write transaction anyway.)
 """
 
 from __future__ import annotations
@@ -27,7 +35,7 @@ import math
 from dataclasses import dataclass
 from datetime import datetime
 
-from sqlalchemy import bindparam, exists, func, select, update
+from sqlalchemy import and_, bindparam, exists, func, or_, select, update
 from sqlalchemy.orm import Session
 
 from server.db.base import utcnow
@@ -53,6 +61,12 @@ from server.services.visibility import official_result_set
 from server.settings import Settings
 
 RERUN_PRIORITY = 10
+
+
+def lock_phase(session: Session, phase_id: int) -> None:
+    """Wait for the phase's uploads in flight to commit, and hold off new ones until this
+    transaction ends (the phase row ``FOR UPDATE``; a no-op on SQLite, which serialises writers)."""
+    session.execute(select(Phase.id).where(Phase.id == phase_id).with_for_update())
 
 
 def get_result_set(session: Session, result_set_id: int) -> ResultSet:
@@ -121,6 +135,7 @@ def create_rerun(
     actor: Actor,
 ) -> tuple[ResultSet, list[int]]:
     """A new result set with queued evaluations of the chosen (default: all) submissions."""
+    lock_phase(session, phase.id)  # before reading the submissions: none in flight is missed
     now = utcnow()
     parent = official_result_set(session, phase.id)
     all_submissions = session.scalars(
@@ -215,22 +230,50 @@ def _queue_into(
     return queued
 
 
-#: reruns in progress made from a phase's official set (see :func:`following`); not filtered on
-#: ``official``: a rerun promoted after the caller read the official set still gets the upload
-_FOLLOWING = select(ResultSet.id).where(
+_OFFICIAL_ID = (
+    select(ResultSet.id)
+    .where(ResultSet.phase_id == bindparam("phase_id"), ResultSet.official.is_(True))
+    .scalar_subquery()
+)
+#: a phase's official set and the reruns made from it that are still in progress, in one read
+_EVALUATED_INTO = select(
+    ResultSet.id, ResultSet.name, ResultSet.published, ResultSet.official
+).where(
     ResultSet.phase_id == bindparam("phase_id"),
-    ResultSet.parent_id == bindparam("official_id"),
-    exists().where(Evaluation.result_set_id == ResultSet.id, Evaluation.state.in_(ACTIVE_STATES)),
+    or_(
+        ResultSet.official.is_(True),
+        and_(
+            ResultSet.parent_id == _OFFICIAL_ID,
+            exists().where(
+                Evaluation.result_set_id == ResultSet.id, Evaluation.state.in_(ACTIVE_STATES)
+            ),
+        ),
+    ),
 )
 
 
-def following(session: Session, phase_id: int, official_id: int) -> list[int]:
-    """The result sets an upload to the phase is evaluated into besides the official one: the
-    reruns made from the official set that are still in progress."""
-    rows = session.connection().execute(
-        _FOLLOWING, {"phase_id": phase_id, "official_id": official_id}
-    )
-    return [int(r[0]) for r in rows]
+@dataclass(frozen=True)
+class UploadSets:
+    """The result sets a new upload to a phase is evaluated into."""
+
+    official: tuple[int, str, bool] | None  # id, name, published; None: the phase has none
+    following: list[int]  # reruns of the official set in progress: never charged
+
+
+def evaluated_into(session: Session, phase_id: int) -> UploadSets:
+    """The official set of the phase and the reruns made from it still in progress. The accept
+    transaction reads this after its first statement locked the phase row (see the module
+    docstring), so no rerun or promotion can commit in between."""
+    official: tuple[int, str, bool] | None = None
+    following: list[int] = []
+    for rs_id, name, published, is_official in session.connection().execute(
+        _EVALUATED_INTO, {"phase_id": phase_id}
+    ):
+        if is_official:
+            official = (int(rs_id), str(name), bool(published))
+        else:
+            following.append(int(rs_id))
+    return UploadSets(official=official, following=sorted(following))
 
 
 def missing(session: Session, result_set: ResultSet) -> list[int]:
@@ -307,6 +350,8 @@ def promote(
     with unfinished evaluations is refused (``result_set_incomplete``). The phase's publication
     carries over to the promoted set.
     """
+    lock_phase(session, result_set.phase_id)  # uploads in flight commit first, and are seen
+    session.refresh(result_set)
     if result_set.official:
         return Promotion(result_set, [])
     lacking = missing(session, result_set)

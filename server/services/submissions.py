@@ -7,8 +7,11 @@ Accepting is split so the database write lock is held as briefly as possible:
 2. :func:`accept` in ONE write transaction: quota check-and-reserve, the bytes (content-addressed,
    in the database), the ``Submission`` row, the ``Evaluation`` row (``queued``) in the phase's
    official result set (and one in every rerun of it still in progress, so that a promoted rerun
-   holds the uploads that arrived while it ran: :func:`server.services.reruns.following`), the
-   audit event; dispatch happens only after that transaction commits.
+   holds the uploads that arrived while it ran: :func:`server.services.reruns.evaluated_into`),
+   the audit event; dispatch happens only after that transaction commits. Its first statement
+   locks the phase row ``FOR KEY SHARE`` (uploads share it), so that creating a rerun or
+   promoting one, which lock it ``FOR UPDATE``, never interleaves with an upload in a way that
+   leaves the upload out of a set (see :mod:`server.services.reruns`).
 
 A bad upload fails in step 1: nothing stored, no quota spent. A quota race lost in step 2 rolls
 back everything, bytes included.
@@ -190,11 +193,13 @@ class Accepted:
     quota_used: int
 
 
-#: the phase's quota and its official result set in one round trip (no result set: NULLs)
-_PHASE_AND_OFFICIAL = (
-    select(Phase.quota, ResultSet.id, ResultSet.name, ResultSet.published)
-    .outerjoin(ResultSet, (ResultSet.phase_id == Phase.id) & ResultSet.official.is_(True))
+#: the phase's quota, and its row locked against rerun creation and promotion until the commit
+#: (the result sets are read in a later statement, which sees what such a transaction committed
+#: while this one waited for it)
+_PHASE_QUOTA = (
+    select(Phase.quota)
     .where(Phase.id == bindparam("phase_id"))
+    .with_for_update(read=True, key_share=True)
 )
 _INSERT_SUBMISSION = insert(Submission).returning(Submission.id)
 _INSERT_EVALUATION = insert(Evaluation).returning(Evaluation.id)
@@ -208,7 +213,7 @@ def accept(session: Session, ctx: ServiceContext, upload: PreparedUpload, actor:
     """
     now = utcnow()
     conn = session.connection()
-    phase_row = conn.execute(_PHASE_AND_OFFICIAL, {"phase_id": upload.phase_id}).first()
+    phase_row = conn.execute(_PHASE_QUOTA, {"phase_id": upload.phase_id}).first()
     if phase_row is None:
         raise NotFoundError(f"no phase {upload.phase_id}", code="phase_not_found")
     charged = quota.reserve(session, upload.phase_id, phase_row[0], upload.team_id)
@@ -232,8 +237,9 @@ def accept(session: Session, ctx: ServiceContext, upload: PreparedUpload, actor:
             },
         },
     ).scalar_one()
-    official = phase_row[1:]
-    if official[0] is None:
+    into = reruns.evaluated_into(session, upload.phase_id)
+    official = into.official
+    if official is None:
         raise NotFoundError(
             f"phase {upload.phase_id} has no official result set", code="no_result_set"
         )
@@ -253,7 +259,7 @@ def accept(session: Session, ctx: ServiceContext, upload: PreparedUpload, actor:
         },
     ).scalar_one()
     dispatched = [evaluation_id]
-    reruns_in_progress = reruns.following(session, upload.phase_id, official[0])
+    reruns_in_progress = into.following
     for result_set_id in reruns_in_progress:  # never charged: the upload is charged once
         dispatched.append(
             conn.execute(
