@@ -99,6 +99,14 @@ def get_user(session: Session, user_id: int) -> User:
     return user
 
 
+def find_user(session: Session, name: str) -> User:
+    """The user called ``name`` (how ``lbd admin`` names users)."""
+    user = session.scalar(select(User).where(User.name == name))
+    if user is None:
+        raise NotFoundError(f"no user {name!r}", code="user_not_found")
+    return user
+
+
 def deactivate_user(session: Session, user_id: int, actor: Actor) -> User:
     """Deactivate the user: every token revoked, every browser session ended, no new token.
 

@@ -68,3 +68,58 @@ def test_a_refused_setting_is_a_usage_error_naming_the_variable(env: dict[str, s
     assert result.exit_code == 2
     assert "LBD_ROBO_PIDS='0'" in result.stderr
     assert result.stdout == ""  # no token: nothing was created
+
+
+def test_deactivate_and_activate_a_user_by_name(env: dict[str, str], database_url: str) -> None:
+    from sqlalchemy import select
+
+    from server.db.base import utcnow
+    from server.db.models import ApiToken, AuditEvent, User, WebSession
+    from server.services import sessions
+
+    runner = CliRunner()
+    made = runner.invoke(cli, ["admin", "create-user", "mallory", "--team", "M", "--json"], env=env)
+    assert made.exit_code == 0, made.output
+    token = json.loads(made.stdout)["token"]
+    db = Database(database_url)
+    try:
+        with db.write() as session:
+            opened = sessions.open_session(session, token, utcnow())
+            assert isinstance(opened, sessions.Opened)
+        out = runner.invoke(cli, ["admin", "deactivate-user", "mallory"], env=env)
+        assert out.exit_code == 0, out.output
+        assert out.stdout == "mallory deactivated: 1 token revoked, 1 browser session ended\n"
+        with db.read() as session:
+            assert accounts.authenticate(session, token) is None
+            user = session.scalars(select(User).where(User.name == "mallory")).one()
+            assert user.active is False
+            assert session.scalars(select(ApiToken.revoked_at)).all()[-1] is not None
+            assert session.scalars(select(WebSession.ended_why)).one() == "user_deactivated"
+            [event] = session.scalars(
+                select(AuditEvent).where(AuditEvent.action == "user.deactivated")
+            ).all()
+            assert (event.actor, event.subject) == ("cli:admin", f"user:{user.id}")
+            assert event.details["tokens_revoked"] == 1
+        again = runner.invoke(cli, ["admin", "deactivate-user", "mallory", "--json"], env=env)
+        assert again.exit_code == 0, again.output
+        assert json.loads(again.stdout) == {"id": user.id, "name": "mallory", "active": False}
+
+        back = runner.invoke(cli, ["admin", "activate-user", "mallory"], env=env)
+        assert back.exit_code == 0, back.output
+        assert back.stdout.startswith("mallory is active again; their old tokens stay revoked")
+        with db.read() as session:
+            assert session.get(User, user.id).active is True  # type: ignore[union-attr]
+            assert accounts.authenticate(session, token) is None  # old tokens stay revoked
+            assert session.scalars(
+                select(AuditEvent.action).where(AuditEvent.subject == f"user:{user.id}")
+            ).all()[-2:] == ["user.deactivated", "user.activated"]
+        assert runner.invoke(cli, ["admin", "activate-user", "mallory"], env=env).stdout == (
+            "mallory is active\n"
+        )
+    finally:
+        db.dispose()
+
+    unknown = runner.invoke(cli, ["admin", "deactivate-user", "nobody", "--json"], env=env)
+    assert unknown.exit_code == 1
+    assert json.loads(unknown.stdout)["error"]["code"] == "user_not_found"
+    assert "user_not_found" in unknown.stderr
