@@ -8,17 +8,24 @@ sweep locks the rows it repairs.
 A dispatcher that can tell when its broker lost every message (``broker_epoch()``: Redis's run id
 changes when it restarts without persistence) makes the next sweep re-dispatch every queued row
 at once instead of waiting for their dispatch deadlines.
+
+The same thread deletes the browser sessions that can no longer be used (ended, expired, their
+token revoked or their user deactivated: :func:`server.services.sessions.prune`) at its first
+sweep and every :data:`~server.services.sessions.PRUNE_EVERY_S` after, in a transaction of
+its own.
 """
 
 from __future__ import annotations
 
 import logging
 import threading
+import time
 
 from server.db.base import utcnow
 from server.db.engine import Database
 from server.queue import janitor
 from server.queue.dispatch import Dispatcher
+from server.services import sessions
 from server.settings import Settings
 
 log = logging.getLogger(__name__)
@@ -55,7 +62,13 @@ class JanitorLoop:
             self._epoch = epoch
         return report
 
+    def prune_sessions(self) -> int:
+        """Delete the browser sessions that can no longer be used; returns how many."""
+        with self.db.write() as session:
+            return sessions.prune(session, self.settings, utcnow())
+
     def _loop(self) -> None:
+        prune_at = time.monotonic()
         while not self._stop.wait(self.settings.janitor_seconds):
             try:
                 report = self.sweep_once()
@@ -68,6 +81,13 @@ class JanitorLoop:
                     )
             except Exception:
                 log.exception("janitor sweep failed")
+            if time.monotonic() >= prune_at:
+                prune_at = time.monotonic() + sessions.PRUNE_EVERY_S
+                try:
+                    if pruned := self.prune_sessions():
+                        log.info("janitor: deleted %d ended or expired browser sessions", pruned)
+                except Exception:
+                    log.exception("pruning browser sessions failed")
 
     def start(self) -> None:
         self._thread = threading.Thread(target=self._loop, name="lbd-janitor", daemon=True)

@@ -10,7 +10,9 @@ cookie cannot open another session.
 
 Revoking a token ends the sessions it opened; deactivating a user ends all of theirs (both in
 :mod:`server.services.accounts`). The ``ended_at`` records say when and why; validity is judged
-from the token and the user as well, so no path can leave a session alive behind them.
+from the token and the user as well, so no path can leave a session alive behind them. Sessions
+that are no longer valid, for whatever reason, are deleted by :func:`prune`, which the janitor
+runs every :data:`PRUNE_EVERY_S` (the audit log keeps who signed in when).
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from dataclasses import dataclass
 from datetime import datetime, timedelta
 from enum import StrEnum
 
-from sqlalchemy import select, update
+from sqlalchemy import delete, or_, select, update
 from sqlalchemy.orm import Session
 
 from server.db.engine import rowcount
@@ -33,6 +35,8 @@ from server.settings import Settings
 SESSION_PREFIX = "lbds_"
 #: a session's ``last_seen_at`` is written at most this often (a page view is otherwise a read)
 RENEW_EVERY_S = 60.0
+#: the janitor deletes sessions that are no longer valid this often
+PRUNE_EVERY_S = 600.0
 
 
 class Ended(StrEnum):
@@ -182,5 +186,28 @@ def end_for_user(session: Session, user_id: int, now: datetime) -> int:
         update(WebSession)
         .where(WebSession.user_id == user_id, WebSession.ended_at.is_(None))
         .values(ended_at=now, ended_why=Ended.USER_DEACTIVATED.value)
+    )
+    return rowcount(result)
+
+
+def prune(session: Session, settings: Settings, now: datetime) -> int:
+    """Delete every session that can no longer be used: ended, past either limit, opened with a
+    revoked token or belonging to a deactivated user (what :func:`lookup` refuses); returns how
+    many. Raising a limit later does not bring pruned sessions back: their owners sign in again.
+    """
+    result = session.execute(
+        delete(WebSession)
+        .where(
+            or_(
+                WebSession.ended_at.is_not(None),
+                WebSession.created_at <= now - timedelta(seconds=settings.session_absolute_seconds),
+                WebSession.last_seen_at <= now - timedelta(seconds=settings.session_idle_seconds),
+                WebSession.api_token_id.in_(
+                    select(ApiToken.id).where(ApiToken.revoked_at.is_not(None))
+                ),
+                WebSession.user_id.in_(select(User.id).where(User.active.is_(False))),
+            )
+        )
+        .execution_options(synchronize_session=False)
     )
     return rowcount(result)

@@ -6,19 +6,22 @@ On SQLite and PostgreSQL."""
 from __future__ import annotations
 
 import re
+import time
 from collections.abc import Callable
 from datetime import timedelta
 
 from conftest import ChemFiles
 from fastapi.testclient import TestClient
-from sqlalchemy import update
+from sqlalchemy import func, select, update
 from tests_server_helpers import PROBLEM, auth
 
 from server.db.base import utcnow
 from server.db.engine import Database
-from server.db.models import WebSession
+from server.db.models import ApiToken, User, WebSession
+from server.queue.dispatch import RecordingDispatcher
+from server.queue.janitor_loop import JanitorLoop
 from server.settings import Settings
-from server.web.session import COOKIE
+from server.web.session import COOKIE, csrf_token
 
 
 def browser(client: TestClient, token: str | None = None) -> TestClient:
@@ -194,3 +197,86 @@ def test_deactivating_a_user_ends_every_token_and_session(
     assert fresh.status_code == 201
     assert client.get("/api/v1/me", headers=auth(fresh.json()["token"])).status_code == 200
     assert not signed_in(b)
+
+
+def newest_session(db: Database) -> int:
+    with db.read() as session:
+        found = session.scalar(select(func.max(WebSession.id)))
+    assert found is not None
+    return int(found)
+
+
+def test_the_janitor_deletes_sessions_that_can_no_longer_be_used(
+    client: TestClient,
+    db: Database,
+    settings: Settings,
+    organizer: str,
+    make_user: Callable[..., str],
+) -> None:
+    fay, gil, hal = make_user("fay", "Fay"), make_user("gil", "Gil"), make_user("hal", "Hal")
+    gil_id, hal_id = user_id(client, organizer, "gil"), user_id(client, organizer, "hal")
+
+    def token_of_gil() -> tuple[str, int]:
+        issued = client.post(f"/api/v1/users/{gil_id}/tokens", json={}, headers=auth(organizer))
+        return issued.json()["token"], issued.json()["info"]["id"]
+
+    live = browser(client, fay)
+    kept = [newest_session(db)]
+    signed_out = browser(client, gil)
+    cookie = signed_out.cookies[COOKIE]
+    assert signed_out.post("/sign-out", data={"csrf": csrf_token(cookie)}).status_code == 303
+    browser(client, gil)
+    idle = newest_session(db)
+    browser(client, gil)
+    old = newest_session(db)
+    with db.write() as session:
+        session.execute(
+            update(WebSession)
+            .where(WebSession.id == idle)
+            .values(last_seen_at=utcnow() - timedelta(seconds=settings.session_idle_seconds))
+        )
+        session.execute(
+            update(WebSession)
+            .where(WebSession.id == old)
+            .values(created_at=utcnow() - timedelta(seconds=settings.session_absolute_seconds))
+        )
+    revoked, revoked_id = token_of_gil()
+    browser(client, revoked)
+    quietly, quietly_id = token_of_gil()
+    browser(client, quietly)
+    browser(client, hal)
+    assert client.post(f"/api/v1/tokens/{revoked_id}/revoke", headers=auth(organizer))
+    with db.write() as session:  # revoked, deactivated by paths that did not end the sessions
+        session.execute(
+            update(ApiToken).where(ApiToken.id == quietly_id).values(revoked_at=utcnow())
+        )
+        session.execute(update(User).where(User.id == hal_id).values(active=False))
+    still = browser(client, gil)
+    kept.append(newest_session(db))
+    with db.read() as session:
+        assert session.scalar(select(func.count(WebSession.id))) == 8
+
+    loop = JanitorLoop(settings, db, RecordingDispatcher())
+    assert loop.prune_sessions() == 6
+    with db.read() as session:
+        assert list(session.scalars(select(WebSession.id).order_by(WebSession.id))) == kept
+    assert signed_in(live)
+    assert signed_in(still)
+    assert loop.prune_sessions() == 0
+
+    # the janitor's own thread does it at its first sweep
+    browser(client, gil).post("/sign-out", data={"csrf": "wrong"})  # refused: stays open
+    ended = browser(client, gil)
+    ended.post("/sign-out", data={"csrf": csrf_token(ended.cookies[COOKIE])})
+    loop.start()
+    try:
+        with db.read() as session:
+            count = select(func.count(WebSession.id))
+            for _ in range(100):
+                if session.scalar(count) == 3:
+                    break
+                session.rollback()
+                time.sleep(0.1)
+            assert session.scalar(count) == 3
+    finally:
+        loop.stop()
