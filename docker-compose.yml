@@ -48,9 +48,9 @@ x-app-env: &app-env
   LBD_QUEUE: celery
   LBD_REDIS_URL: redis://:${REDIS_PASSWORD:?set REDIS_PASSWORD in .env (see deploy/env.example)}@redis:6379/0
   LBD_RUNNER: docker
-  LBD_LEASE_SECONDS: ${LBD_LEASE_SECONDS:-30}
-  LBD_HEARTBEAT_SECONDS: ${LBD_HEARTBEAT_SECONDS:-5}
-  LBD_JANITOR_SECONDS: ${LBD_JANITOR_SECONDS:-5}
+  LBD_LEASE_SECONDS: ${LBD_LEASE_SECONDS:-6}
+  LBD_HEARTBEAT_SECONDS: ${LBD_HEARTBEAT_SECONDS:-1.5}
+  LBD_JANITOR_SECONDS: ${LBD_JANITOR_SECONDS:-1}
   LBD_MAX_ATTEMPTS: ${LBD_MAX_ATTEMPTS:-3}
   LBD_DRAIN_SECONDS: ${LBD_DRAIN_SECONDS:-30}
   # which image names a submission's `metadata` may give (the same file in the api and every

@@ -171,9 +171,20 @@ class Settings(BaseSettings):
         default="auto",
         description="auto: docker when an engine answers, else local only if allowed",
     )
-    lease_seconds: float = Field(default=30.0, gt=0, description="a claim lapses without heartbeat")
+    lease_seconds: float = Field(
+        default=6.0,
+        gt=0,
+        description="a claim lapses unless renewed within this long: the janitor then gives a "
+        "dead worker's evaluation to another (about lease_seconds + janitor_seconds after the "
+        "kill), and a worker whose renewals did not reach the database in time stops its "
+        "evaluation. At least twice heartbeat_seconds; hosts' clocks must agree to well within "
+        "it (NTP)",
+    )
     heartbeat_seconds: float = Field(
-        default=5.0, gt=0, description="workers renew their lease and record progress this often"
+        default=1.5,
+        gt=0,
+        description="workers renew their lease and record progress this often (a renewal may "
+        "be late by lease_seconds minus this before the claim lapses)",
     )
     max_attempts: int = Field(
         default=3, ge=1, description="claims of one evaluation before worker_lost"
@@ -192,7 +203,12 @@ class Settings(BaseSettings):
         gt=0,
         description="added to a ROBO phase's total budget for the run deadline",
     )
-    janitor_seconds: float = Field(default=5.0, gt=0, description="interval of the janitor sweep")
+    janitor_seconds: float = Field(
+        default=1.0,
+        gt=0,
+        description="interval of the janitor sweep (requeues lapsed leases, re-dispatches "
+        "overdue rows)",
+    )
     poll_seconds: float = Field(default=2.0, gt=0, description="idle workers look for queued rows")
     keep_curves: bool = Field(
         default=True, description="store CHEM Y(t) and ROBO paths for the pages"
@@ -287,6 +303,17 @@ class Settings(BaseSettings):
             raise ValueError(
                 f"openblas settings {wanted} differ from the pin this process applied {pinned}: "
                 f"set {blas.CORETYPE_SETTING} / {blas.L2_SIZE_SETTING} in the environment"
+            )
+        return self
+
+    @model_validator(mode="after")
+    def _lease_outlasts_heartbeats(self) -> Settings:
+        """A lease renewed less than twice per lifetime lapses at the first late heartbeat."""
+        if self.lease_seconds < 2 * self.heartbeat_seconds:
+            raise ValueError(
+                f"LBD_LEASE_SECONDS={self.lease_seconds:g} must be at least twice "
+                f"LBD_HEARTBEAT_SECONDS={self.heartbeat_seconds:g}: a claim would lapse "
+                "whenever one renewal is late"
             )
         return self
 

@@ -10,7 +10,7 @@ priority, and a wake-up that finds nothing is cheap. (The janitor runs beside it
 A supervisor thread waits on the processes: the moment one exits (a crash, an OOM kill,
 ``kill -9``) the evaluations it was running go back to the queue at once
 (:func:`server.queue.janitor.take_back`), without waiting for their leases to lapse, and the
-process is started again (after ``janitor_seconds`` if it died young, so a worker that cannot
+process is started again (after :data:`YOUNG_RESTART_S` if it died young, so a worker that cannot
 start does not spin).
 """
 
@@ -37,8 +37,9 @@ from server.settings import Settings
 
 log = logging.getLogger(__name__)
 
-#: a worker that dies younger than this is restarted only after ``janitor_seconds``
+#: a worker that dies younger than this is restarted only after :data:`YOUNG_RESTART_S`
 YOUNG_DEATH_S = 10.0
+YOUNG_RESTART_S = 5.0
 
 
 class _Slot:
@@ -165,7 +166,7 @@ class EmbeddedExecutor:
                 self._take_back(slot, exitcode)
                 slot.close()
                 young = time.monotonic() - slot.started < YOUNG_DEATH_S
-                slot.restart_at = time.monotonic() + (self.settings.janitor_seconds if young else 0)
+                slot.restart_at = time.monotonic() + (YOUNG_RESTART_S if young else 0)
             now = time.monotonic()
             with self._lock:
                 for number, slot in list(self._slots.items()):

@@ -23,7 +23,7 @@ import time
 
 from server.db.base import utcnow
 from server.db.engine import Database
-from server.queue import janitor
+from server.queue import clock, janitor
 from server.queue.dispatch import Dispatcher
 from server.services import sessions
 from server.settings import Settings
@@ -90,6 +90,7 @@ class JanitorLoop:
                     log.exception("pruning browser sessions failed")
 
     def start(self) -> None:
+        clock.warn_if_skewed(self.db, self.settings.lease_seconds, "janitor")
         self._thread = threading.Thread(target=self._loop, name="lbd-janitor", daemon=True)
         self._thread.start()
 

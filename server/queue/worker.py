@@ -6,6 +6,14 @@ evaluation id it was sent (:mod:`server.queue.celery_worker`). Evaluation happen
 database transaction; a heartbeat thread renews the lease and writes progress, and tells the
 evaluation to stop if the lease was lost (taken by the janitor, or the evaluation cancelled).
 
+Leases are short (``lease_seconds``, a few heartbeats), so that the janitor gives a dead worker's
+evaluation to another within seconds. A worker whose renewals do not reach the database in time
+(it stalled, or the database did not answer) must not race the worker the janitor may now hand
+its evaluation to: the moment its lease would lapse by its own clock, :meth:`Worker.process`'s
+evaluation is told to stop, a renewal still in flight is rolled back instead of extending the
+lease, and the stopped evaluation is left to the janitor (nothing recorded), which requeues it
+once the lease has lapsed in the database too.
+
 The submission's bytes come from the local file cache, else from the database (where the accept
 transaction stored them), so a worker needs no file system shared with the API. An evaluation
 this worker hands back to the queue (shutdown, a retried platform error) is dispatched again
@@ -16,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 import os
 import socket
 import threading
@@ -36,7 +45,7 @@ from server.db.models import Competition, Evaluation, Phase, Submission, Track, 
 from server.evaluation.bundles import local_bundle_path
 from server.evaluation.job import EvaluationJob
 from server.evaluation.outcome import Outcome
-from server.queue import leases, recording
+from server.queue import clock, leases, recording
 from server.queue.capabilities import Capabilities
 from server.queue.dispatch import Dispatcher
 from server.queue.leases import Claim
@@ -63,11 +72,34 @@ def _default_evaluate(job: EvaluationJob, progress: ProgressFn, should_stop: Sto
     return evaluate(job, progress=progress, should_stop=should_stop)
 
 
+class _LapsedError(Exception):
+    """A renewal committed too late to count: roll it back rather than extend the lease."""
+
+
 @dataclasses.dataclass
 class _Current:
     claim: Claim
     lost: threading.Event
     progress: tuple[int, int] | None = None
+    #: ``time.monotonic()`` at which the lease lapses unless renewed first: the last renewal
+    #: that committed (or the claim), from when it was sent, plus ``lease_seconds``; never later
+    #: than the expiry the database holds
+    lapses_at: float = math.inf
+    #: set once the lease lapsed by this clock: the evaluation stops and nothing is recorded
+    lapsed: bool = False
+
+    def lapse_if_due(self, now: float) -> bool:
+        """True (and the lease given up) once ``now`` is past :attr:`lapses_at`."""
+        if not self.lapsed and now >= self.lapses_at:
+            self.lapsed = True
+            log.warning(
+                "lease of evaluation %s lapsed: no renewal reached the database in time; "
+                "stopping the evaluation (the janitor gives it to another worker)",
+                self.claim.evaluation_id,
+            )
+        if self.lapsed:
+            self.lost.set()
+        return self.lapsed
 
 
 class Worker:
@@ -110,8 +142,28 @@ class Worker:
         Refuses (:class:`~simulators.blas.BlasPinError`) on a process whose BLAS does not run
         the pinned kernel: its scores would differ from every other worker's."""
         blas.check()
+        clock.warn_if_skewed(self.db, self.settings.lease_seconds, f"worker {self.worker_id}")
+        self.warm_up()
         self.register()
         self.start_heartbeat()
+
+    def warm_up(self) -> None:
+        """Import what evaluating needs before claiming anything.
+
+        A first evaluation that imported the evaluators (a second or two of CPU, ``sandbox``
+        and ``scipy`` for ROBO) on a host loaded several times over took seven seconds to do it,
+        during which its heartbeat thread got too little of the interpreter to renew the lease:
+        the lease lapsed and the evaluation was taken away from a healthy worker.
+        """
+        import server.evaluation.run  # noqa: F401
+
+        if "robo" in self.tracks:
+            import sandbox.evaluate
+
+            if self.capabilities.robo_runner == "docker":
+                import sandbox.runners.docker
+            elif self.capabilities.robo_runner == "local":
+                import sandbox.runners.local  # noqa: F401
 
     def stop(self) -> None:
         self.stopping.set()
@@ -157,25 +209,48 @@ class Worker:
         In that order, the order in which recording a result locks them (the evaluation, then
         the worker's ``evaluations_done``): the other order deadlocked on PostgreSQL when a
         heartbeat met the recording transaction of the evaluation it renews.
+
+        A renewal that would commit after the lease lapsed by this process's clock (the
+        database was slow to answer, the process stalled) is rolled back: the evaluation has been
+        told to stop, and the janitor may already be giving it to another worker.
         """
         current = self._current
+        sent = time.monotonic()
         now = utcnow()
-        with self.db.write() as session:
-            if current is not None and not current.lost.is_set():
-                ok = leases.renew(
-                    session, self.settings, current.claim, now=now, progress=current.progress
+        renewed = False
+        try:
+            with self.db.write() as session:
+                if current is not None and not current.lost.is_set():
+                    renewed = leases.renew(
+                        session, self.settings, current.claim, now=now, progress=current.progress
+                    )
+                    if not renewed:
+                        log.warning("lease of evaluation %s lost", current.claim.evaluation_id)
+                        current.lost.set()
+                session.execute(
+                    update(WorkerRecord)
+                    .where(WorkerRecord.id == self.worker_id)
+                    .values(
+                        heartbeat_at=now,
+                        current_evaluation_id=current.claim.evaluation_id if current else None,
+                    )
                 )
-                if not ok:
-                    log.warning("lease of evaluation %s lost", current.claim.evaluation_id)
-                    current.lost.set()
-            session.execute(
-                update(WorkerRecord)
-                .where(WorkerRecord.id == self.worker_id)
-                .values(
-                    heartbeat_at=now,
-                    current_evaluation_id=current.claim.evaluation_id if current else None,
+                if renewed and current is not None and current.lapse_if_due(time.monotonic()):
+                    raise _LapsedError
+        except _LapsedError:
+            return
+        if renewed and current is not None:
+            gap = sent - (current.lapses_at - self.settings.lease_seconds)
+            current.lapses_at = sent + self.settings.lease_seconds
+            if gap > self.settings.lease_seconds / 2:
+                log.warning(
+                    "lease of evaluation %s renewed %.1f s after the previous renewal "
+                    "(heartbeat every %.1f s, the lease lapses after %.1f s)",
+                    current.claim.evaluation_id,
+                    gap,
+                    self.settings.heartbeat_seconds,
+                    self.settings.lease_seconds,
                 )
-            )
 
     def _heartbeat_loop(self) -> None:
         while not self._heart_stop.wait(self.settings.heartbeat_seconds):
@@ -235,6 +310,7 @@ class Worker:
 
     def process(self, evaluation_id: int | None = None) -> Recorded | None:
         """Claim (``evaluation_id`` or the next queued row), evaluate and record; None if idle."""
+        sent = time.monotonic()
         claimed_at = utcnow()
         with self.db.write() as session:
             claim = leases.claim(
@@ -247,7 +323,9 @@ class Worker:
             )
         if claim is None:
             return None
-        current = _Current(claim=claim, lost=threading.Event())
+        current = _Current(
+            claim=claim, lost=threading.Event(), lapses_at=sent + self.settings.lease_seconds
+        )
         self._current = current
         started = time.monotonic()
         try:
@@ -257,7 +335,12 @@ class Worker:
                 current.progress = (int(done), int(total))
 
             def should_stop() -> bool:
-                return current.lost.is_set() or self.stopping.is_set()
+                # the lease is judged here too: the heartbeat thread may be stuck in the database
+                return (
+                    current.lost.is_set()
+                    or self.stopping.is_set()
+                    or current.lapse_if_due(time.monotonic())
+                )
 
             try:
                 outcome = self.evaluate(job, progress, should_stop)
@@ -269,6 +352,10 @@ class Worker:
                 )
             finished_at = utcnow()
             outcome = self._with_provenance(outcome, job, claimed_at, finished_at, started)
+            if current.lapsed and outcome.verdict is Verdict.PLATFORM_ERROR:
+                # stopped because the lease lapsed: the janitor requeues it (lease_expired)
+                log.info("evaluation %s left to the janitor (lease lapsed)", claim.evaluation_id)
+                return Recorded.DISCARDED
             with self.db.write() as session:
                 if self.stopping.is_set() and outcome.verdict is Verdict.PLATFORM_ERROR:
                     if leases.release(

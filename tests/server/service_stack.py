@@ -195,9 +195,8 @@ def stack_env(data_dir: Path, redis_url: str, **extra: str) -> dict[str, str]:
         "LBD_REDIS_URL": redis_url,
         "LBD_WORKERS": "0",
         "LBD_ROBO_JOBS": "1",
-        "LBD_LEASE_SECONDS": "6",
-        "LBD_HEARTBEAT_SECONDS": "1",
-        "LBD_JANITOR_SECONDS": "0.5",
+        # leases, heartbeats and the janitor keep their defaults: the chaos tests hold them to
+        # "recovered within seconds, never a healthy evaluation taken away"
         "LBD_DISPATCH_TIMEOUT_SECONDS": "3",
         **extra,
     }

@@ -6,6 +6,9 @@ on one database, a private ``redis-server`` we can kill.
   recorded twice;
 * ``kill -9`` of the worker in the middle of a ROBO evaluation: another worker finishes it,
   recorded once, no container left (Docker);
+* the same on PostgreSQL with every queue setting at its default, timed: another worker has the
+  evaluation within 10 s of the kill (the lease lapses, the janitor requeues it), and the
+  successor's own long run is never taken away from it;
 * SIGTERM drains: the evaluation is handed back (attempt not counted) and finished elsewhere.
 """
 
@@ -14,13 +17,16 @@ from __future__ import annotations
 import io
 import os
 import signal
+import time
 import zipfile
+from contextlib import suppress
+from datetime import datetime
 from pathlib import Path
 from typing import Any
 
 import httpx
 import pytest
-from conftest import ChemFiles
+from conftest import ChemFiles, _empty_postgres
 from service_stack import (
     Stack,
     audit_actions,
@@ -181,6 +187,103 @@ def test_worker_killed_mid_robo_is_finished_by_another_worker(tmp_path: Path) ->
     ]
     client.close()
     assert left == []
+
+
+def _descendants(pid: int) -> list[int]:
+    """The processes below ``pid`` (to clean up after killing it: a local-runner controller is
+    a session of its own and outlives its worker)."""
+    found: list[int] = []
+    try:
+        children = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+    except OSError:
+        return found
+    for child in map(int, children):
+        found += [child, *_descendants(child)]
+    return found
+
+
+@pytest.mark.postgres
+def test_kill_9_of_a_busy_worker_is_recovered_within_seconds_with_the_default_leases(
+    tmp_path: Path, postgres_url: str
+) -> None:
+    from server.settings import Settings
+
+    _empty_postgres(postgres_url)
+    defaults = Settings()
+    local = {"LBD_RUNNER": "local", "LBD_ALLOW_LOCAL_RUNNER": "true"}  # trusted controller
+    with (
+        redis_server(tmp_path) as redis,
+        celery_stack(
+            tmp_path,
+            redis.url,
+            LBD_DATABASE_URL=postgres_url,
+            LBD_DISPATCH_TIMEOUT_SECONDS=str(defaults.dispatch_timeout_seconds),
+            **local,
+        ) as stack,
+        stack.http() as http,
+    ):
+        queue_settings = ("LEASE", "HEARTBEAT", "JANITOR", "POLL", "DISPATCH_TIMEOUT")
+        assert not {f"LBD_{n}_SECONDS" for n in queue_settings} & set(os.environ)
+        first, second = stack.start_worker(), stack.start_worker()
+        token = stack.user("lazarus", "Lazarus")
+        phase = phase_id(http, "robo", "validation")
+        sub = submit(http, token, phase, "controller.py", ZERO_CONTROLLER)
+
+        def busy() -> dict[str, Any] | None:
+            evaluation = _evaluation(stack, http, sub["id"])
+            assert evaluation["state"] != "done", "finished before it could be interrupted"
+            return evaluation if evaluation["progress"]["done"] >= 20 else None
+
+        victim_eval = wait_for(busy, 300, "the ROBO evaluation to be under way", every=0.1)
+        owner = victim_eval["lease_owner"]
+        [victim] = [p for p in (first, second) if owner.endswith(f":{p.pid}")]
+        orphans = _descendants(victim.pid)
+        os.kill(victim.pid, signal.SIGKILL)
+        killed = time.monotonic()
+        victim.wait(10)
+
+        def taken_over() -> dict[str, Any] | None:
+            ev = _evaluation(stack, http, sub["id"])
+            moved = ev["state"] == "running" and ev["lease_owner"] not in (None, owner)
+            return ev if moved else None
+
+        successor = wait_for(taken_over, 60, "another worker to take it over", every=0.05)
+        recovery = time.monotonic() - killed
+        for pid in orphans:
+            with suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+        margins = []  # how close the successor's lease came to lapsing while it ran
+        while (done := finished(http, token, sub["id"])) is None:
+            ev = _evaluation(stack, http, sub["id"])
+            if ev["state"] == "running" and ev["lease_expires_at"]:
+                expires = datetime.fromisoformat(ev["lease_expires_at"])
+                margins.append((expires - datetime.now(expires.tzinfo)).total_seconds())
+            time.sleep(0.2)
+        print(
+            f"kill -9 recovered in {recovery:.2f} s (lease {defaults.lease_seconds:g} s, "
+            f"heartbeat {defaults.heartbeat_seconds:g} s, janitor {defaults.janitor_seconds:g} s); "
+            f"successor's lease margin min {min(margins):.2f} s over {len(margins)} polls"
+        )
+        assert recovery < 10, f"taken over {recovery:.1f} s after kill -9"
+        assert done["verdict"] == "scored", done["message"]
+        assert done["score"] == pytest.approx(100.0, abs=1e-6)  # ACCEPTANCE.md: zero = 100
+        assert done["progress"] == {"done": 240, "total": 240}
+        evaluation = _evaluation(stack, http, sub["id"])
+        assert evaluation["attempts"] == 2
+        assert done["provenance"]["worker_id"] == successor["lease_owner"]
+        events = http.get(
+            "/api/v1/admin/audit",
+            params={"subject": f"evaluation:{evaluation['id']}"},
+            headers=stack.org(),
+        ).json()
+        assert [e["action"] for e in reversed(events)] == [
+            "evaluation.claimed",
+            "evaluation.requeued",
+            "evaluation.claimed",
+            "evaluation.finished",
+        ]  # scored exactly once, and the successor's lease never lapsed
+        [requeued] = [e for e in events if e["action"] == "evaluation.requeued"]
+        assert requeued["details"]["why"] == "lease_expired"
 
 
 def test_sigterm_drains_a_worker_and_its_evaluation_is_finished_elsewhere(

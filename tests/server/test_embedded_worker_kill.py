@@ -3,7 +3,7 @@
 * idle: the restarted worker still hears wake-ups (no lock of the dead one left held), so an
   upload is taken at once, not at the next poll (set to 30 s here);
 * busy: its evaluation is back in the queue and taken by the other worker within seconds, not
-  after the lease (30 s, the default) lapses: the supervisor notices the process exit.
+  after the lease (set to 30 s here) lapses: the supervisor notices the process exit.
 """
 
 from __future__ import annotations

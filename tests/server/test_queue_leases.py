@@ -481,3 +481,110 @@ def test_a_heartbeat_meeting_the_recording_transaction_does_not_deadlock(
         record = session.get(WorkerRecord, "w")
         assert record is not None
         assert (record.evaluations_done, record.current_evaluation_id) == (1, got.evaluation_id)
+
+
+def test_a_worker_whose_renewals_cannot_reach_the_database_stops_and_records_nothing(
+    db: Database, settings: Settings, queued: Callable[[int], list[int]]
+) -> None:
+    """The database stalls the heartbeat (another transaction holds the locks it needs): the
+    evaluation stops once the lease lapses by the worker's clock, nothing is recorded, the renewal
+    that gets through afterwards is rolled back, and the janitor hands the evaluation on."""
+    [sid] = queued(1)
+    short = settings.model_copy(update={"lease_seconds": 1.5, "heartbeat_seconds": 0.2})
+    started, stopped = threading.Event(), threading.Event()
+    seen: dict[str, Any] = {}
+
+    def until_stopped(job: EvaluationJob, progress: Any, should_stop: Any) -> Outcome:
+        started.set()
+        deadline = time.monotonic() + 60
+        while not should_stop() and time.monotonic() < deadline:
+            time.sleep(0.02)
+        seen["stopped_at"] = utcnow()
+        stopped.set()
+        return Outcome.platform_error("cancelled: the evaluation was stopped")
+
+    worker = Worker(db, short, CHEM_ONLY, worker_id="stalled", evaluate=until_stopped)
+    worker.register()
+    worker.start_heartbeat()
+    result: list[Any] = []
+    thread = threading.Thread(target=lambda: result.append(worker.process()))
+    blocker = Database(db.url)
+    try:
+        thread.start()
+        assert started.wait(10)
+        time.sleep(0.5)  # a few renewals go through
+        eid = evaluation(db, sid).id
+        with blocker.write() as session:  # SQLite: the write lock; PostgreSQL: the row's lock
+            locked = session.scalars(
+                select(Evaluation).where(Evaluation.id == eid).with_for_update()
+            ).one()
+            expires = locked.lease_expires_at
+            assert expires is not None
+            assert stopped.wait(10), "the evaluation ran on after its lease lapsed"
+            assert seen["stopped_at"] >= expires - timedelta(seconds=0.5)  # not before it lapsed
+            thread.join(10)
+            assert result == [Recorded.DISCARDED]  # recorded nothing: that needs the database
+        time.sleep(1.0)  # the stalled renewal gets through now, and must change nothing
+        row = evaluation(db, sid)
+        assert (row.state, row.lease_owner, row.lease_expires_at) == (
+            EvaluationState.RUNNING,
+            "stalled",
+            expires,
+        )
+    finally:
+        worker.stop_heartbeat()
+        thread.join(10)
+        blocker.dispose()
+    with db.write() as session:
+        report = janitor.sweep(session, short, now=utcnow())
+    assert report.requeued == [row.id]
+    done = Worker(db, short, CHEM_ONLY, worker_id="next", evaluate=lambda *_: scored(0.25))
+    assert done.process() is Recorded.RECORDED
+    with db.read() as session:
+        actions = session.scalars(
+            select(AuditEvent.action)
+            .where(AuditEvent.subject == f"evaluation:{row.id}")
+            .order_by(AuditEvent.id)
+        ).all()
+        why = session.scalars(
+            select(AuditEvent.details).where(AuditEvent.action == "evaluation.requeued")
+        ).one()
+    assert actions == [
+        "evaluation.claimed",
+        "evaluation.requeued",
+        "evaluation.claimed",
+        "evaluation.finished",
+    ]
+    assert why["why"] == "lease_expired"
+    assert evaluation(db, sid).score == 0.25
+
+
+def test_a_lease_shorter_than_two_heartbeats_is_refused() -> None:
+    from server.settings import SettingsError, load_settings
+
+    with pytest.raises(SettingsError) as refused:
+        load_settings(lease_seconds=3.0, heartbeat_seconds=2.0)
+    assert "LBD_LEASE_SECONDS=3 must be at least twice LBD_HEARTBEAT_SECONDS=2" in str(
+        refused.value
+    )
+    assert load_settings(lease_seconds=4.0, heartbeat_seconds=2.0).lease_seconds == 4.0
+
+
+def test_a_worker_measures_its_clock_against_the_database_and_warns_when_off(
+    db: Database, caplog: pytest.LogCaptureFixture
+) -> None:
+    from server.queue import clock
+
+    offset = clock.offset_seconds(db)
+    if db.dialect == "sqlite":
+        assert offset is None  # the database's clock is this host's
+        return
+    assert offset is not None
+    assert abs(offset) < 5  # the test's PostgreSQL runs on this machine
+    with caplog.at_level("WARNING", logger="server.queue.clock"):
+        assert clock.warn_if_skewed(db, 600.0, "worker w") is not None
+        assert caplog.records == []
+        clock.warn_if_skewed(db, 0.0, "worker w")  # any offset at all is too much for that
+    [warning] = caplog.records
+    assert "worker w: this host's clock is" in warning.getMessage()
+    assert "NTP" in warning.getMessage()
