@@ -128,6 +128,7 @@ class Worker:
         self._current: _Current | None = None
         self._heart: threading.Thread | None = None
         self._heart_stop = threading.Event()
+        self._next_beat = 0.0  # time.monotonic() of the heartbeat thread's next beat
 
     @property
     def current_evaluation_id(self) -> int | None:
@@ -185,6 +186,7 @@ class Worker:
 
     def start_heartbeat(self) -> None:
         self._heart_stop.clear()
+        self._next_beat = time.monotonic() + self.settings.heartbeat_seconds
         self._heart = threading.Thread(
             target=self._heartbeat_loop, name="lbd-heartbeat", daemon=True
         )
@@ -240,20 +242,27 @@ class Worker:
         except _LapsedError:
             return
         if renewed and current is not None:
+            took = time.monotonic() - sent
             gap = sent - (current.lapses_at - self.settings.lease_seconds)
             current.lapses_at = sent + self.settings.lease_seconds
-            if gap > self.settings.lease_seconds / 2:
+            if gap > self.settings.lease_seconds / 2 or took > self.settings.lease_seconds / 4:
                 log.warning(
-                    "lease of evaluation %s renewed %.1f s after the previous renewal "
-                    "(heartbeat every %.1f s, the lease lapses after %.1f s)",
+                    "lease of evaluation %s renewed %.1f s after the previous renewal, in a "
+                    "round trip of %.1f s (heartbeat every %.1f s, the lease lapses after %.1f s)",
                     current.claim.evaluation_id,
                     gap,
+                    took,
                     self.settings.heartbeat_seconds,
                     self.settings.lease_seconds,
                 )
 
     def _heartbeat_loop(self) -> None:
-        while not self._heart_stop.wait(self.settings.heartbeat_seconds):
+        """Beat every ``heartbeat_seconds`` from the start of one beat to the next, so that a slow
+        round trip to the database does not also delay the renewal after it by a whole interval
+        (a beat that took longer than the interval is followed by the next at once)."""
+        interval = self.settings.heartbeat_seconds
+        while not self._heart_stop.wait(max(0.0, self._next_beat - time.monotonic())):
+            self._next_beat = time.monotonic() + interval
             try:
                 self.beat()
             except Exception:

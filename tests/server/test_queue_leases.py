@@ -6,6 +6,7 @@ submissions come through the real accept path.
 
 from __future__ import annotations
 
+import itertools
 import threading
 import time
 from collections.abc import Callable
@@ -588,3 +589,34 @@ def test_a_worker_measures_its_clock_against_the_database_and_warns_when_off(
     [warning] = caplog.records
     assert "worker w: this host's clock is" in warning.getMessage()
     assert "NTP" in warning.getMessage()
+
+
+def test_heartbeats_keep_their_rate_when_one_round_trip_is_slow(
+    db: Database, settings: Settings
+) -> None:
+    """Beats start every interval from the start of the previous one: a beat slower than the
+    interval is followed by the next at once, not a whole interval after it returned."""
+    interval = 0.3
+    worker = Worker(
+        db, settings.model_copy(update={"heartbeat_seconds": interval}), CHEM_ONLY, worker_id="w"
+    )
+    starts: list[float] = []
+    slow = {2: 1.0}  # the third beat's round trip takes 1 s
+
+    def beat() -> None:
+        starts.append(time.monotonic())
+        time.sleep(slow.get(len(starts) - 1, 0.0))
+
+    worker.beat = beat  # type: ignore[method-assign]
+    worker.start_heartbeat()
+    try:
+        deadline = time.monotonic() + 30
+        while len(starts) < 6 and time.monotonic() < deadline:
+            time.sleep(0.05)
+    finally:
+        worker.stop_heartbeat()
+    assert len(starts) >= 6
+    gaps = [b - a for a, b in itertools.pairwise(starts)]
+    assert gaps[2] == pytest.approx(1.0, abs=0.25)  # the slow beat, then the next at once
+    assert gaps[2] < 1.0 + interval - 0.05
+    assert all(gap >= interval - 0.02 for gap in gaps)  # never faster than the interval
