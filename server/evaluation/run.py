@@ -16,7 +16,7 @@ import math
 import tempfile
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 from sandbox.budgets import Budgets
 from sandbox.chem_upload import chem_csv
@@ -109,11 +109,13 @@ def evaluate_chem(job: EvaluationJob, progress: ProgressFn, should_stop: StopFn)
         )
     progress(total, total)
     curves = scored.curves
+    row_of = {inst.id: i for i, inst in enumerate(track.instances)}
     items = []
     for j, inst in enumerate(scored.instances):
         blob = None
         if curves is not None:  # the fine grid is the bundle's: the pages recompute it
-            blob = series.encode({"y": curves[j]})
+            # the curve and the controls submitted for the instance (its plot shows both)
+            blob = series.encode({"y": curves[j], "u": parsed.controls[row_of[inst.id]]})
         items.append(
             ItemOutcome(
                 item=inst.id,
@@ -167,6 +169,25 @@ def bounded_tail(output: bytes | str | None, max_bytes: int) -> str | None:
     return encoded[len(encoded) - max_bytes :].decode("utf-8", "ignore")
 
 
+#: series array (per step, milliseconds) -> the harness run's field (seconds): the answer's wall
+#: time, and, from harnesses that split it, the controller's own time and the platform's share
+ROBO_STEP_TIMES: Final = {"answer_ms": "wait_s", "own_ms": "own_s", "platform_ms": "platform_s"}
+
+
+def _step_times(run: Any) -> dict[str, Any]:
+    """A trajectory's per-step times and late steps (for its timing plot), from the harness's
+    run: each of :data:`ROBO_STEP_TIMES` the run has, and ``late``, the steps whose answer missed
+    its budget."""
+    if getattr(run, "wait_s", None) is None:
+        return {}
+    times = {
+        name: getattr(run, field) * 1e3
+        for name, field in ROBO_STEP_TIMES.items()
+        if getattr(run, field, None) is not None
+    }
+    return {**times, "late": [late.step for late in getattr(run, "late_steps", ())]}
+
+
 def robo_outcome(result: Any, bundle: Bundle, keep_curves: bool, log_tail_bytes: int) -> Outcome:
     """Translate the sandbox's ``RoboEvaluation`` into an :class:`Outcome`."""
     verdict = Verdict(str(getattr(result, "verdict", Verdict.PLATFORM_ERROR)))
@@ -191,10 +212,13 @@ def robo_outcome(result: Any, bundle: Bundle, keep_curves: bool, log_tail_bytes:
     if controller_seconds is not None:
         summary["controller_seconds"] = controller_seconds
     items = []
+    runs = {str(run.file): run for run in getattr(result, "runs", ()) or ()}
     for t in getattr(result, "trajectories", ()) or ():
         blob = None
         if keep_curves and getattr(t, "positions", None) is not None:
-            blob = series.encode({"positions": t.positions, "controls": t.controls})
+            blob = series.encode(
+                {"positions": t.positions, "controls": t.controls, **_step_times(runs.get(t.file))}
+            )
         terms = {k: v for k, v in t.as_dict().items() if k not in ("file", "system", "kind")}
         items.append(
             ItemOutcome(
