@@ -1,16 +1,23 @@
 """Per-phase compute budgets for a ROBO evaluation (DESIGN.md "Sandbox", SPEC.md 2.9).
 
-Only time spent waiting for the controller's replies counts against a budget; simulation time does
-not. The defaults are the 2021 harness's (``robo/harness.json`` of the bundle): the first answer of
-a trajectory within 16 s (the controller's constructor runs then), every later answer within
-80 ms, 32 s per trajectory, 32 s x trajectories in total.
+Budgets count the controller's **own time** (:mod:`sandbox.timing`): the CPU time of its
+processes plus time it chose to wait, not time the machine kept it from running, and not the
+simulation's time. The defaults are the 2021 harness's (``robo/harness.json`` of the bundle): the
+first answer of a trajectory within 16 s (the controller's constructor runs then), every later
+answer within 80 ms, 32 s per trajectory, 32 s x trajectories in total.
+
+Platform time never becomes zero control or a ``timeout``: the harness waits for the real answer
+(the simulation does not advance without it) up to a wall-clock backstop of ``backstop_factor``
+times the answer's budget. Past it with the controller still within its budget, the trajectory
+is rerun from its start, at most ``max_reruns`` times, and then the evaluation ends
+``platform_error`` (requeued and refunded like every platform fault).
 
 What a miss means differs from 2021 on purpose. In 2021 any miss aborted the whole evaluation,
 with a per-request alarm of ``1.1 * 0.08 * (200 - k)`` s at step ``k`` (generous early, tight at the
 end). Here a late answer means zero control for that step, recorded (step, how late), and only
 ``max_consecutive_late`` misses in a row, or an exhausted trajectory or total budget, end the
-evaluation with ``timeout``. ``strict_2021=True`` reproduces the reference: its alarms, and an abort
-on the first miss.
+evaluation with ``timeout``. ``strict_2021=True`` reproduces the reference: its alarms, on the wall
+clock as in 2021 (platform time counts), and an abort on the first miss.
 """
 
 from __future__ import annotations
@@ -25,7 +32,8 @@ from simulators.bundle import RoboTrack
 
 @dataclass(frozen=True)
 class Budgets:
-    """Time limits of one phase's evaluation, in seconds of wall-clock waiting for replies."""
+    """Time limits of one phase's evaluation, in seconds of the controller's own time (of the
+    wall clock with ``strict_2021``)."""
 
     #: from container start until the controller has bound its socket
     startup_s: float = 30.0
@@ -41,6 +49,10 @@ class Budgets:
     strict_step_factor: float = 1.1
     #: 2021: no single request may take longer than this
     single_request_max_s: float = 32.0
+    #: wall-clock backstop of an answer, in multiples of its budget (own-time rules only)
+    backstop_factor: float = 10.0
+    #: reruns of a trajectory the platform stalled past the backstop, before ``platform_error``
+    max_reruns: int = 2
 
     def __post_init__(self) -> None:
         for name in ("startup_s", "first_answer_s", "step_answer_s", "per_trajectory_s"):
@@ -51,6 +63,12 @@ class Budgets:
             raise ValueError(f"budget total_s must be positive, got {self.total_s}")
         if self.max_consecutive_late < 1:
             raise ValueError("max_consecutive_late must be at least 1")
+        if not (math.isfinite(self.backstop_factor) and self.backstop_factor >= 1):
+            raise ValueError(
+                f"budget backstop_factor must be at least 1, got {self.backstop_factor}"
+            )
+        if self.max_reruns < 0:
+            raise ValueError("budget max_reruns must not be negative")
 
     @classmethod
     def from_track(cls, track: RoboTrack, **overrides: Any) -> Budgets:
@@ -81,6 +99,10 @@ class Budgets:
         else:
             limit = self.step_answer_s
         return min(limit, self.single_request_max_s)
+
+    def backstop(self, budget_s: float) -> float:
+        """The wall-clock time after which an answer within ``budget_s`` of own time is a stall."""
+        return self.backstop_factor * budget_s
 
     def as_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

@@ -48,6 +48,11 @@ class StartupTimeoutError(ChannelError):
     pass
 
 
+class StartupStalledError(ChannelError):
+    """The controller did not bind within the wall-clock backstop, though within its budget of
+    own time: the machine did not run it (a platform fault)."""
+
+
 class ChannelProtocolError(ChannelError):
     def __init__(self, rule: str, message: str) -> None:
         self.rule = rule
@@ -94,8 +99,19 @@ class Channel:
         self.connected = False
 
     # ------------------------------------------------------------------------------------
-    def wait_bound(self, timeout_s: float, should_stop: Callable[[], bool]) -> float:
-        """Wait until the controller's socket exists, then connect; returns the seconds waited."""
+    def wait_bound(
+        self,
+        timeout_s: float,
+        should_stop: Callable[[], bool],
+        *,
+        own_time: Callable[[float], float] | None = None,
+        backstop_s: float | None = None,
+    ) -> float:
+        """Wait until the controller's socket exists, then connect; returns the seconds waited.
+
+        ``own_time(waited)`` gives the controller's own time in ``waited`` seconds of wall time
+        (default: all of it); past ``timeout_s`` of own time the startup timed out, past
+        ``backstop_s`` of wall time with the controller within its budget, it stalled."""
         path = self.handle.socket_path
         start = time.monotonic()
         while True:
@@ -121,9 +137,15 @@ class Channel:
             if exit is not None:
                 raise ControllerExitedError(exit, before_bind=True)
             waited = time.monotonic() - start
-            if waited > timeout_s:
+            own = own_time(waited) if own_time is not None else waited
+            if own > timeout_s:
                 raise StartupTimeoutError(
                     f"the controller did not bind ipc://socket within {timeout_s:g} s"
+                )
+            if backstop_s is not None and waited > backstop_s:
+                raise StartupStalledError(
+                    f"the controller had not bound ipc://socket after {waited:.1f} s, of which "
+                    f"only {own:.1f} s were its own time: the machine did not run it"
                 )
             if should_stop():
                 raise CancelledError("the evaluation was cancelled")
@@ -136,31 +158,49 @@ class Channel:
 
     def ask(self, request: bytes, budget_s: float) -> Answer:
         """Send ``request`` and wait at most ``budget_s`` for its answer."""
+        rid, sent = self.send(request, budget_s)
+        reply = self.wait(rid, sent + budget_s - time.perf_counter())
+        return Answer(reply, time.perf_counter() - sent, rid)
+
+    def send(self, request: bytes, give_up_s: float) -> tuple[int, float]:
+        """Send ``request``; returns its id and when it was sent (``perf_counter``). While there
+        is no connection (reconnecting after a drop) sending is retried for ``give_up_s``; a
+        request still unsent then is never answered (:meth:`wait` times out)."""
         rid = self._next_id
         self._next_id += 1
         frames = [rid.to_bytes(_ID_BYTES, "big"), b"", request]
         sent = time.perf_counter()
-        deadline = sent + budget_s
         while True:
             try:
                 self.socket.send_multipart(frames, flags=zmq.NOBLOCK, copy=True)
                 break
-            except zmq.Again:  # no connection right now (reconnecting after a drop)
+            except zmq.Again:
                 self._check_alive()
-                if time.perf_counter() >= deadline:
-                    return Answer(None, time.perf_counter() - sent, rid)
+                if time.perf_counter() - sent >= give_up_s:
+                    return rid, sent
                 time.sleep(0.002)
         self.outstanding[rid] = sent
+        return rid, sent
+
+    def wait(
+        self, rid: int, timeout_s: float, before_poll: Callable[[], None] | None = None
+    ) -> bytes | None:
+        """The answer to request ``rid`` if it arrives within ``timeout_s``, else None (the
+        request stays outstanding: a later :meth:`wait` may still get it, or it goes stale).
+        ``before_poll`` is called before each poll (the harness times its own waits by it)."""
+        deadline = time.perf_counter() + timeout_s
         while True:
             remaining = deadline - time.perf_counter()
             if remaining <= 0:
-                return Answer(None, time.perf_counter() - sent, rid)
+                return None
+            if before_poll is not None:
+                before_poll()
             timeout_ms = max(1, min(int(remaining * 1000) + 1, int(_SLICE_S * 1000)))
             events = dict(self.poller.poll(timeout_ms))
             if self.socket in events:
                 reply = self._receive(rid)
                 if reply is not None:
-                    return Answer(reply, time.perf_counter() - sent, rid)
+                    return reply
             if self.monitor in events:
                 self._drain_monitor()
             if not events or self.monitor in events:

@@ -24,7 +24,9 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from sandbox import timing
 from sandbox.budgets import Budgets
+from sandbox.cores import CorePlan
 from sandbox.harness import (
     EpisodeFactory,
     HarnessOutcome,
@@ -116,7 +118,7 @@ def evaluate_robo(
     episode_factory: EpisodeFactory | None = None,
     workdir: Path | None = None,
     sandbox_dir: Path | None = None,
-    pin_cpus: bool = True,
+    cores: CorePlan | None = None,
 ) -> RoboEvaluation:
     """Evaluate the submission at ``submission`` (a directory, zip or controller.py) on ``phase``.
 
@@ -125,6 +127,8 @@ def evaluate_robo(
     else local), docker, local. ``jobs``: parallel controllers (default one per core).
     ``workdir``: where the submission is unpacked (default ``$TMPDIR``); ``sandbox_dir``: where
     the Docker runner mounts each controller's tmpfs (default ``/run/lbd-sandbox``).
+    ``cores``: the host's reserved cores (default: the default plan, :mod:`sandbox.cores`); each
+    job takes one from the host-wide allocator, waiting while all are taken.
     """
     started = time.time()
     track = bundle.robo
@@ -137,7 +141,9 @@ def evaluate_robo(
             raise ValueError(f"not trajectories of phase {phase!r}: {sorted(unknown)[:5]}")
     budgets = budgets or Budgets.from_track(track)
     limits = (limits or ResourceLimits()).capped(caps)
-    jobs = max(1, min(jobs or len(os.sched_getaffinity(0)), len(selected) or 1))
+    cores = cores if cores is not None else CorePlan.from_setting("auto")
+    default_jobs = len(cores.reserved) if cores.enabled else len(os.sched_getaffinity(0))
+    jobs = max(1, min(jobs or default_jobs, len(selected) or 1))
     provenance: dict[str, Any] = {
         "evaluator": _evaluator_version(),
         "bundle": bundle.name,
@@ -152,6 +158,13 @@ def evaluate_robo(
         "jobs": jobs,
         "budgets": budgets.as_dict(),
         "limits": limits.as_dict(),
+        "timing": {
+            "rule": "wall_clock_2021" if budgets.strict_2021 else "own_time",
+            "schedstat": timing.schedstat_available(),
+            "backstop_factor": budgets.backstop_factor,
+            "max_reruns": budgets.max_reruns,
+        },
+        "cores": cores.describe(),
         "started_at": started,
     }
     scratch = Path(tempfile.mkdtemp(prefix="lbd-robo-", dir=workdir))
@@ -188,7 +201,7 @@ def evaluate_robo(
         try:
             outcome = _run(
                 choice, info, unpacked.path, scratch, selected, track, budgets, limits, jobs,
-                episode_factory, progress, should_stop, provenance, pin_cpus,
+                episode_factory, progress, should_stop, provenance, cores,
             )  # fmt: skip
             return _result(outcome, choice, info, bundle, phase, selected, provenance, started)
         except RunnerError as exc:
@@ -226,7 +239,7 @@ def _run(
     progress: Callable[[int, int], None] | None,
     should_stop: Callable[[], bool] | None,
     provenance: dict[str, Any],
-    pin_cpus: bool,
+    cores: CorePlan,
 ) -> HarnessOutcome:
     run_id = secrets.token_hex(6)
     total = budgets.total_for(len(selected))
@@ -265,7 +278,7 @@ def _run(
             episode_factory=episode_factory,
             progress=progress,
             should_stop=should_stop,
-            pin_cpus=pin_cpus,
+            cores=cores,
         )
     finally:
         if choice.config.name == "docker":
@@ -311,6 +324,14 @@ def _result(
             if outcome.failure is not None
             else [],
             "controller_startup_seconds": [j.startup_seconds for j in outcome.jobs],
+            "job_cores": [
+                {"core": j.core, "core_wait_s": j.core_wait_s, "harness_nice": j.harness_nice}
+                for j in outcome.jobs
+            ],
+            "own_seconds": math.fsum(run.own_seconds for run in runs),
+            "platform_seconds": math.fsum(run.platform_seconds for run in runs),
+            "late_by_cause": _late_by_cause(runs, failed_late),
+            "reruns": [{"trajectory": run.file, **rerun} for run in runs for rerun in run.reruns],
             "controller_exit": [
                 dataclasses.asdict(j.exit) if j.exit is not None else None for j in outcome.jobs
             ],
@@ -349,6 +370,13 @@ def _result(
         f"scored {robo_score.score:.3f} over {robo_score.n_trajectories} trajectories"
     )
     return evaluation
+
+
+def _late_by_cause(runs: list[TrajectoryRun], failed: list[LateStep]) -> dict[str, int]:
+    counts = dict.fromkeys(timing.LATE_CAUSES, 0)
+    for late in [x for run in runs for x in run.late_steps] + failed:
+        counts[late.cause] = counts.get(late.cause, 0) + 1
+    return counts
 
 
 def _join_logs(outcome: HarnessOutcome) -> str:

@@ -2,11 +2,16 @@
 
 One controller process serves its trajectories in order, as in 2021 (the stock wrapper builds a
 fresh ``controller`` object on every ``init``). For each of the 200 steps of a trajectory the
-harness sends the observation at ``t_k`` and the target for ``t_{k+1}``, waits for the answer with
-the remaining budget (:class:`sandbox.channel.Channel` never blocks), and steps the trusted
-simulator (:class:`simulators.robo.episode.Episode`) in the worker. Budgets and what a miss means
-are described in :mod:`sandbox.budgets`.
+harness sends the observation at ``t_k`` and the target for ``t_{k+1}``, waits for the answer
+(:class:`sandbox.channel.Channel` never blocks) while the controller's own time stays within the
+step's budget, and steps the trusted simulator (:class:`simulators.robo.episode.Episode`) in the
+worker. Each answer's wall time is split into the controller's own time and platform time
+(:mod:`sandbox.timing`); budgets, the wall-clock backstop and what a miss means are described in
+:mod:`sandbox.budgets`. A trajectory the platform stalls past the backstop is rerun from its
+start (the controller gets a fresh ``init`` request; a late answer to the old one is discarded).
 
+Each job (one controller container and one harness process) runs on a reserved core taken from
+the host-wide allocator (:mod:`sandbox.cores`), the harness at a raised priority.
 ``jobs > 1`` splits the trajectories into contiguous blocks, one controller (container) and one
 worker process per block (the simulator is Python code: threads would share one core). Each
 trajectory's result depends only on the replies to its own requests, so the score is
@@ -19,7 +24,10 @@ earlier ones run on, so the reported failure is the earliest in file order, as w
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import logging
+import math
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -28,14 +36,17 @@ from typing import Any, Final, Protocol
 
 import numpy as np
 
+from sandbox import timing
 from sandbox.budgets import Budgets
 from sandbox.channel import (
     CancelledError,
     Channel,
     ChannelProtocolError,
     ControllerExitedError,
+    StartupStalledError,
     StartupTimeoutError,
 )
+from sandbox.cores import CoreLease, CorePlan, CoreWaitCancelledError, acquire
 from sandbox.jobs import JobProcess, events
 from sandbox.protocol import MAX_REPLY_BYTES, ReplyError, decode_reply, encode_request
 from sandbox.runners import RunnerConfig
@@ -44,6 +55,8 @@ from sandbox.verdicts import Verdict
 from simulators.bundle import FloatArray, RoboTrack, RoboTrajectory
 from simulators.robo.episode import Episode, SimulationDiverged
 from simulators.robo.loss import TrajectoryResult
+
+log = logging.getLogger(__name__)
 
 #: libzmq drops a connection whose peer sends a message larger than this
 MAX_MESSAGE_BYTES: Final = 16 * MAX_REPLY_BYTES
@@ -81,9 +94,14 @@ class LateStep:
     budget_s: float
     #: when the discarded answer arrived (seconds after the request); None if it never came
     answered_after_s: float | None = None
-    #: CPU seconds the controller used while we waited: near ``budget_s`` means the controller
-    #: was computing, near 0 that it slept or the machine did not run it (None: not measured)
+    #: CPU seconds the controller used for this step (while we waited, and since its previous
+    #: answer): near ``own_s`` means it was computing, near 0 that it slept (None: not measured)
     controller_cpu_s: float | None = None
+    #: the controller's own time charged for the step, and the platform time not charged
+    own_s: float | None = None
+    platform_s: float | None = None
+    #: ``cpu``, ``wait`` or ``platform`` (:func:`sandbox.timing.late_cause`)
+    cause: str = "wait"
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -91,35 +109,64 @@ class LateStep:
             "budget_s": self.budget_s,
             "answered_after_s": self.answered_after_s,
             "controller_cpu_s": self.controller_cpu_s,
+            "own_s": self.own_s,
+            "platform_s": self.platform_s,
+            "cause": self.cause,
         }
 
 
 @dataclass
 class TrajectoryRun:
-    """One trajectory's result with its timings."""
+    """One trajectory's result with its timings.
+
+    Per-step arrays (seconds, one entry per step): ``wait_s`` request sent -> answer received
+    (or given up), ``own_s`` the controller's own time charged (what budgets count),
+    ``platform_s`` the platform's share of the wait (not charged), ``cpu_s`` the controller's
+    CPU time in it, ``step_s`` the whole step (encode, round trip, decode, simulation)."""
 
     result: TrajectoryResult
     job: int
-    answer_seconds: float  # time spent waiting for answers (what budgets count)
+    answer_seconds: float  # wall time spent waiting for answers (2021's Controller-Runtime)
     wall_seconds: float
     late_steps: list[LateStep]
-    wait_s: FloatArray  # per step: request sent -> answer received (or budget, when late)
-    step_s: FloatArray  # per step: encode + round trip + decode + simulation
+    wait_s: FloatArray
+    step_s: FloatArray
     cpu_seconds: float | None  # the controller's CPU time during this trajectory
+    own_s: FloatArray
+    platform_s: FloatArray
+    #: per step, the controller's CPU time (while we waited, and since its previous answer);
+    #: NaN where the runner cannot measure it
+    cpu_s: FloatArray
+    #: attempts stalled by the platform past the backstop before this one (rerun from the start)
+    reruns: list[dict[str, Any]] = field(default_factory=list)
+    core: int | None = None  # the reserved core it ran on
 
     @property
     def file(self) -> str:
         return self.result.file
 
+    @property
+    def own_seconds(self) -> float:
+        return float(math.fsum(self.own_s))
+
+    @property
+    def platform_seconds(self) -> float:
+        return float(math.fsum(self.platform_s))
+
     def timings(self) -> dict[str, Any]:
-        """Scalar timings for provenance (per-step arrays summarised)."""
+        """Scalar timings for provenance (per-step arrays summarised: p50, p99, max)."""
         return {
             "trajectory": self.file,
             "job": self.job,
+            "core": self.core,
             "answer_seconds": self.answer_seconds,
+            "own_seconds": self.own_seconds,
+            "platform_seconds": self.platform_seconds,
             "wall_seconds": self.wall_seconds,
             "controller_cpu_seconds": self.cpu_seconds,
             "late_steps": [late.as_dict() for late in self.late_steps],
+            **timing.summarise(self.own_s, self.platform_s, (x.cause for x in self.late_steps)),
+            "reruns": list(self.reruns),
             "step_ms_p50": float(np.percentile(self.step_s, 50) * 1e3),
             "step_ms_max": float(self.step_s.max() * 1e3),
             "answer_ms_p50": float(np.percentile(self.wait_s, 50) * 1e3),
@@ -169,6 +216,10 @@ class JobOutcome:
     cpu_seconds: float | None = None
     exit: ExitInfo | None = None
     startup_seconds: float | None = None
+    #: the reserved core it ran on, how long it waited for it, the harness's nice value
+    core: int | None = None
+    core_wait_s: float = 0.0
+    harness_nice: int | None = None
 
 
 @dataclass
@@ -184,6 +235,38 @@ class HarnessOutcome:
 
 # ------------------------------------------------------------------------------------------
 # One controller
+
+
+class _StalledError(Exception):
+    """The platform held an answer past the wall-clock backstop, the controller within budget."""
+
+    def __init__(self, step: int, wall_s: float, own_s: float, budget_s: float) -> None:
+        self.step = step
+        self.wall_s = wall_s
+        self.own_s = own_s
+        self.budget_s = budget_s
+        super().__init__(f"step {step}: {wall_s:.3f} s without an answer, {own_s:.3f} s own time")
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"step": self.step, "wall_s": self.wall_s, "own_s": self.own_s,
+                "budget_s": self.budget_s}  # fmt: skip
+
+
+@dataclass
+class _Late:
+    step: int
+    budget_s: float
+    request_id: int
+    parts: timing.Split | None
+    cause: str
+    answered_after_s: float | None = None  # it came, but over the budget of own time
+
+
+#: the shortest wait between two looks at the controller's own time while an answer is due
+_MIN_WAIT_S: Final = 0.001
+#: two looks this far apart confirm a late answer: longer than a scheduler tick (4 ms at 250 Hz),
+#: after which a running thread's CPU time has advanced
+_CONFIRM_S: Final = 0.005
 
 
 class _Driver:
@@ -207,22 +290,76 @@ class _Driver:
         self.episode_factory = episode_factory
         self.should_stop = should_stop
         self.channel = Channel(handle, MAX_MESSAGE_BYTES)
+        self.harness = timing.HarnessThreads()  # after the channel: its I/O thread exists now
         #: request id -> (trajectory, step), for requests of the current and previous trajectory
         self._asked: dict[int, tuple[str, int]] = {}
+        #: the controller's times at its previous answer (or at connecting)
+        self._last: timing.TaskSample | None = None
+        self.core: int | None = None
 
     def connect(self) -> float:
+        start = timing.TaskSample(0.0)  # the container is new: all its time is this wait's
+        budgets = self.budgets
+        checked = [-1.0, 0.0]  # wall time and own time at the last measurement
+
+        def own_time(waited: float) -> float:
+            if waited - checked[0] >= 0.1:  # a measurement costs ~0.1 ms: ten a second
+                after = self.handle.task_sample()
+                checked[:] = [waited, timing.split(waited, start, after).own_s]
+            return checked[1] + (waited - checked[0])
+
         try:
-            return self.channel.wait_bound(self.budgets.startup_s, self.should_stop)
+            waited = self.channel.wait_bound(
+                budgets.startup_s,
+                self.should_stop,
+                own_time=own_time,
+                backstop_s=budgets.backstop(budgets.startup_s),
+            )
         except ChannelProtocolError as exc:
             raise self._fail(Verdict.PROTOCOL_ERROR, exc.rule, exc.message) from None
         except ControllerExitedError as exc:
             raise self._exited(exc, None, None) from None
+        except StartupStalledError as exc:
+            raise self._fail(Verdict.PLATFORM_ERROR, "startup_stalled", str(exc)) from None
         except StartupTimeoutError as exc:
             raise self._fail(Verdict.TIMEOUT, "startup_timeout", str(exc)) from None
         except CancelledError as exc:
             raise self._fail(Verdict.PLATFORM_ERROR, "cancelled", str(exc)) from None
+        self._last = self.handle.task_sample()
+        return waited
 
     def run(self, trajectory: RoboTrajectory) -> TrajectoryRun:
+        """One trajectory; rerun from its start (at most ``max_reruns`` times) when the platform
+        stalls an answer past the backstop, then ``platform_error``."""
+        reruns: list[dict[str, Any]] = []
+        total_before = self.total_left
+        while True:
+            try:
+                run = self._mapped(trajectory)
+            except _StalledError as stall:
+                reruns.append(stall.as_dict())
+                self.total_left = total_before  # a stalled attempt costs the controller nothing
+                if len(reruns) > self.budgets.max_reruns:
+                    raise self._fail(
+                        Verdict.PLATFORM_ERROR,
+                        "platform_stalled",
+                        f"the platform held the controller's answer past the wall-clock backstop "
+                        f"({stall.wall_s:.3f} s, of which {stall.own_s:.3f} s were the "
+                        f"controller's own) on {len(reruns)} attempts; retried later",
+                        trajectory.file,
+                        stall.step,
+                    ) from None
+                log.warning(
+                    "trajectory %s stalled by the platform (%s); rerunning it from the start",
+                    trajectory.file,
+                    stall,
+                )
+                continue
+            run.reruns = reruns
+            run.core = self.core
+            return run
+
+    def _mapped(self, trajectory: RoboTrajectory) -> TrajectoryRun:
         key = trajectory.file
         try:
             return self._run(trajectory)
@@ -254,6 +391,76 @@ class _Driver:
         pending = [rid for rid in self.channel.outstanding if rid in self._asked]
         return self._asked[min(pending)] if pending else None
 
+    def _exchange(
+        self, request: bytes, limit: float, allowed: float, step: int
+    ) -> tuple[bytes | None, timing.Split, int]:
+        """Send one request and wait for its answer: until the controller's own time exceeds
+        ``limit`` (wall time, under ``strict_2021``), or a stall past the backstop. Returns the
+        reply (None: late, zero control), the split of the wait and the request id.
+
+        The kernel reports a thread's wait for the CPU only when the wait ends, so before a step
+        is declared late the controller is looked at twice, ``_CONFIRM_S`` apart: late only if
+        no thread of it sat runnable all that time without running (an unreported wait)."""
+        strict = self.budgets.strict_2021
+        before = self.handle.task_sample()
+        last = self._last
+        between = max(0.0, before.cpu_s - last.cpu_s) if before and last else 0.0
+        h_before = self.harness.sample()
+        backstop = self.budgets.backstop(allowed)
+        rid, sent = self.channel.send(request, limit if strict else backstop)
+        platform_known = 0.0
+        looked: tuple[float, timing.TaskSample] | None = None  # the last look, and when
+        settled = False
+        parts: timing.Split | None = None
+        latest: timing.TaskSample | None = None
+        reply: bytes | None = None
+        polled: list[dict[int, tuple[float, float]]] = [h_before]
+
+        def before_poll() -> None:
+            polled[0] = self.harness.sample()
+
+        while True:
+            elapsed = time.perf_counter() - sent
+            if strict:
+                timeout = limit - elapsed
+                if timeout <= 0:
+                    break
+            else:
+                own_now = between + elapsed - platform_known
+                if own_now > limit and (settled or before is None):
+                    break
+                if elapsed >= backstop:
+                    raise _StalledError(step, elapsed, own_now, limit)
+                if own_now > limit:
+                    timeout = _CONFIRM_S
+                else:
+                    timeout = max(_MIN_WAIT_S, min(limit - own_now, backstop - elapsed))
+            reply = self.channel.wait(rid, timeout, before_poll)
+            if reply is not None:
+                break
+            if strict or before is None:
+                continue
+            latest = self.handle.task_sample(states=True)
+            now = time.perf_counter() - sent
+            h_wait = timing.harness_delay(h_before, self.harness.sample(), polled[0])
+            parts = timing.split(now, before, latest, harness_wait_s=h_wait, between_cpu_s=between)
+            platform_known = parts.platform_s
+            if latest is None:
+                settled = True
+            else:
+                recent = looked is not None and now - looked[0] <= 2.5 * _CONFIRM_S
+                settled = recent and looked is not None and not latest.pending_wait(looked[1])
+                looked = (now, latest)
+        if reply is None and parts is not None and not strict:
+            self._last = latest if latest is not None else self._last
+            return None, parts, rid
+        wall = time.perf_counter() - sent
+        after = self.handle.task_sample()
+        h_wait = timing.harness_delay(h_before, self.harness.sample(), polled[0])
+        final = timing.split(wall, before, after, harness_wait_s=h_wait, between_cpu_s=between)
+        self._last = after if after is not None else self._last
+        return reply, final, rid
+
     def _run(self, trajectory: RoboTrajectory) -> TrajectoryRun:
         track, budgets = self.track, self.budgets
         system = track.system(trajectory.system)
@@ -263,11 +470,14 @@ class _Driver:
         outstanding = self.channel.outstanding
         self._asked = {rid: at for rid, at in self._asked.items() if rid in outstanding}
         wait_s = np.zeros(n_steps)
+        own_s = np.zeros(n_steps)
+        platform_s = np.zeros(n_steps)
+        cpu_s = np.full(n_steps, np.nan)
         step_s = np.zeros(n_steps)
-        late: list[tuple[int, float, int, float | None]] = []  # step, budget, request id, cpu
-        per_step_cpu = self.handle.cheap_cpu
+        late: list[_Late] = []
         consecutive = 0
-        spent = 0.0
+        spent = 0.0  # own time of this trajectory
+        total_left = self.total_left
         cpu_before = self.handle.cpu_seconds()
         started = time.perf_counter()
         for k in range(n_steps):
@@ -280,25 +490,34 @@ class _Driver:
             )
             allowed = budgets.answer_deadline(k, n_steps)
             trajectory_left = budgets.per_trajectory_s - spent
-            limit = min(allowed, trajectory_left, self.total_left)
-            cpu_at_send = self.handle.cpu_seconds() if per_step_cpu else None
+            limit = min(allowed, trajectory_left, total_left)
             self._asked[self.channel.next_id] = (trajectory.file, k)
-            answer = self.channel.ask(request, limit)
-            spent += answer.waited_s
-            self.total_left -= answer.waited_s
-            wait_s[k] = answer.waited_s
-            if answer.reply is None:
-                cpu_now = self.handle.cpu_seconds() if per_step_cpu else None
-                used = None if cpu_now is None or cpu_at_send is None else cpu_now - cpu_at_send
-                late.append((k, min(allowed, limit), answer.request_id, used))
+            reply, parts, rid = self._exchange(request, limit, allowed, k)
+            charged = parts.wall_s if budgets.strict_2021 else parts.own_s
+            spent += charged
+            total_left -= charged
+            wait_s[k] = parts.wall_s
+            own_s[k] = parts.own_s
+            platform_s[k] = parts.platform_s
+            if self.handle.cheap_cpu:
+                cpu_s[k] = parts.controller_cpu_s
+            over = reply is None or (not budgets.strict_2021 and parts.own_s > limit)
+            if over:
+                cpu = parts.controller_cpu_s if self.handle.cheap_cpu else None
+                late.append(
+                    _Late(
+                        k, limit, rid, parts, timing.late_cause(parts.own_s, cpu, limit),
+                        None if reply is None else parts.wall_s,
+                    )
+                )  # fmt: skip
                 if limit < allowed:
-                    which = "trajectory" if trajectory_left <= self.total_left else "total"
+                    which = "trajectory" if trajectory_left <= total_left else "total"
                     budget = budgets.per_trajectory_s if which == "trajectory" else None
                     raise self._timeout(
                         f"{which}_budget",
                         f"the controller used up the {which} budget"
                         + (f" of {budget:g} s" if budget else "")
-                        + " waiting for answers",
+                        + " of its own time waiting for answers",
                         trajectory.file,
                         k,
                         self._late_steps(late),
@@ -318,7 +537,7 @@ class _Driver:
                         "too_many_late_answers",
                         f"{consecutive} answers in a row missed their budget "
                         f"(first answer {budgets.first_answer_s:g} s, later ones "
-                        f"{budgets.step_answer_s * 1000:g} ms)",
+                        f"{budgets.step_answer_s * 1000:g} ms of the controller's own time)",
                         trajectory.file,
                         k,
                         self._late_steps(late),
@@ -326,30 +545,52 @@ class _Driver:
                     )
                 u = np.zeros(p)
             else:
+                assert reply is not None
                 consecutive = 0
-                u = decode_reply(answer.reply, p)
+                u = decode_reply(reply, p)
             episode.advance(u)
             step_s[k] = time.perf_counter() - t0
         self._step = None
+        self.total_left = total_left
         result = episode.result()
         cpu_after = self.handle.cpu_seconds()
         cpu = None if cpu_before is None or cpu_after is None else max(0.0, cpu_after - cpu_before)
         return TrajectoryRun(
             result=result,
             job=self.job,
-            answer_seconds=spent,
+            answer_seconds=float(math.fsum(wait_s)),
             wall_seconds=time.perf_counter() - started,
             late_steps=self._late_steps(late),
             wait_s=wait_s,
             step_s=step_s,
             cpu_seconds=cpu,
+            own_s=own_s,
+            platform_s=platform_s,
+            cpu_s=cpu_s,
         )
 
-    def _late_steps(self, late: list[tuple[int, float, int, float | None]]) -> list[LateStep]:
-        """``(step, budget, request id, cpu)`` records as :class:`LateStep` (with arrival times
-        of the discarded answers that came in the meantime)."""
+    def _late_steps(self, late: list[_Late]) -> list[LateStep]:
+        """The late records as :class:`LateStep` (with arrival times of the discarded answers
+        that came in the meantime)."""
         stale = self.channel.stale
-        return [LateStep(k, budget, stale.get(rid), cpu) for k, budget, rid, cpu in late]
+        out = []
+        for x in late:
+            parts = x.parts
+            measured = parts is not None and self.handle.cheap_cpu
+            out.append(
+                LateStep(
+                    x.step,
+                    x.budget_s,
+                    x.answered_after_s
+                    if x.answered_after_s is not None
+                    else stale.get(x.request_id),
+                    parts.controller_cpu_s if measured and parts is not None else None,
+                    parts.own_s if parts is not None else None,
+                    parts.platform_s if parts is not None else None,
+                    x.cause,
+                )
+            )
+        return out
 
     def _timeout(
         self,
@@ -361,17 +602,20 @@ class _Driver:
         *,
         last: int | None = None,
     ) -> HarnessError:
-        """A ``timeout`` failure whose message says how much CPU the controller used while we
-        waited for the last ``last`` (default: all) of ``late``: about the time waited means it
-        was computing; about zero that it slept, hung, or the machine did not run it."""
+        """A ``timeout`` failure whose message says, for the last ``last`` (default: all) of
+        ``late``, the own time charged and how much of it was CPU: about all of it means the
+        controller was computing; about none that it slept or hung."""
         recent = late[-last:] if last else late
         cpus = [x.controller_cpu_s for x in recent]
         if recent and all(c is not None for c in cpus):
-            waited = sum(x.budget_s for x in recent)
+            own = sum(x.own_s if x.own_s is not None else x.budget_s for x in recent)
+            platform = sum(x.platform_s or 0.0 for x in recent)
             used = sum(c for c in cpus if c is not None)
             message += (
-                f"; while waiting for {'that answer' if len(recent) == 1 else 'those answers'} "
-                f"({waited:.3f} s) the controller used {used:.3f} s of CPU"
+                f"; for {'that answer' if len(recent) == 1 else 'those answers'} the "
+                f"controller was charged {own:.3f} s of its own time, of which it used "
+                f"{used:.3f} s of CPU (and the machine kept it waiting {platform:.3f} s more, "
+                "not charged)"
             )
         return HarnessError(
             HarnessFailure(Verdict.TIMEOUT, rule, message, trajectory, step, tuple(late))
@@ -417,6 +661,7 @@ def run_job(
     episode_factory: EpisodeFactory | None = None,
     on_trajectory: Callable[[TrajectoryRun], None] | None = None,
     should_stop: Callable[[], bool] = lambda: False,
+    core: int | None = None,
 ) -> JobOutcome:
     """Start one controller, run ``trajectories`` in order, stop it; never raises for the controller."""
     outcome = JobOutcome(job)
@@ -431,6 +676,7 @@ def run_job(
     try:
         handle = runner.start(spec)
         driver = _Driver(job, handle, track, budgets, total_budget_s, factory, should_stop)
+        driver.core = core
         outcome.startup_seconds = driver.connect()
         for trajectory in trajectories:
             run = driver.run(trajectory)
@@ -489,20 +735,70 @@ def job_entry(
     *,
     emit: Callable[[Any], None],
     should_stop: Callable[[], bool],
+    cores: CorePlan | None = None,
     **kwargs: Any,
 ) -> None:
-    """Entry point of a job's worker process: report each trajectory, then the outcome."""
-    spec = kwargs.get("spec")
-    if isinstance(spec, LaunchSpec) and spec.cpuset is not None:
-        os.sched_setaffinity(0, {int(c) for c in spec.cpuset.split(",")})
-    outcome = run_job(
-        job,
-        trajectories,
-        on_trajectory=lambda run: emit(("trajectory", run.file)),
-        should_stop=should_stop,
-        **kwargs,
-    )
-    emit(("outcome", outcome))
+    """Entry point of a job's worker process: take a reserved core (waiting for one when all are
+    held), pin this process and the controller to it, raise this process's priority, report each
+    trajectory, then the outcome."""
+    lease: CoreLease | None = None
+    spec: LaunchSpec = kwargs.pop("spec")
+    if cores is not None and cores.enabled:
+        try:
+            lease = acquire(cores, prefer=job, should_stop=should_stop)
+        except CoreWaitCancelledError as exc:
+            failure = HarnessFailure(Verdict.PLATFORM_ERROR, "cancelled", str(exc))
+            emit(("outcome", JobOutcome(job, failure=failure)))
+            return
+        spec = dataclasses.replace(
+            spec, cpuset=str(lease.core), deadline=spec.deadline + lease.waited_s
+        )
+        try:
+            os.sched_setaffinity(0, {lease.core})
+        except OSError as exc:  # a cpuset that excludes the core: run on, unpinned
+            log.warning("cannot pin the harness to cpu %d: %s", lease.core, exc)
+    nice = raise_priority()
+    try:
+        outcome = run_job(
+            job,
+            trajectories,
+            spec=spec,
+            on_trajectory=lambda run: emit(("trajectory", run.file)),
+            should_stop=should_stop,
+            core=lease.core if lease is not None else None,
+            **kwargs,
+        )
+    except Exception as exc:  # our bug, whatever the controller did: retried, refunded
+        log.exception("ROBO job %d failed inside the platform", job)
+        outcome = JobOutcome(
+            job,
+            failure=HarnessFailure(
+                Verdict.PLATFORM_ERROR,
+                "internal_error",
+                f"internal error: {type(exc).__name__}: {exc}",
+            ),
+        )
+    try:
+        outcome.core = lease.core if lease is not None else None
+        outcome.core_wait_s = lease.waited_s if lease is not None else 0.0
+        outcome.harness_nice = nice
+        emit(("outcome", outcome))
+    finally:
+        if lease is not None:
+            lease.release()
+
+
+#: nice value of a job's harness process (it and the simulator run before any controller on
+#: their core); needs CAP_SYS_NICE, else the process keeps its own
+HARNESS_NICE: Final = -10
+
+
+def raise_priority() -> int:
+    """Give the calling thread (and threads it starts later) ``HARNESS_NICE``; returns the nice
+    value it runs with."""
+    with contextlib.suppress(OSError):
+        os.setpriority(os.PRIO_PROCESS, 0, HARNESS_NICE)
+    return os.getpriority(os.PRIO_PROCESS, 0)
 
 
 def run_trajectories(
@@ -516,9 +812,13 @@ def run_trajectories(
     episode_factory: EpisodeFactory | None = None,
     progress: Callable[[int, int], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
-    pin_cpus: bool = True,
+    cores: CorePlan | None = None,
 ) -> HarnessOutcome:
-    """Run ``trajectories`` (file order) on ``jobs`` controllers; the outcome has every result."""
+    """Run ``trajectories`` (file order) on ``jobs`` controllers; the outcome has every result.
+
+    With reserved ``cores`` every job runs in a process of its own on a core it takes from the
+    host-wide allocator (one job alone runs in one too: nothing else of the caller shares its
+    interpreter); without, a single job runs in this process and parallel ones unpinned."""
     stop_requested = should_stop or (lambda: False)
     blocks = split_blocks(trajectories, jobs)
     total = len(trajectories)
@@ -538,7 +838,8 @@ def run_trajectories(
         "budgets": budgets,
         "episode_factory": episode_factory,
     }
-    if len(blocks) == 1:
+    reserved = cores is not None and cores.enabled
+    if len(blocks) == 1 and not reserved:
         outcomes = [
             run_job(
                 0,
@@ -551,7 +852,8 @@ def run_trajectories(
             )
         ]
     else:
-        outcomes = _run_parallel(blocks, shares, spec, common, tick, stop_requested, pin_cpus)
+        common["cores"] = cores if reserved else None
+        outcomes = _run_parallel(blocks, shares, spec, common, tick, stop_requested)
     runs = sorted((run for o in outcomes for run in o.runs), key=lambda r: order[r.file])
     failures = [o.failure for o in outcomes if o.failure is not None]
     failure = None
@@ -571,13 +873,12 @@ def _run_parallel(
     common: dict[str, Any],
     tick: Callable[[str], None],
     should_stop: Callable[[], bool],
-    pin_cpus: bool,
 ) -> list[JobOutcome]:
     processes: list[JobProcess] = []
     outcomes: dict[int, JobOutcome] = {}
     try:
         for job, (block, share) in enumerate(zip(blocks, shares, strict=True)):
-            job_spec = _job_spec(spec, job, len(blocks), pin_cpus)
+            job_spec = dataclasses.replace(spec, job=job)
             kwargs = {**common, "spec": job_spec, "total_budget_s": share}
             processes.append(JobProcess(job_entry, job, block, **kwargs))
         cancelled = False
@@ -615,11 +916,3 @@ def _run_parallel(
         for proc in processes:
             proc.close()
     return [outcomes[j] for j in sorted(outcomes)]
-
-
-def _job_spec(spec: LaunchSpec, job: int, jobs: int, pin: bool) -> LaunchSpec:
-    """The spec of job ``job``: pinned, with its harness process, to one CPU when there are at
-    least as many CPUs as jobs (request and answer then hand over on one core, no migrations)."""
-    cpus = sorted(os.sched_getaffinity(0))
-    cpuset = str(cpus[job]) if pin and jobs <= len(cpus) else None
-    return dataclasses.replace(spec, job=job, cpuset=cpuset)

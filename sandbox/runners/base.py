@@ -19,6 +19,7 @@ from typing import Any, Final
 
 from sandbox.runners.logs import LogBuffer
 from sandbox.submission import Layout
+from sandbox.timing import TaskSample
 
 SOCKET_NAME: Final = "socket"
 
@@ -39,6 +40,11 @@ class ResourceLimits:
     #: stop reading output beyond this (the controller then blocks on write, hurting only itself)
     log_read_bytes: int = 32 << 20
     open_files: int = 1024
+    #: block I/O of the container on the engine's disk (its root is read-only and its writable
+    #: places are tmpfs, so this bounds reading the image and anything that reaches the disk)
+    io_read_bps: int = 128 << 20
+    io_read_iops: int = 4000
+    io_write_bps: int = 32 << 20
 
     def capped(self, caps: ResourceLimits) -> ResourceLimits:
         """Each limit no larger than the server-side cap in ``caps``."""
@@ -63,6 +69,9 @@ SERVER_CAPS = ResourceLimits(
     log_tail_bytes=1 << 20,
     log_read_bytes=256 << 20,
     open_files=4096,
+    io_read_bps=1 << 30,
+    io_read_iops=20000,
+    io_write_bps=256 << 20,
 )
 
 
@@ -81,7 +90,8 @@ class LaunchSpec:
     image: str | None = None  # docker image reference; ignored by the local runner
     unpacked_bytes: int = 0
     files: int = 0
-    #: CPUs the controller is pinned to (e.g. "1"), next to its harness process; None: any
+    #: CPUs the controller is pinned to (e.g. "1", its reserved core, shared with its harness
+    #: process only); None: any
     cpuset: str | None = None
     #: a folder holding our wrapper script, on a path the Docker engine can bind-mount (a worker
     #: that itself runs in a container has its package on no host path); None: the package's
@@ -132,6 +142,12 @@ class ControllerHandle(ABC):
     @abstractmethod
     def cpu_seconds(self) -> float | None:
         """CPU time the controller used so far (all its processes), if it can be measured."""
+
+    def task_sample(self, states: bool = False) -> TaskSample | None:
+        """The controller's threads' cumulative CPU and run-queue times now (cheap: called a few
+        times per step), with which of them are runnable if ``states``; None when this runner
+        cannot measure them."""
+        return None
 
     @abstractmethod
     def stop(self) -> ExitInfo | None:

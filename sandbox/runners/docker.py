@@ -36,10 +36,18 @@ from sandbox.runners.base import (
     Runner,
     RunnerError,
 )
+from sandbox.runners.cgroups import (
+    ContainerCgroup,
+    apply_parent,
+    block_device_for,
+    find_container_cgroup,
+    parent_for,
+)
 from sandbox.runners.labels import container_labels, owner_container_label
 from sandbox.runners.logs import LogBuffer
 from sandbox.runners.reaper import Reaper
 from sandbox.runners.workdir import DEFAULT_TMPFS_ROOT, Workdir, create_workdir
+from sandbox.timing import TaskSample
 from sandbox.wrapper import WRAPPER_SCRIPT
 from simulators import blas
 
@@ -51,6 +59,8 @@ SUBMISSION_IN_CONTAINER: Final = "/submission"
 WRAPPER_IN_CONTAINER: Final = "/opt/lbd"
 PYTHON_IN_IMAGE: Final = "/usr/bin/python3"
 CFS_PERIOD_US: Final = 10_000
+#: every controller container's CPU weight (equal among them: each has its own reserved core)
+CPU_SHARES: Final = 1024
 #: the container environment, plus the pinned BLAS kernel (simulators.blas) of the worker's setting
 CONTAINER_ENV: Final[Mapping[str, str]] = {
     "PATH": "/usr/local/bin:/usr/bin:/bin",
@@ -113,6 +123,13 @@ class DockerRunner(Runner):
                 "the worker is not root: the controller's working directory is an ordinary "
                 "folder, not a capped nosymfollow tmpfs"
             )
+        try:
+            info = self.client.info()
+        except Exception:  # the engine answered a ping; its details are best effort
+            info = {}
+        self.cgroup_parent = parent_for(info.get("CgroupDriver"))
+        self.disk = block_device_for(str(info.get("DockerRootDir") or "/var/lib/docker"))
+        self._parent_state: dict[str, Any] | None = None
         self.reaper = Reaper(self.client, tmpfs_root) if reap else None
         if self.reaper is not None:
             self.reaper.reap_orphans()
@@ -131,6 +148,8 @@ class DockerRunner(Runner):
             out["engine"] = f"{version.get('Version')} (API {version.get('ApiVersion')})"
         except Exception:  # provenance is best effort; the run itself does not depend on it
             pass
+        out["cgroup"] = self._parent_state or apply_parent(self.cgroup_parent)
+        out["io_limited_device"] = self.disk
         return out
 
     def start(self, spec: LaunchSpec) -> ControllerHandle:
@@ -147,12 +166,14 @@ class DockerRunner(Runner):
             workdir.cleanup()
             raise RunnerError(f"cannot create the controller container: {exc}") from exc
         try:
-            handle = DockerHandle(self.client, container, workdir, spec.limits)
+            handle = DockerHandle(self.client, container, workdir, spec.limits, self.cgroup_parent)
             handle.start()
         except Exception as exc:
             _remove(container)
             workdir.cleanup()
             raise RunnerError(f"cannot start the controller container: {exc}") from exc
+        if self._parent_state is None:  # the engine has made the parent by now
+            self._parent_state = apply_parent(self.cgroup_parent)
         return handle
 
     def _create_args(self, spec: LaunchSpec, workdir: Workdir) -> dict[str, Any]:
@@ -196,7 +217,10 @@ class DockerRunner(Runner):
             "pids_limit": limits.pids,
             "cpu_period": CFS_PERIOD_US,
             "cpu_quota": max(1000, int(limits.cpus * CFS_PERIOD_US)),
+            "cpu_shares": CPU_SHARES,
+            "cgroup_parent": self.cgroup_parent,
             **({"cpuset_cpus": spec.cpuset} if spec.cpuset else {}),
+            **self._io_limits(limits),
             "cap_drop": ["ALL"],
             "security_opt": ["no-new-privileges"],
             "init": True,
@@ -214,6 +238,15 @@ class DockerRunner(Runner):
             "detach": True,
         }
 
+    def _io_limits(self, limits: ResourceLimits) -> dict[str, Any]:
+        if self.disk is None:
+            return {}
+        return {
+            "device_read_bps": [{"Path": self.disk, "Rate": limits.io_read_bps}],
+            "device_read_iops": [{"Path": self.disk, "Rate": limits.io_read_iops}],
+            "device_write_bps": [{"Path": self.disk, "Rate": limits.io_write_bps}],
+        }
+
     def close(self) -> None:
         if self.reaper is not None:
             self.reaper.stop_timer()
@@ -223,7 +256,14 @@ class DockerRunner(Runner):
 
 
 class DockerHandle(ControllerHandle):
-    def __init__(self, client: Any, container: Any, workdir: Workdir, limits: ResourceLimits):
+    def __init__(
+        self,
+        client: Any,
+        container: Any,
+        workdir: Workdir,
+        limits: ResourceLimits,
+        cgroup_parent: str | None = None,
+    ):
         self.client = client
         self.container = container
         self.workdir = workdir
@@ -231,13 +271,13 @@ class DockerHandle(ControllerHandle):
         self.log = LogBuffer(limits.log_tail_bytes, limits.log_read_bytes)
         self._exit: ExitInfo | None = None
         self._last_state_poll = 0.0
-        self._cpu_path = None if container is None else _find_cpu_file(container.id)
+        self._parent = cgroup_parent
+        self._cgroup: ContainerCgroup | None = None
         self._cpu = 0.0
         self._lock = threading.Lock()
         self._stopped = False
         self._pump: threading.Thread | None = None
         self._stream: Any = None
-        self._cpu_fd: int | None = None
         self.cheap_cpu = False
 
     def start(self) -> None:
@@ -245,8 +285,8 @@ class DockerHandle(ControllerHandle):
         self._stream = stream
         self._pump = self.log.start_pump(_as_chunks(stream), name=f"log-{self.container.id[:12]}")
         self.container.start()
-        self._cpu_path = _find_cpu_file(self.container.id)
-        self.cheap_cpu = self._cpu_path is not None
+        self._cgroup = find_container_cgroup(self.container.id, self._parent)
+        self.cheap_cpu = self._cgroup is not None
 
     def poll_exit(self) -> ExitInfo | None:
         if self._exit is not None:
@@ -272,27 +312,23 @@ class DockerHandle(ControllerHandle):
 
     def _read_cpu(self) -> None:
         """Update the CPU time from the cgroup (one ``pread`` of a file kept open: ~5 us)."""
-        if self._cpu_path is None:
+        if self._cgroup is None:
             return
-        try:
-            if self._cpu_fd is None:
-                self._cpu_fd = os.open(self._cpu_path, os.O_RDONLY)
-            raw = os.pread(self._cpu_fd, 4096, 0).decode()
-        except OSError:
-            return
-        if self._cpu_path.endswith("cpuacct.usage"):
-            self._cpu = max(self._cpu, int(raw.strip()) / 1e9)
-        else:
-            for line in raw.splitlines():
-                key, _, value = line.partition(" ")
-                if key == "usage_usec":
-                    self._cpu = max(self._cpu, int(value) / 1e6)
+        cpu = self._cgroup.cpu_seconds()
+        if cpu is not None:
+            self._cpu = max(self._cpu, cpu)
 
     def cpu_seconds(self) -> float | None:
         with self._lock:
             if not self._stopped:
                 self._read_cpu()
-            return self._cpu if self._cpu_path is not None else None
+            return self._cpu if self._cgroup is not None else None
+
+    def task_sample(self, states: bool = False) -> TaskSample | None:
+        with self._lock:
+            if self._stopped or self._cgroup is None:
+                return None
+            return self._cgroup.sample(states)
 
     def stop(self) -> ExitInfo | None:
         with self._lock:
@@ -324,9 +360,8 @@ class DockerHandle(ControllerHandle):
                 self._pump.join(timeout=2)
             self._close_stream()
             _remove(self.container)
-            if self._cpu_fd is not None:
-                os.close(self._cpu_fd)
-                self._cpu_fd = None
+            if self._cgroup is not None:
+                self._cgroup.close()
             self.workdir.cleanup()
         return self._exit
 
@@ -347,17 +382,3 @@ def _as_chunks(stream: Any) -> Iterator[bytes]:
     for chunk in stream:
         if isinstance(chunk, bytes):
             yield chunk
-
-
-def _find_cpu_file(container_id: str) -> str | None:
-    """The cgroup file with the container's CPU time (v1 cpuacct, or v2 cpu.stat)."""
-    candidates = (
-        f"/sys/fs/cgroup/cpuacct/docker/{container_id}/cpuacct.usage",
-        f"/sys/fs/cgroup/cpu,cpuacct/docker/{container_id}/cpuacct.usage",
-        f"/sys/fs/cgroup/system.slice/docker-{container_id}.scope/cpu.stat",
-        f"/sys/fs/cgroup/docker/{container_id}/cpu.stat",
-    )
-    for path in candidates:
-        if os.path.exists(path):
-            return path
-    return None

@@ -34,6 +34,7 @@ from sandbox.runners.base import (
 )
 from sandbox.runners.logs import LogBuffer
 from sandbox.runners.workdir import Workdir, create_workdir
+from sandbox.timing import TaskSample, runnable_threads, thread_times
 from sandbox.wrapper import WRAPPER_SCRIPT
 from simulators import blas
 
@@ -137,6 +138,11 @@ class LocalRunner(Runner):
             ]
         if self.bwrap:
             argv = [*self._bwrap_prefix(workdir), *argv]
+        nice = os.getpriority(os.PRIO_PROCESS, 0)
+        if nice < 0 and (tool := shutil.which("nice")):
+            # the harness runs at a raised priority (sandbox.harness.raise_priority); the
+            # controller it starts must not inherit it
+            argv = [tool, "-n", str(-nice), *argv]
         return argv
 
     def _bwrap_prefix(self, workdir: Workdir) -> list[str]:
@@ -199,6 +205,14 @@ class LocalHandle(ControllerHandle):
         self._cpu = 0.0
         self._lock = threading.Lock()
         self._stopped = False
+        self._tree = ProcessTree(proc.pid)
+        self.cheap_cpu = True
+
+    def task_sample(self, states: bool = False) -> TaskSample | None:
+        with self._lock:
+            if self._stopped:
+                return None
+            return self._tree.sample(states)
 
     def poll_exit(self) -> ExitInfo | None:
         code = self.proc.poll()
@@ -242,6 +256,45 @@ def _chunks(stream: IO[bytes]) -> Iterator[bytes]:
         if not chunk:
             return
         yield chunk
+
+
+class ProcessTree:
+    """The threads of a process and of its descendants, found through ``/proc/PID/task/TID/
+    children`` (cheap enough for every step). CPU and run-queue times of threads that exited are
+    kept, so the sums never go back."""
+
+    def __init__(self, pid: int) -> None:
+        self.pid = pid
+        self._last: dict[int, tuple[float, float]] = {}
+
+    def tids(self) -> list[int]:
+        out: list[int] = []
+        pending = [self.pid]
+        seen: set[int] = set()
+        while pending:
+            pid = pending.pop()
+            if pid in seen:
+                continue
+            seen.add(pid)
+            try:
+                tasks = os.listdir(f"/proc/{pid}/task")
+            except OSError:
+                continue
+            for tid in tasks:
+                out.append(int(tid))
+                try:
+                    with open(f"/proc/{pid}/task/{tid}/children", "rb") as fh:
+                        pending += [int(c) for c in fh.read().split()]
+                except OSError:
+                    continue
+        return out
+
+    def sample(self, states: bool = False) -> TaskSample:
+        tids = self.tids()
+        live = thread_times(tids)
+        self._last.update(live)
+        cpu = sum(c for c, _ in self._last.values())
+        return TaskSample(cpu, live, 0.0, runnable_threads(tids) if states else None)
 
 
 _CLK_TCK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -102,4 +103,13 @@ class BrokenEpisode(DivergingEpisode):
     def advance(self, u: FloatArray) -> None:
         if self.inner.step == 2:
             raise RuntimeError("simulator bug")
+        super().advance(u)
+
+
+class DyingEpisode(DivergingEpisode):
+    """The harness process itself dies at step 2 (as under ``kill -9``): no outcome is sent."""
+
+    def advance(self, u: FloatArray) -> None:
+        if self.inner.step == 2:
+            os._exit(3)
         super().advance(u)

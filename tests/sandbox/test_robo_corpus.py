@@ -64,7 +64,7 @@ def test_corpus_is_big_enough_and_every_case_exists() -> None:
         "thread_bomb", "network", "dns", "read_bundle", "read_host_files", "huge_file",
         "stdout_flood", "socket_symlink", "socket_swap", "die_mid_trajectory", "never_bind",
         "exit_at_once", "ignore_sigterm", "background_process", "garbage_json", "wrong_shape",
-        "nan_reply", "huge_reply", "memory_hog_child",
+        "nan_reply", "huge_reply", "memory_hog_child", "background_cpu",
     }  # fmt: skip
     assert wanted <= set(names)
 
@@ -108,6 +108,8 @@ def check_case(
         assert ev.provenance["log_bytes"] > 4 * limits.log_tail_bytes  # it did flood
     elif check == "late_resync":
         check_resync(ev)
+    elif check == "charged_background_cpu":
+        check_background_cpu(ev)
     late = {(run.file, x.step) for run in ev.runs for x in run.late_steps}
     for index, step in case.get("late", []):
         assert (files[index], step) in late, (index, step, sorted(late))
@@ -133,6 +135,15 @@ def check_late_cpu(ev: RoboEvaluation, expected: str) -> None:
         assert max(cpu) < 0.01, late
     assert "of CPU" in ev.message
     assert ev.late_steps >= len(late)
+
+
+def check_background_cpu(ev: RoboEvaluation) -> None:
+    """CPU burnt by background threads, between steps too, is the controller's own time: over
+    each trajectory the own time charged covers the CPU it used (it burnt most of the wall)."""
+    for run in ev.runs:
+        assert run.cpu_seconds is not None
+        assert run.cpu_seconds > 0.5 * run.wall_seconds, (run.cpu_seconds, run.wall_seconds)
+        assert run.own_seconds >= 0.9 * run.cpu_seconds, (run.own_seconds, run.cpu_seconds)
 
 
 def check_writes(ev: RoboEvaluation, limits: ResourceLimits) -> None:

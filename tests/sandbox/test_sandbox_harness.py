@@ -11,9 +11,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from sandbox_testkit import CORPUS, BrokenEpisode, DivergingEpisode
+from sandbox_testkit import CORPUS, BrokenEpisode, DivergingEpisode, DyingEpisode
 
 from sandbox.budgets import Budgets
+from sandbox.cores import CorePlan
 from sandbox.evaluate import SERVER_CAPS, evaluate_robo
 from sandbox.harness import split_blocks
 from sandbox.runners import choose_runner
@@ -22,6 +23,8 @@ from sandbox.runners.logs import TRUNCATION_NOTE, LogBuffer
 from sandbox.verdicts import Verdict
 from simulators.bundle import Bundle
 from simulators.robo.episode import run_policy
+
+NO_CORES = CorePlan.from_setting("none")
 
 
 def first(bundle: Bundle, n: int, phase: str = "validation") -> list[str]:
@@ -142,13 +145,23 @@ def test_simulation_diverged_is_its_own_verdict(bundle: Bundle, jobs: int) -> No
     assert (ev.location.trajectory, ev.location.step) == (first(bundle, 1)[0], 3)
 
 
-@pytest.mark.parametrize(("jobs", "rule"), [(1, "internal_error"), (2, "worker_process_died")])
+@pytest.mark.parametrize("jobs", [1, 2])
+@pytest.mark.parametrize(
+    ("factory", "rule"), [(BrokenEpisode, "internal_error"), (DyingEpisode, "worker_process_died")]
+)
 def test_a_platform_bug_is_a_platform_error_not_a_crash(
-    bundle: Bundle, jobs: int, rule: str
+    bundle: Bundle, jobs: int, factory: type, rule: str
 ) -> None:
-    ev = local(bundle, "zero_bare", n=2, jobs=jobs, episode_factory=BrokenEpisode)
+    """A bug in our code (an exception, or a harness process that dies) is the platform's."""
+    ev = local(bundle, "zero_bare", n=2, jobs=jobs, episode_factory=factory)
     assert (ev.verdict, ev.reason) == (Verdict.PLATFORM_ERROR, rule)
     assert ev.verdict.is_platform_fault
+
+
+def test_a_platform_bug_in_this_process_without_reserved_cores(bundle: Bundle) -> None:
+    """Without reserved cores one job runs in the caller's process; a bug is still ours."""
+    ev = local(bundle, "zero_bare", n=2, episode_factory=BrokenEpisode, cores=NO_CORES)
+    assert (ev.verdict, ev.reason) == (Verdict.PLATFORM_ERROR, "internal_error")
 
 
 def test_progress_and_cancel(bundle: Bundle) -> None:

@@ -7,17 +7,37 @@ critically damped PD law towards the target (with the target's velocity as feed-
 into joint accelerations with a damped pseudo-inverse of the Jacobian, into generalised forces
 with the model (M qdd + C qd + gravity + friction), and into the minimum-norm u with A u = force
 / 1000. Runs under numpy 1.19 (Python 3.8) and numpy 2.
+
+An optional ``burn.json`` beside it, e.g. ``{"cpu_ms": 60}``, makes every answer after a
+trajectory's first also burn that much CPU time of its process before it is computed: the same
+answers, at a chosen cost (the load tests' controller that is busy but within its 80 ms budget,
+and one that is not).
 """
 
 import json
 import math
 import os
+import time
 
 import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 with open(os.path.join(HERE, "robots.json")) as fh:
     ROBOTS = json.load(fh)
+
+BURN_FILE = os.path.join(HERE, "burn.json")
+BURN_S = 0.0
+if os.path.exists(BURN_FILE):
+    with open(BURN_FILE) as fh:
+        BURN_S = float(json.load(fh)["cpu_ms"]) / 1000.0
+
+
+def _burn(seconds):
+    """Spin until this process has used ``seconds`` more CPU time (whatever the machine's load)."""
+    end = time.process_time() + seconds
+    while time.process_time() < end:
+        pass
+
 
 DT = 0.01
 KP = 100.0
@@ -123,6 +143,8 @@ class controller:
         self.previous_target = None
 
     def get_input(self, state, position, target):
+        if BURN_S and self.previous_target is not None:
+            _burn(BURN_S)
         obs = np.asarray(state, dtype=float).flatten()
         target = np.asarray(target, dtype=float).flatten()
         p = np.array(obs[:2])
