@@ -325,7 +325,11 @@ def _result(
             else [],
             "controller_startup_seconds": [j.startup_seconds for j in outcome.jobs],
             "job_cores": [
-                {"core": j.core, "core_wait_s": j.core_wait_s, "harness_nice": j.harness_nice}
+                {
+                    "core": j.core,
+                    "core_wait_s": j.core_wait_s,
+                    "harness_priority": j.harness_priority,
+                }
                 for j in outcome.jobs
             ],
             "own_seconds": math.fsum(run.own_seconds for run in runs),

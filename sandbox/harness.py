@@ -216,10 +216,10 @@ class JobOutcome:
     cpu_seconds: float | None = None
     exit: ExitInfo | None = None
     startup_seconds: float | None = None
-    #: the reserved core it ran on, how long it waited for it, the harness's nice value
+    #: the reserved core it ran on, how long it waited for it, the harness's priority
     core: int | None = None
     core_wait_s: float = 0.0
-    harness_nice: int | None = None
+    harness_priority: str | None = None
 
 
 @dataclass
@@ -264,6 +264,8 @@ class _Late:
 
 #: the shortest wait between two looks at the controller's own time while an answer is due
 _MIN_WAIT_S: Final = 0.001
+#: a poll that returns within this found the answer already there
+_INSTANT_S: Final = 0.001
 #: two looks this far apart confirm a late answer: longer than a scheduler tick (4 ms at 250 Hz),
 #: after which a running thread's CPU time has advanced
 _CONFIRM_S: Final = 0.005
@@ -290,12 +292,14 @@ class _Driver:
         self.episode_factory = episode_factory
         self.should_stop = should_stop
         self.channel = Channel(handle, MAX_MESSAGE_BYTES)
-        self.harness = timing.HarnessThreads()  # after the channel: its I/O thread exists now
+        # after the channel: its I/O thread exists now, and gets the harness's priority
+        self.harness = timing.HarnessThreads(on_found=promote_thread)
         #: request id -> (trajectory, step), for requests of the current and previous trajectory
         self._asked: dict[int, tuple[str, int]] = {}
         #: the controller's times at its previous answer (or at connecting)
         self._last: timing.TaskSample | None = None
         self.core: int | None = None
+        self._steal: timing.StealClock | None = None
 
     def connect(self) -> float:
         start = timing.TaskSample(0.0)  # the container is new: all its time is this wait's
@@ -407,6 +411,13 @@ class _Driver:
         between = max(0.0, before.cpu_s - last.cpu_s) if before and last else 0.0
         h_before = self.harness.sample()
         backstop = self.budgets.backstop(allowed)
+        steal = self._steal_clock()
+        stolen_at_send = steal.seconds() if steal is not None else None
+
+        def stolen() -> float:
+            now = steal.seconds() if steal is not None else None
+            return 0.0 if now is None or stolen_at_send is None else now - stolen_at_send
+
         rid, sent = self.channel.send(request, limit if strict else backstop)
         platform_known = 0.0
         looked: tuple[float, timing.TaskSample] | None = None  # the last look, and when
@@ -414,10 +425,16 @@ class _Driver:
         parts: timing.Split | None = None
         latest: timing.TaskSample | None = None
         reply: bytes | None = None
-        polled: list[dict[int, tuple[float, float]]] = [h_before]
+        # harness samples before the last two polls, and when: the answer may have arrived while
+        # the harness thread, woken by the previous poll's timeout, sat in the run queue
+        polled: list[tuple[float, dict[int, tuple[float, float]]]] = [(sent, h_before)] * 2
 
         def before_poll() -> None:
-            polled[0] = self.harness.sample()
+            polled[:] = [polled[1], (time.perf_counter(), self.harness.sample())]
+
+        def main_since() -> dict[int, tuple[float, float]]:
+            instant = time.perf_counter() - polled[1][0] < _INSTANT_S
+            return polled[0][1] if instant else polled[1][1]
 
         while True:
             elapsed = time.perf_counter() - sent
@@ -428,6 +445,10 @@ class _Driver:
             else:
                 own_now = between + elapsed - platform_known
                 if own_now > limit and (settled or before is None):
+                    if parts is not None:  # the split at the decision, as the decision saw it
+                        parts = dataclasses.replace(
+                            parts, wall_s=elapsed, platform_s=platform_known
+                        )
                     break
                 if elapsed >= backstop:
                     raise _StalledError(step, elapsed, own_now, limit)
@@ -442,24 +463,45 @@ class _Driver:
                 continue
             latest = self.handle.task_sample(states=True)
             now = time.perf_counter() - sent
-            h_wait = timing.harness_delay(h_before, self.harness.sample(), polled[0])
-            parts = timing.split(now, before, latest, harness_wait_s=h_wait, between_cpu_s=between)
+            h_wait = timing.harness_delay(h_before, self.harness.sample(), polled[1][1])
+            parts = timing.split(
+                now, before, latest, harness_wait_s=h_wait, between_cpu_s=between,
+                stolen_s=stolen(),
+            )  # fmt: skip
             platform_known = parts.platform_s
             if latest is None:
                 settled = True
             else:
-                recent = looked is not None and now - looked[0] <= 2.5 * _CONFIRM_S
-                settled = recent and looked is not None and not latest.pending_wait(looked[1])
+                gap = now - looked[0] if looked is not None else math.inf
+                settled = (
+                    looked is not None
+                    and gap <= 2.5 * _CONFIRM_S
+                    and not latest.pending_wait(looked[1], gap)
+                )
                 looked = (now, latest)
         if reply is None and parts is not None and not strict:
             self._last = latest if latest is not None else self._last
             return None, parts, rid
         wall = time.perf_counter() - sent
+        since = main_since()
         after = self.handle.task_sample()
-        h_wait = timing.harness_delay(h_before, self.harness.sample(), polled[0])
+        h_wait = timing.harness_delay(h_before, self.harness.sample(), since)
         final = timing.split(wall, before, after, harness_wait_s=h_wait, between_cpu_s=between)
+        if not strict and final.own_s > limit and stolen_at_send is not None:
+            final = timing.split(
+                wall, before, after, harness_wait_s=h_wait, between_cpu_s=between,
+                stolen_s=stolen(),
+            )  # fmt: skip
         self._last = after if after is not None else self._last
         return reply, final, rid
+
+    def _steal_clock(self) -> timing.StealClock | None:
+        """The steal clock of the controller's core (pinned episodes only)."""
+        if self.core is None:
+            return None
+        if self._steal is None:
+            self._steal = timing.StealClock(self.core)
+        return self._steal
 
     def _run(self, trajectory: RoboTrajectory) -> TrajectoryRun:
         track, budgets = self.track, self.budgets
@@ -647,6 +689,8 @@ class _Driver:
 
     def close(self) -> None:
         self.channel.close()
+        if self._steal is not None:
+            self._steal.close()
 
 
 def run_job(
@@ -757,7 +801,7 @@ def job_entry(
             os.sched_setaffinity(0, {lease.core})
         except OSError as exc:  # a cpuset that excludes the core: run on, unpinned
             log.warning("cannot pin the harness to cpu %d: %s", lease.core, exc)
-    nice = raise_priority()
+    priority = raise_priority()
     try:
         outcome = run_job(
             job,
@@ -781,24 +825,46 @@ def job_entry(
     try:
         outcome.core = lease.core if lease is not None else None
         outcome.core_wait_s = lease.waited_s if lease is not None else 0.0
-        outcome.harness_nice = nice
+        outcome.harness_priority = priority
         emit(("outcome", outcome))
     finally:
         if lease is not None:
             lease.release()
 
 
-#: nice value of a job's harness process (it and the simulator run before any controller on
-#: their core); needs CAP_SYS_NICE, else the process keeps its own
+#: a job's harness process runs before any controller on its core: real-time (SCHED_FIFO, the
+#: lowest priority) where it may, else at this nice value (either needs CAP_SYS_NICE)
+HARNESS_RT_PRIORITY: Final = 1
 HARNESS_NICE: Final = -10
 
 
-def raise_priority() -> int:
-    """Give the calling thread (and threads it starts later) ``HARNESS_NICE``; returns the nice
-    value it runs with."""
+def raise_priority() -> str:
+    """Raise the calling thread's priority (threads it starts later, and processes, do not
+    inherit it: ``SCHED_RESET_ON_FORK``; :func:`promote_thread` raises chosen ones); returns
+    what it runs at, e.g. ``fifo 1`` or ``nice -10``."""
+    try:
+        os.sched_setscheduler(
+            0, os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, os.sched_param(HARNESS_RT_PRIORITY)
+        )
+        return f"fifo {HARNESS_RT_PRIORITY}"
+    except (OSError, AttributeError):
+        pass
+    with contextlib.suppress(OSError, AttributeError):
+        os.sched_setscheduler(0, os.SCHED_OTHER | os.SCHED_RESET_ON_FORK, os.sched_param(0))
     with contextlib.suppress(OSError):
         os.setpriority(os.PRIO_PROCESS, 0, HARNESS_NICE)
-    return os.getpriority(os.PRIO_PROCESS, 0)
+    return f"nice {os.getpriority(os.PRIO_PROCESS, 0)}"
+
+
+def promote_thread(tid: int) -> None:
+    """Give thread ``tid`` of this process the calling thread's raised priority (the harness's
+    ZeroMQ I/O thread, which carries its requests and answers)."""
+    policy = os.sched_getscheduler(0) & ~getattr(os, "SCHED_RESET_ON_FORK", 0)
+    with contextlib.suppress(OSError):
+        if policy == os.SCHED_FIFO:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(HARNESS_RT_PRIORITY))
+        else:
+            os.setpriority(os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, 0))
 
 
 def run_trajectories(

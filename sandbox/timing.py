@@ -32,7 +32,8 @@ from __future__ import annotations
 import math
 import os
 import threading
-from collections.abc import Iterable, Mapping, Sequence
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Final
 
@@ -56,13 +57,18 @@ class TaskSample:
     throttled_s: float = 0.0
     #: threads in state R (running or waiting to run), when asked for
     runnable: frozenset[int] | None = None
+    #: the controller's ZeroMQ I/O thread, if it has one: it carries requests and answers
+    #: while the rest of the controller waits for it, so its waits are never its siblings'
+    transport: int | None = None
 
-    def pending_wait(self, earlier: TaskSample) -> bool:
-        """Whether a thread is waiting to run now whose wait the kernel has not reported yet (it
-        adds a wait to schedstat only when the thread gets the CPU): runnable, and no CPU time
-        since ``earlier``. A running thread's CPU time advances at least every scheduler tick,
-        so a false alarm lasts a few milliseconds at most."""
-        if not self.runnable:
+    def pending_wait(self, earlier: TaskSample, interval_s: float) -> bool:
+        """Whether a thread waits to run now that the kernel has not reported yet (it adds a
+        wait to schedstat only when the thread gets the CPU), held up by someone else: a thread
+        runnable now and without CPU time since ``earlier``, ``interval_s`` ago, while the group
+        as a whole used less than half of that time (had it used its core, the thread waited
+        behind its siblings: the controller's own doing). A running thread's CPU time advances
+        at least every scheduler tick, so a false alarm lasts a few milliseconds at most."""
+        if not self.runnable or self.cpu_s - earlier.cpu_s >= 0.5 * interval_s:
             return False
         for tid in self.runnable:
             now = self.threads.get(tid)
@@ -97,6 +103,20 @@ def thread_times(tids: Iterable[int], proc: str = "/proc") -> dict[int, tuple[fl
     return out
 
 
+def transport_thread(names: Mapping[int, bytes]) -> int | None:
+    """The first ZeroMQ I/O thread among ``tid -> name`` (libzmq names them ``ZMQbg/IO/n``)."""
+    io = [tid for tid, name in names.items() if name.startswith(b"ZMQbg/IO")]
+    return min(io) if io else None
+
+
+def thread_name(tid: int, proc: str = "/proc") -> bytes:
+    try:
+        with open(f"{proc}/{tid}/comm", "rb") as fh:
+            return fh.read().strip()
+    except OSError:
+        return b""
+
+
 def runnable_threads(tids: Iterable[int], proc: str = "/proc") -> frozenset[int]:
     """The threads among ``tids`` in state R (``/proc/TID/stat``, the field after the name)."""
     out = set()
@@ -115,12 +135,16 @@ def external_delay(before: TaskSample, after: TaskSample) -> float:
     """Run-queue wait of the group's threads between two samples that its own CPU use does not
     explain (seconds): per thread, its wait minus the CPU the group's *other* threads used in the
     interval (at most that much of the wait can have been spent behind them), and the group's
-    quota throttling taken off (a throttled group waits because it used its share)."""
+    quota throttling taken off (a throttled group waits because it used its share). One thread
+    is taken at its word, the ZeroMQ I/O thread (``transport``): the rest of the controller waits
+    for it to hand over the request, so its wait was not spent behind them. (A controller that
+    names another thread so gains at most that thread's waits, which the wall-minus-CPU cap of
+    :func:`split` bounds.)"""
     cpu = max(0.0, after.cpu_s - before.cpu_s)
     total = 0.0
     for tid, (cpu1, delay1) in after.threads.items():
         cpu0, delay0 = before.threads.get(tid, (0.0, 0.0))
-        others = max(0.0, cpu - max(0.0, cpu1 - cpu0))
+        others = 0.0 if tid == after.transport else max(0.0, cpu - max(0.0, cpu1 - cpu0))
         total += max(0.0, (delay1 - delay0) - others)
     return max(0.0, total - max(0.0, after.throttled_s - before.throttled_s))
 
@@ -167,40 +191,87 @@ def split(
     *,
     harness_wait_s: float = 0.0,
     between_cpu_s: float = 0.0,
+    stolen_s: float = 0.0,
 ) -> Split:
     """The split of an answer that took ``wall_s``, from controller samples taken at the request
-    and at the answer, and the harness's own run-queue wait in between. Without samples (a
-    runner that cannot measure) everything is the controller's, as under a wall-clock rule."""
+    and at the answer, the harness's own run-queue wait in between and the time the hypervisor
+    took the controller's core away (``stolen_s``). Without samples (a runner that cannot
+    measure) everything is the controller's, as under a wall-clock rule."""
     if before is None or after is None:
         return Split(wall_s, 0.0, max(0.0, between_cpu_s), 0.0)
     cpu = max(0.0, after.cpu_s - before.cpu_s)
     idle = max(0.0, wall_s - cpu)
-    platform = min(external_delay(before, after) + max(0.0, harness_wait_s), idle)
-    return Split(wall_s, cpu, max(0.0, between_cpu_s), max(0.0, platform))
+    waits = external_delay(before, after) + max(0.0, harness_wait_s) + max(0.0, stolen_s)
+    return Split(wall_s, cpu, max(0.0, between_cpu_s), max(0.0, min(waits, idle)))
+
+
+class StealClock:
+    """Time the hypervisor ran something else on one of our (virtual) cpus: ``steal`` in
+    ``/proc/stat``, which the kernel keeps exactly and prints in clock ticks (10 ms). While a
+    vCPU is away its thread neither runs nor waits in our kernel's run queue, so without this
+    the time would look like the controller's own. Reading the file costs some 30 us, so the
+    harness reads it only around steps that may be late."""
+
+    def __init__(self, cpu: int) -> None:
+        self._prefix = f"cpu{cpu} ".encode()
+        self._tick = 1.0 / (os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100)
+        self._fd: int | None = None
+
+    def seconds(self) -> float | None:
+        try:
+            if self._fd is None:
+                self._fd = os.open("/proc/stat", os.O_RDONLY | os.O_CLOEXEC)
+            raw = os.pread(self._fd, 1 << 14, 0)
+        except OSError:
+            return None
+        for line in raw.split(b"\n"):
+            if line.startswith(self._prefix):
+                fields = line.split()
+                return int(fields[8]) * self._tick if len(fields) > 8 else None
+        return None
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
 
 
 class HarnessThreads:
     """The harness's threads on the answer path: the calling thread and the ZeroMQ I/O threads
-    of this process (libzmq names them ``ZMQbg/IO/n``). Found once the channel exists."""
+    of this process (libzmq names them ``ZMQbg/IO/n`` once they run, so they are looked for
+    again until found)."""
 
-    def __init__(self) -> None:
-        me = os.getpid()
-        task_dir = f"/proc/{me}/task"
-        self._paths = [f"{task_dir}/{threading.get_native_id()}/schedstat"]
+    def __init__(self, on_found: Callable[[int], None] | None = None) -> None:
+        self._on_found = on_found
+        self._task_dir = f"/proc/{os.getpid()}/task"
+        self._paths = [f"{self._task_dir}/{threading.get_native_id()}/schedstat"]
+        self._io_found = False
+        self._looked_at = -1.0
+        self._find_io_threads()
+
+    def _find_io_threads(self) -> None:
+        self._looked_at = time.monotonic()
         try:
-            tids = os.listdir(task_dir)
+            tids = os.listdir(self._task_dir)
         except OSError:
-            tids = []
+            return
         for tid in tids:
             try:
-                with open(f"{task_dir}/{tid}/comm", "rb") as fh:
+                with open(f"{self._task_dir}/{tid}/comm", "rb") as fh:
                     name = fh.read().strip()
             except OSError:
                 continue
-            if name.startswith(b"ZMQbg/IO"):
-                self._paths.append(f"{task_dir}/{tid}/schedstat")
+            path = f"{self._task_dir}/{tid}/schedstat"
+            if name.startswith(b"ZMQbg/IO") and path not in self._paths:
+                self._paths.append(path)
+                self._io_found = True
+                if self._on_found is not None:
+                    self._on_found(int(tid))
 
     def sample(self) -> dict[int, tuple[float, float]]:
+        """``index -> (cpu_s, run_delay_s)``; index 0 is the calling thread."""
+        if not self._io_found and time.monotonic() - self._looked_at >= 0.05:
+            self._find_io_threads()
         out = {}
         for index, path in enumerate(self._paths):
             times = read_schedstat(path)

@@ -24,7 +24,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
 
-from sandbox.timing import TaskSample, runnable_threads, thread_times
+from sandbox.timing import (
+    TaskSample,
+    runnable_threads,
+    thread_name,
+    thread_times,
+    transport_thread,
+)
 
 log = logging.getLogger(__name__)
 
@@ -123,6 +129,7 @@ class ContainerCgroup:
 
     def __post_init__(self) -> None:
         self._fds: dict[str, int] = {}
+        self._names: dict[int, bytes] = {}  # read once per thread
 
     def _read(self, path: str) -> str | None:
         try:
@@ -166,8 +173,12 @@ class ContainerCgroup:
         if cpu is None:
             return None
         tids = self.threads()
+        for tid in tids:
+            if tid not in self._names:
+                self._names[tid] = thread_name(tid)
         runnable = runnable_threads(tids) if states else None
-        return TaskSample(cpu, thread_times(tids), self.throttled_seconds(), runnable)
+        transport = transport_thread({t: self._names[t] for t in tids})
+        return TaskSample(cpu, thread_times(tids), self.throttled_seconds(), runnable, transport)
 
     def close(self) -> None:
         for fd in self._fds.values():

@@ -34,7 +34,13 @@ from sandbox.runners.base import (
 )
 from sandbox.runners.logs import LogBuffer
 from sandbox.runners.workdir import Workdir, create_workdir
-from sandbox.timing import TaskSample, runnable_threads, thread_times
+from sandbox.timing import (
+    TaskSample,
+    runnable_threads,
+    thread_name,
+    thread_times,
+    transport_thread,
+)
 from sandbox.wrapper import WRAPPER_SCRIPT
 from simulators import blas
 
@@ -138,11 +144,6 @@ class LocalRunner(Runner):
             ]
         if self.bwrap:
             argv = [*self._bwrap_prefix(workdir), *argv]
-        nice = os.getpriority(os.PRIO_PROCESS, 0)
-        if nice < 0 and (tool := shutil.which("nice")):
-            # the harness runs at a raised priority (sandbox.harness.raise_priority); the
-            # controller it starts must not inherit it
-            argv = [tool, "-n", str(-nice), *argv]
         return argv
 
     def _bwrap_prefix(self, workdir: Workdir) -> list[str]:
@@ -266,6 +267,7 @@ class ProcessTree:
     def __init__(self, pid: int) -> None:
         self.pid = pid
         self._last: dict[int, tuple[float, float]] = {}
+        self._names: dict[int, bytes] = {}
 
     def tids(self) -> list[int]:
         out: list[int] = []
@@ -293,8 +295,13 @@ class ProcessTree:
         tids = self.tids()
         live = thread_times(tids)
         self._last.update(live)
+        for tid in tids:
+            if tid not in self._names:
+                self._names[tid] = thread_name(tid)
         cpu = sum(c for c, _ in self._last.values())
-        return TaskSample(cpu, live, 0.0, runnable_threads(tids) if states else None)
+        runnable = runnable_threads(tids) if states else None
+        transport = transport_thread({t: self._names[t] for t in tids})
+        return TaskSample(cpu, live, 0.0, runnable, transport)
 
 
 _CLK_TCK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100

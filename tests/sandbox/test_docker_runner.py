@@ -174,9 +174,58 @@ def test_auto_prefers_docker_and_maps_the_2021_profile(docker_client: Any) -> No
     assert "does NOT isolate" in fallback.warnings[0]
 
 
+def _children(pid: int) -> list[int]:
+    try:
+        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:
+        return []
+
+
 def test_a_killed_worker_leaves_nothing_the_reaper_does_not_remove(tmp_path: Path) -> None:
-    """kill -9 of the worker mid-evaluation: its container and tmpfs outlive it until the next
-    reaper pass (any Docker runner's start, its timer, or `lbd runner reap`) removes them."""
+    """kill -9 of the worker mid-evaluation, with the job process that drives its controller:
+    the container and tmpfs outlive them until the next reaper pass (any Docker runner's start,
+    its timer, or `lbd runner reap`) removes them."""
+    import signal
+    import subprocess
+    import sys
+
+    repo = Path(__file__).resolve().parents[2]
+    worker = subprocess.Popen(
+        [sys.executable, "-m", "server.cli.main", "score", "robo", str(CORPUS / "sleep_first_answer"),
+         "--runner", "docker", "--jobs", "1", "--phase", "final"],
+        cwd=repo, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+    )  # fmt: skip
+    owner = None
+    try:
+        deadline = time.time() + 60
+        while time.time() < deadline and owner is None:
+            owner = next(
+                (c for c in _children(worker.pid) if sandbox_containers(owner_pid=c)), None
+            )
+            time.sleep(0.2)
+        assert owner is not None, "the worker's job process never started its controller"
+        workdirs = list(DEFAULT_TMPFS_ROOT.glob(f"{owner}.*"))
+        assert workdirs
+    finally:
+        os.killpg(worker.pid, signal.SIGKILL)  # the worker and its job process at once
+        worker.wait(timeout=10)
+    assert sandbox_containers(owner_pid=owner)  # orphaned, still there
+    code = subprocess.run(
+        [sys.executable, "-m", "server.cli.main", "runner", "reap"],
+        cwd=repo,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert code.returncode == 0, code.stderr
+    assert "removed" in code.stdout
+    assert sandbox_containers(owner_pid=owner) == []
+    assert not any(p.exists() for p in workdirs)
+
+
+def test_a_killed_worker_alone_leaves_its_job_process_to_clean_up() -> None:
+    """kill -9 of the worker alone: its job process sees its parent go (its stdin closes),
+    stops the controller and removes the container and tmpfs itself, without a reaper."""
     import signal
     import subprocess
     import sys
@@ -187,28 +236,25 @@ def test_a_killed_worker_leaves_nothing_the_reaper_does_not_remove(tmp_path: Pat
          "--runner", "docker", "--jobs", "1", "--phase", "final"],
         cwd=repo, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )  # fmt: skip
+    owner = None
     try:
         deadline = time.time() + 60
-        while time.time() < deadline and not sandbox_containers(owner_pid=worker.pid):
+        while time.time() < deadline and owner is None:
+            owner = next(
+                (c for c in _children(worker.pid) if sandbox_containers(owner_pid=c)), None
+            )
             time.sleep(0.2)
-        assert sandbox_containers(owner_pid=worker.pid), "the worker never started its controller"
-        workdirs = list(DEFAULT_TMPFS_ROOT.glob(f"{worker.pid}.*"))
-        assert workdirs
+        assert owner is not None, "the worker's job process never started its controller"
     finally:
         worker.send_signal(signal.SIGKILL)
         worker.wait(timeout=10)
-    assert sandbox_containers(owner_pid=worker.pid)  # orphaned, still there
-    code = subprocess.run(
-        [sys.executable, "-m", "server.cli.main", "runner", "reap"],
-        cwd=repo,
-        capture_output=True,
-        text=True,
-        check=False,
-    )
-    assert code.returncode == 0, code.stderr
-    assert "removed" in code.stdout
-    assert sandbox_containers(owner_pid=worker.pid) == []
-    assert not any(p.exists() for p in workdirs)
+    deadline = time.time() + 30
+    while time.time() < deadline and (
+        sandbox_containers(owner_pid=owner) or Path(f"/proc/{owner}").exists()
+    ):
+        time.sleep(0.2)
+    assert sandbox_containers(owner_pid=owner) == []
+    assert not list(DEFAULT_TMPFS_ROOT.glob(f"{owner}.*"))
 
 
 def _orphan(client: Any, run: str) -> Any:

@@ -139,10 +139,11 @@ def check_late_cpu(ev: RoboEvaluation, expected: str) -> None:
 
 def check_background_cpu(ev: RoboEvaluation) -> None:
     """CPU burnt by background threads, between steps too, is the controller's own time: over
-    each trajectory the own time charged covers the CPU it used (it burnt most of the wall)."""
+    each trajectory the own time charged covers the CPU it used. (It burns whenever it may: its
+    harness, real-time on the same core, leaves it well over a quarter of the wall time.)"""
     for run in ev.runs:
         assert run.cpu_seconds is not None
-        assert run.cpu_seconds > 0.5 * run.wall_seconds, (run.cpu_seconds, run.wall_seconds)
+        assert run.cpu_seconds > 0.25 * run.wall_seconds, (run.cpu_seconds, run.wall_seconds)
         assert run.own_seconds >= 0.9 * run.cpu_seconds, (run.own_seconds, run.cpu_seconds)
 
 
