@@ -11,6 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from datetime import datetime
 
+from leaderboard.timing_table import TimingTable
+
 ACTIVE_STATES = frozenset({"queued", "running"})
 
 
@@ -87,6 +89,7 @@ class SubmissionPage:
     warnings: tuple[WarningLine, ...] = ()
     log_tail: str | None = None
     provenance: tuple[tuple[str, str], ...] = ()
+    timing: TimingTable | None = None  # ROBO: own and platform time per step
     plots: tuple[PlotImage, ...] = ()
     picker: Picker | None = None
     private: bool = False

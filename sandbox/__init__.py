@@ -8,3 +8,5 @@ Modules: ``protocol`` (bytes of the 2021 protocol), ``channel`` (the non-blockin
 ``submission``, ``images`` (profiles and the image allowlist), ``runners`` (docker, local, reaper),
 ``wrapper`` (our controller-side wrapper), ``verdicts``.
 """
+
+import simulators as _simulators  # noqa: F401  pins the BLAS kernel before any module here loads numpy

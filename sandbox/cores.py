@@ -209,9 +209,10 @@ def acquire(
 
 
 def leave_reserved(plan: CorePlan) -> tuple[int, ...] | None:
-    """Move the calling process (its current thread, and threads it starts later) off the
-    reserved cores, where there are others; returns the cpus it now runs on, or None if unchanged.
-    Call it at start, before threads exist: the API, CHEM scoring and a worker's bookkeeping."""
+    """Move the calling process (its threads, and those and the processes it starts later) off
+    the reserved cores, where there are others; returns the cpus it now runs on, or None if
+    unchanged. The API, CHEM scoring and a worker's bookkeeping call it at start; a timed
+    episode's job process then takes its own core (:func:`acquire`)."""
     rest = plan.unreserved()
     if not plan.enabled or not rest:
         return None
@@ -220,4 +221,8 @@ def leave_reserved(plan: CorePlan) -> tuple[int, ...] | None:
     except OSError as exc:
         log.warning("could not move off the reserved cores %s: %s", plan.reserved, exc)
         return None
+    with contextlib.suppress(OSError):  # threads that already exist (imports start some)
+        for tid in os.listdir(f"/proc/{os.getpid()}/task"):
+            with contextlib.suppress(OSError):
+                os.sched_setaffinity(int(tid), rest)
     return rest

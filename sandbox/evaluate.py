@@ -93,7 +93,10 @@ class RoboEvaluation:
             "warnings": list(self.warnings),
             "controller_seconds": self.controller_seconds,
             "controller_cpu_seconds": self.controller_cpu_seconds,
+            "controller_own_seconds": self.provenance.get("own_seconds"),
+            "platform_seconds": self.provenance.get("platform_seconds"),
             "late_steps": self.late_steps,
+            "late_by_cause": self.provenance.get("late_by_cause"),
             "log_tail": self.log_tail,
             "provenance": self.provenance,
         }
@@ -332,6 +335,7 @@ def _result(
                 }
                 for j in outcome.jobs
             ],
+            "step_timing": _step_timing(runs),
             "own_seconds": math.fsum(run.own_seconds for run in runs),
             "platform_seconds": math.fsum(run.platform_seconds for run in runs),
             "late_by_cause": _late_by_cause(runs, failed_late),
@@ -374,6 +378,16 @@ def _result(
         f"scored {robo_score.score:.3f} over {robo_score.n_trajectories} trajectories"
     )
     return evaluation
+
+
+def _step_timing(runs: list[TrajectoryRun]) -> dict[str, Any]:
+    """Per-step own and platform time over every step of the evaluation (ms: p50, p99, max)."""
+    if not runs:
+        return {}
+    return {
+        "own_ms": timing.percentiles_ms([x for run in runs for x in run.own_s]),
+        "platform_ms": timing.percentiles_ms([x for run in runs for x in run.platform_s]),
+    }
 
 
 def _late_by_cause(runs: list[TrajectoryRun], failed: list[LateStep]) -> dict[str, int]:

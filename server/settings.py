@@ -38,6 +38,7 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 from simulators import blas
 
 if TYPE_CHECKING:
+    from sandbox.cores import CorePlan
     from sandbox.images import ImageAllowlist
     from sandbox.runners.base import ResourceLimits
 
@@ -243,6 +244,21 @@ class Settings(BaseSettings):
         "it is refused); server cap 67108864 (a larger value is lowered to it, with a warning "
         "at start)",
     )
+    reserved_cores: str = Field(
+        default="auto",
+        description="cores reserved for timed ROBO episodes, host-wide: each episode (one "
+        "controller container and the harness process driving it) takes one of them from a "
+        "lock file per core under core_lock_dir and waits while all are taken, whichever worker "
+        "process or `lbd score robo` asks. auto: every online core but cpu 0 where there are "
+        "more than two, every core otherwise; none: no reservation (episodes unpinned); or a "
+        "cpu list such as 1-3. The API, CHEM scoring and the workers' bookkeeping run on the "
+        "other cores where there are any. Give every process on one host the same value",
+    )
+    core_lock_dir: Path = Field(
+        default=Path("/run/lbd-cores"),
+        description="the host-wide directory of the reserved cores' lock files (created "
+        "world-writable; compose workers bind-mount the host's, deploy/host-setup.sh makes it)",
+    )
     runner_allowlist: Path | None = Field(
         default=None,
         description="JSON file mapping the image names ROBO submissions give in their `metadata` "
@@ -253,6 +269,20 @@ class Settings(BaseSettings):
         "broken file stops lbd serve and lbd worker. Uploads are checked against it and workers "
         "resolve images with it, so give the API and every worker the same file",
     )
+
+    @field_validator("reserved_cores")
+    @classmethod
+    def _cores_parse(cls, value: str) -> str:
+        from sandbox.cores import CorePlan
+
+        CorePlan.from_setting(value)  # a ValueError names what is wrong
+        return value
+
+    def core_plan(self) -> CorePlan:
+        """The reserved cores of this host (:mod:`sandbox.cores`)."""
+        from sandbox.cores import CorePlan
+
+        return CorePlan.from_setting(self.reserved_cores, self.core_lock_dir)
 
     @field_validator("runner_allowlist")
     @classmethod

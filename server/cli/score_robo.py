@@ -10,9 +10,12 @@ the Controller-Runtime and any warnings. ``--json`` prints one JSON object on st
 (full precision, with provenance).
 
 Budgets are the phase's 2021 defaults (first answer 16 s, later answers 80 ms, 32 s per
-trajectory); ``--budget NAME=VALUE`` overrides one field of :class:`sandbox.budgets.Budgets`
-(repeatable, e.g. ``--budget step_answer_s=0.2 --budget max_consecutive_late=20``), as a phase's
-budgets do on the server.
+trajectory) of the controller's own time (its CPU and its own waits, not the machine's: see
+:mod:`sandbox.timing`); ``--budget NAME=VALUE`` overrides one field of
+:class:`sandbox.budgets.Budgets` (repeatable, e.g. ``--budget step_answer_s=0.2 --budget
+backstop_factor=20``), as a phase's budgets do on the server. ``--strict-2021`` keeps the 2021
+wall-clock rule. Each job runs on a core taken from the host-wide allocator (``--cores``,
+:mod:`sandbox.cores`), like the server's workers.
 
 Exit codes (:mod:`server.cli.score`): 0 scored; 2 the submission is invalid or its controller
 failed (crash, timeout, bad reply: the verdict and where on stderr); 1 internal failure
@@ -32,6 +35,7 @@ from typing import Any
 import click
 
 from sandbox.budgets import Budgets
+from sandbox.cores import DEFAULT_LOCK_DIR, CorePlan
 from sandbox.evaluate import RoboEvaluation, evaluate_robo
 from sandbox.runners import RUNNER_NAMES
 from sandbox.verdicts import Verdict
@@ -57,6 +61,10 @@ def _human(evaluation: RoboEvaluation) -> None:
     assert score is not None
     click.echo(f"ROBO {evaluation.phase} score: {score.score:.{PRINTED_DECIMALS}f}")
     click.echo(f"Controller-Runtime: {evaluation.controller_seconds:.1f} s")
+    click.echo(
+        f"Controller own time: {evaluation.provenance.get('own_seconds', 0.0):.1f} s, "
+        f"platform time (not charged): {evaluation.provenance.get('platform_seconds', 0.0):.1f} s"
+    )
     click.echo("")
     for line in _table("kind", score.kinds):
         click.echo(line)
@@ -136,6 +144,23 @@ def _progress(enabled: bool) -> Any:
     "step_answer_s=0.2); repeatable.",
 )
 @click.option(
+    "--cores",
+    "reserved_cores",
+    envvar="LBD_RESERVED_CORES",
+    default="auto",
+    show_default=True,
+    help="Cores reserved for timed episodes on this host (auto, none or a cpu list such as "
+    "1-3); each job takes one from the host-wide allocator and waits while all are taken.",
+)
+@click.option(
+    "--core-lock-dir",
+    envvar="LBD_CORE_LOCK_DIR",
+    type=click.Path(file_okay=False, path_type=Path),
+    default=DEFAULT_LOCK_DIR,
+    show_default=True,
+    help="The host-wide directory of the reserved cores' lock files.",
+)
+@click.option(
     "--bundle",
     "bundle_dir",
     type=click.Path(file_okay=False, path_type=Path),
@@ -150,10 +175,16 @@ def robo(
     as_json: bool,
     strict_2021: bool,
     budget_overrides: tuple[str, ...],
+    reserved_cores: str,
+    core_lock_dir: Path,
     bundle_dir: Path | None,
 ) -> None:
     """Score the ROBO submission PATH (a directory, a zip or a controller.py)."""
     payload: dict[str, Any] = {"track": "robo", "phase": phase, "path": str(path)}
+    try:
+        cores = CorePlan.from_setting(reserved_cores, core_lock_dir)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="--cores") from None
     overrides = dict(_budget_override(text) for text in budget_overrides)
     if strict_2021:
         overrides["strict_2021"] = True
@@ -179,6 +210,7 @@ def robo(
             jobs=jobs,
             budgets=budgets,
             progress=_progress(not as_json and sys.stderr.isatty()),
+            cores=cores,
         )
     except Exception as exc:  # an internal failure: report it, never a silent crash
         traceback.print_exc()

@@ -1,7 +1,8 @@
 """Start-up of the commands that run server processes (``lbd serve``, ``lbd worker``,
 ``lbd admin``): settings from the environment plus the options given, or a refusal naming each bad
 ``LBD_*`` variable (exit status 2) before anything starts; values lowered to the server caps are
-said once, on stderr. ``lbd serve`` and ``lbd worker`` log in one format."""
+said once, on stderr. ``lbd serve`` and ``lbd worker`` log in one format. Each runs off the
+cores reserved for timed ROBO episodes where the host has others (:mod:`sandbox.cores`)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from typing import Any
 
 import click
 
+from sandbox.cores import leave_reserved
 from server.settings import Settings, SettingsError, load_settings
 
 
@@ -30,4 +32,5 @@ def settings_or_refuse(command: str, **options: Any) -> Settings:
         sys.exit(2)
     for warning in settings.robo_limit_warnings():
         click.echo(f"WARNING: {warning}", err=True)
+    leave_reserved(settings.core_plan())  # timed ROBO episodes take those, one per core
     return settings

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 if TYPE_CHECKING:
+    from sandbox.cores import CorePlan
     from sandbox.images import ImageAllowlist
 
 RunnerName = Literal["docker", "local"]
@@ -36,5 +37,8 @@ class EvaluationJob:
     robo_limits: dict[str, Any] = field(default_factory=dict)
     #: ROBO only: the organizer's image allowlist of the worker's settings; None: the default
     image_allowlist: ImageAllowlist | None = None
+    #: ROBO only: the host's reserved cores (``sandbox.cores.CorePlan``) of the worker's settings;
+    #: None: the default plan
+    cores: CorePlan | None = None
     worker_id: str = ""
     attempt: int = 1

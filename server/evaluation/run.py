@@ -16,7 +16,7 @@ import math
 import tempfile
 from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 from sandbox.budgets import Budgets
 from sandbox.verdicts import Verdict
@@ -160,6 +160,11 @@ def bounded_tail(output: bytes | str | None, max_bytes: int) -> str | None:
     return encoded[len(encoded) - max_bytes :].decode("utf-8", "ignore")
 
 
+#: series array -> ``sandbox.harness.TrajectoryRun`` field: per step, in milliseconds, the answer's
+#: wall time, the controller's own time charged (budgets count it) and the platform's share
+ROBO_STEP_TIMES: Final = {"answer_ms": "wait_s", "own_ms": "own_s", "platform_ms": "platform_s"}
+
+
 def robo_outcome(result: Any, bundle: Bundle, keep_curves: bool, log_tail_bytes: int) -> Outcome:
     """Translate the sandbox's ``RoboEvaluation`` into an :class:`Outcome`."""
     verdict = Verdict(str(getattr(result, "verdict", Verdict.PLATFORM_ERROR)))
@@ -184,10 +189,15 @@ def robo_outcome(result: Any, bundle: Bundle, keep_curves: bool, log_tail_bytes:
     if controller_seconds is not None:
         summary["controller_seconds"] = controller_seconds
     items = []
+    runs = {getattr(r, "file", None): r for r in getattr(result, "runs", ()) or ()}
     for t in getattr(result, "trajectories", ()) or ():
         blob = None
         if keep_curves and getattr(t, "positions", None) is not None:
-            blob = series.encode({"positions": t.positions, "controls": t.controls})
+            arrays = {"positions": t.positions, "controls": t.controls}
+            run = runs.get(t.file)
+            if run is not None:  # per step, ms: the controller's own time, the platform's
+                arrays |= {k: getattr(run, a) * 1e3 for k, a in ROBO_STEP_TIMES.items()}
+            blob = series.encode(arrays)
         terms = {k: v for k, v in t.as_dict().items() if k not in ("file", "system", "kind")}
         items.append(
             ItemOutcome(
@@ -260,6 +270,7 @@ def evaluate_robo(job: EvaluationJob, progress: ProgressFn, should_stop: StopFn)
             should_stop=should_stop,
             limits=limits,  # capped by the sandbox's SERVER_CAPS, recorded in the provenance
             allowlist=job.image_allowlist,
+            cores=job.cores,
         )
     return robo_outcome(result, bundle, job.keep_curves, job.log_tail_bytes)
 

@@ -229,6 +229,7 @@ class Worker:
                 log_tail_bytes=self.settings.log_tail_bytes,
                 robo_limits=self.settings.robo_limits().as_dict() if track.name == "robo" else {},
                 image_allowlist=self.settings.image_allowlist() if track.name == "robo" else None,
+                cores=self.settings.core_plan() if track.name == "robo" else None,
                 worker_id=self.worker_id,
                 attempt=claim.attempt,
             )

@@ -21,6 +21,7 @@ from leaderboard.submission_page import (
     SystemLine,
     WarningLine,
 )
+from leaderboard.timing_table import timing_table
 from sandbox.verdicts import VERDICT_HELP, Verdict
 from server.context import ServiceContext
 from server.db.models import Evaluation, EvaluationState, ItemResult, Submission
@@ -307,6 +308,7 @@ def build(
         warnings=_warnings(submission, evaluation if detail else None) if private else (),
         log_tail=evaluation.log_tail if (detail and evaluation is not None) else None,
         provenance=_provenance(submission, evaluation) if detail else (),
+        timing=timing_table(evaluation.provenance) if detail and evaluation is not None else None,
         plots=plots,
         picker=picker,
         private=private,
