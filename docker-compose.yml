@@ -63,6 +63,9 @@ x-app-env: &app-env
   LBD_ROBO_CPUS:
   LBD_ROBO_TMP_BYTES:
   LBD_ROBO_SHM_BYTES:
+  # cores reserved for timed ROBO episodes (auto: all but cpu 0 on hosts with more than two);
+  # the api and the workers' bookkeeping run on the others (docs/configuration.md)
+  LBD_RESERVED_CORES:
 
 services:
   postgres:
@@ -167,7 +170,9 @@ services:
   # to the host's engine. Workers share the host's pid namespace: the sandbox names the working
   # directories in the shared /run/lbd-sandbox by owner pid and reaps those whose owner is gone,
   # which is only sound when every worker sees the same pids. The host's cgroup tree (read-only)
-  # gives the controllers' CPU time.
+  # gives the controllers' CPU time. Every worker (and every `lbd score robo` on the host) takes
+  # the cores of its timed episodes from the lock files in the host's /run/lbd-cores, one episode
+  # per core; SYS_NICE lets a job's harness process run before the controllers on its core.
   worker:
     <<: *app
     command: ["worker"]
@@ -180,6 +185,7 @@ services:
       - CHOWN
       - DAC_OVERRIDE
       - FOWNER
+      - SYS_NICE
     security_opt:
       - no-new-privileges:true
       - apparmor=unconfined
@@ -210,6 +216,12 @@ services:
         source: /sys/fs/cgroup
         target: /sys/fs/cgroup
         read_only: true
+      # the host-wide allocator of reserved cores (sandbox.cores.DEFAULT_LOCK_DIR)
+      - type: bind
+        source: /run/lbd-cores
+        target: /run/lbd-cores
+        bind:
+          create_host_path: false
     # Healthy: THIS worker's process runs, its heartbeat row is fresh (it reaches the database),
     # its Celery consumer is connected and taking messages (or it is evaluating), and it reaches
     # the Docker engine it runs controllers on (`lbd worker --check`, docs/operations.md). A probe

@@ -97,6 +97,9 @@ class Channel:
         self.poller.register(self.monitor, zmq.POLLIN)
         self._next_id = 1
         self.connected = False
+        #: when the last poll returned (``perf_counter``): the harness's own work since then
+        #: may have kept an answer that arrived meanwhile waiting
+        self.poll_returned_at = 0.0
 
     # ------------------------------------------------------------------------------------
     def wait_bound(
@@ -197,6 +200,7 @@ class Channel:
                 before_poll()
             timeout_ms = max(1, min(int(remaining * 1000) + 1, int(_SLICE_S * 1000)))
             events = dict(self.poller.poll(timeout_ms))
+            self.poll_returned_at = time.perf_counter()
             if self.socket in events:
                 reply = self._receive(rid)
                 if reply is not None:

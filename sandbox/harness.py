@@ -425,16 +425,24 @@ class _Driver:
         parts: timing.Split | None = None
         latest: timing.TaskSample | None = None
         reply: bytes | None = None
-        # harness samples before the last two polls, and when: the answer may have arrived while
-        # the harness thread, woken by the previous poll's timeout, sat in the run queue
-        polled: list[tuple[float, dict[int, tuple[float, float]]]] = [(sent, h_before)] * 2
+        # harness samples before the last two polls, when they started and when the poll before
+        # each returned: an answer found at once by a poll arrived while the harness was busy
+        # since the previous poll (its own work, an engine call, or waiting for the CPU after
+        # that poll's timeout), and that time was the platform's
+        polled: list[tuple[float, dict[int, tuple[float, float]], float]] = [
+            (sent, h_before, sent)
+        ] * 2
 
         def before_poll() -> None:
-            polled[:] = [polled[1], (time.perf_counter(), self.harness.sample())]
+            previous_end = max(sent, self.channel.poll_returned_at)
+            polled[:] = [polled[1], (time.perf_counter(), self.harness.sample(), previous_end)]
 
-        def main_since() -> dict[int, tuple[float, float]]:
-            instant = time.perf_counter() - polled[1][0] < _INSTANT_S
-            return polled[0][1] if instant else polled[1][1]
+        def harness_held() -> tuple[dict[int, tuple[float, float]], float]:
+            """The harness sample to count run-queue waits from, and its busy time to add."""
+            started, _, previous_end = polled[1]
+            if time.perf_counter() - started < _INSTANT_S:
+                return polled[0][1], max(0.0, started - previous_end)
+            return polled[1][1], 0.0
 
         while True:
             elapsed = time.perf_counter() - sent
@@ -483,9 +491,9 @@ class _Driver:
             self._last = latest if latest is not None else self._last
             return None, parts, rid
         wall = time.perf_counter() - sent
-        since = main_since()
+        since, busy = harness_held()
         after = self.handle.task_sample()
-        h_wait = timing.harness_delay(h_before, self.harness.sample(), since)
+        h_wait = timing.harness_delay(h_before, self.harness.sample(), since) + busy
         final = timing.split(wall, before, after, harness_wait_s=h_wait, between_cpu_s=between)
         if not strict and final.own_s > limit and stolen_at_send is not None:
             final = timing.split(

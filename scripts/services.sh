@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Install and start what the full test suite talks to, on a Debian 12 machine (run as root):
-# Docker engine (+ mmdebstrap, for the runner image), PostgreSQL, Redis, Chromium, bubblewrap.
+# Docker engine (+ mmdebstrap, for the runner image), PostgreSQL, Redis, Chromium, bubblewrap,
+# stress-ng (the ROBO load benchmark).
 # Idempotent: installs only what is missing, starts only what is not running.
 # Writes .lbd-services.env with the URLs the tests read. LBD_SERVICES=none skips all of it.
 set -euo pipefail
@@ -19,6 +20,7 @@ ls /usr/lib/postgresql/*/bin/postgres >/dev/null 2>&1 || pkgs+=(postgresql)
 command -v redis-server >/dev/null || pkgs+=(redis-server)
 command -v chromium >/dev/null || pkgs+=(chromium fonts-dejavu-core)
 command -v bwrap >/dev/null || pkgs+=(bubblewrap)
+command -v stress-ng >/dev/null || pkgs+=(stress-ng)  # bench/robo_load.py
 if [ ${#pkgs[@]} -gt 0 ]; then
   log "installing ${pkgs[*]}"
   export DEBIAN_FRONTEND=noninteractive

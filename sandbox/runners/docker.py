@@ -4,7 +4,12 @@ Every container gets: no network (``network_mode=none``), a read-only root, capp
 /dev/shm, memory limit = memory+swap limit, a pids limit, a CPU quota on a 10 ms CFS period, all
 capabilities dropped, ``no-new-privileges``, uid 65534, ``--init`` (a real PID 1 that forwards
 signals and reaps), only the environment we set, no log driver (we read stdout/stderr through
-an attach stream ourselves, capped), ``core``/``nofile`` ulimits, and labels for the reaper.
+an attach stream ourselves, capped), ``core``/``nofile`` ulimits, and labels for the reaper. For
+neighbours that cannot reach each other (issue 16): the cgroup parent of all controllers with
+its weight and host-wide limits (:mod:`sandbox.runners.cgroups`), equal CPU shares, block I/O
+limits on the engine's disk, and the cpuset of the episode's reserved core. Per step the harness
+reads the container's CPU time, quota throttling and threads from its cgroup
+(:meth:`DockerHandle.task_sample`).
 
 Mounts: the submission read-only at ``/submission``; the controller's writable working directory
 ``/work`` is a per-controller host tmpfs (see :mod:`sandbox.runners.workdir`) holding a copy of the
@@ -13,8 +18,9 @@ submission and the ipc socket; for bare submissions our wrapper read-only at ``/
 targets and baselines never enter the container: the simulator runs in the worker.
 
 The exit is learnt from the end of the attach stream (about a millisecond after the process dies)
-or, when reading stopped at the output cap, from a throttled state query; ``OOMKilled`` is read
-from the engine before the container is removed.
+or, when reading stopped at the output cap, from a throttled state query (never otherwise while
+an answer is awaited: a busy engine, e.g. one starting a neighbour's fork bomb, answers in tens
+of milliseconds); ``OOMKilled`` is read from the engine before the container is removed.
 """
 
 from __future__ import annotations
@@ -292,7 +298,12 @@ class DockerHandle(ControllerHandle):
         if self._exit is not None:
             return self._exit
         now = time.monotonic()
-        if not self.log.eof.is_set() and now - self._last_state_poll < _STATE_POLL_S:
+        if not self.log.eof.is_set() and (
+            not self.log.capped or now - self._last_state_poll < _STATE_POLL_S
+        ):
+            # The stream ends when the container does; the engine is asked only once we stopped
+            # reading it (output cap), and then at most every _STATE_POLL_S: a call to a busy
+            # engine in the middle of an answer's wait would stall the harness.
             return None
         self._last_state_poll = now
         try:

@@ -7,7 +7,8 @@ then there are no memory, CPU or process limits beyond a few rlimits (``prlimit`
 ``--runner docker`` for anything you did not write yourself.
 
 The interpreter is the worker's own (``sys.executable``): the controller sees the worker's
-libraries, not a runner image's.
+libraries, not a runner image's. Its threads' times, for the split of each answer into own and
+platform time, come from its process tree (:class:`ProcessTree`).
 """
 
 from __future__ import annotations

@@ -99,6 +99,11 @@ def test_worker_shares_host_directories_at_the_same_paths(spec: dict[str, Any]) 
     sandbox = by_source[str(DEFAULT_TMPFS_ROOT)]  # where the sandbox mounts workdirs
     assert sandbox["target"] == sandbox["source"]
     assert sandbox["bind"]["propagation"] == "rshared"
+    from sandbox.cores import DEFAULT_LOCK_DIR
+
+    cores = by_source[str(DEFAULT_LOCK_DIR)]  # every worker of the host: one core allocator
+    assert cores["target"] == cores["source"]
+    assert cores.get("read_only") is not True
     tmp = by_source["${LBD_WORKER_TMP:-/var/lib/lbd-eval/worker-tmp}"]
     assert tmp["target"] == tmp["source"]
     assert spec["services"]["worker"]["environment"]["TMPDIR"] == tmp["source"]
@@ -118,6 +123,7 @@ def test_containers_are_hardened(spec: dict[str, Any]) -> None:
         assert "ALL" in service.get("cap_drop", []), name
         assert "no-new-privileges:true" in service.get("security_opt", []), name
     assert "SYS_ADMIN" in spec["services"]["worker"]["cap_add"]
+    assert "SYS_NICE" in spec["services"]["worker"]["cap_add"]  # the harness's priority
     for name in ("api", "migrate"):
         assert "cap_add" not in spec["services"][name], name
 
@@ -209,3 +215,21 @@ def test_robo_limits_in_dotenv_resolve_into_the_workers(compose: list[str]) -> N
     services = json.loads(proc.stdout)["services"]
     assert services["worker"]["environment"]["LBD_ROBO_MEMORY_BYTES"] == "536870912"
     assert services["worker"]["environment"]["LBD_ROBO_PIDS"] is None  # unset stays unset
+
+
+def test_host_setup_prepares_the_core_locks_and_the_controllers_cgroup_parent() -> None:
+    """deploy/host-setup.sh sets what the workers (cgroup tree read-only) cannot: the values of
+    sandbox/runners/cgroups.py, and the lock directory of sandbox/cores.py."""
+    from sandbox.cores import DEFAULT_LOCK_DIR
+    from sandbox.runners import cgroups
+
+    script = (REPO / "deploy" / "host-setup.sh").read_text()
+    assert f"CORES_DIR={DEFAULT_LOCK_DIR}\n" in script
+    assert f"CGROUP_PARENT={cgroups.PARENT_NAME}\n" in script
+    assert (
+        f'echo {cgroups.PARENT_CPU_SHARES} > "/sys/fs/cgroup/cpu/$CGROUP_PARENT/cpu.shares"'
+        in script
+    )
+    assert f"echo {cgroups.PARENT_CPU_WEIGHT_V2} > " in script
+    assert f'echo {cgroups.PARENT_PIDS} > "/sys/fs/cgroup/pids/$CGROUP_PARENT/pids.max"' in script
+    assert cgroups.PARENT_MEMORY_FRACTION == 0.5  # host-setup.sh writes MemTotal / 2

@@ -128,3 +128,28 @@ def test_a_bad_budget_override_is_a_usage_error_naming_it() -> None:
         assert code == 2, bad
         assert says in err, (bad, err)
         assert out == ""
+
+
+def test_cores_option_reaches_the_allocator_and_the_json(tmp_path: Path) -> None:
+    """``--cores`` and ``--core-lock-dir`` (or LBD_RESERVED_CORES / LBD_CORE_LOCK_DIR): the job
+    runs on the core given, its lock in the directory given; the JSON has the timing split.
+    (A controller that crashes at step 3: the run is short.)"""
+    import os
+
+    cpu = max(os.sched_getaffinity(0))
+    code, out, err = run(
+        "score", "robo", str(CORPUS / "crash_in_get_input"), "--runner", "local",
+        "--cores", str(cpu), "--core-lock-dir", str(tmp_path / "locks"), "--json",
+    )  # fmt: skip
+    assert code == 2, err
+    result = json.loads(out)
+    assert result["reason"] == "controller_exited"
+    assert result["provenance"]["cores"]["reserved"] == [cpu]
+    assert [j["core"] for j in result["provenance"]["job_cores"]] == [cpu]
+    assert (tmp_path / "locks" / f"cpu{cpu}.lock").exists()
+    assert result["late_steps"] == 0
+    assert result["late_by_cause"] == {"cpu": 0, "wait": 0, "platform": 0}
+    assert result["provenance"]["timing"]["rule"] == "own_time"
+    code, _out, err = run("score", "robo", str(CORPUS / "zero_bare"), "--cores", "9999")
+    assert code == 2
+    assert "not among the online cpus" in err
