@@ -238,6 +238,10 @@ def main() -> int:
                         run = Run(name, condition, jobs, ev, seconds)
                         runs.append(run)
                         print(run.line(), flush=True)
+                        if name in WITHIN_BUDGET:  # none may be late: say why if one is
+                            for traj in ev.runs:
+                                for late in traj.late_steps:
+                                    print(f"    LATE {traj.file} {late.as_dict()}", flush=True)
                 if isinstance(active, Neighbours):
                     neighbour_results += active.results
         print("hostile corpus under stress:")

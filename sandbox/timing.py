@@ -29,6 +29,7 @@ fault.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import threading
@@ -93,14 +94,46 @@ def schedstat_available() -> bool:
     return read_schedstat("/proc/thread-self/schedstat") is not None
 
 
-def thread_times(tids: Iterable[int], proc: str = "/proc") -> dict[int, tuple[float, float]]:
-    """``(cpu_s, run_delay_s)`` of each live thread in ``tids``."""
-    out = {}
-    for tid in tids:
-        times = read_schedstat(f"{proc}/{tid}/schedstat")
-        if times is not None:
-            out[tid] = times
-    return out
+class ThreadReader:
+    """Per-thread schedstat through descriptors kept open (one ``pread`` per thread and sample;
+    the kernel writes the file afresh at offset 0), and each thread's name, read once."""
+
+    def __init__(self, proc: str = "/proc") -> None:
+        self._proc = proc
+        self._fds: dict[int, int] = {}
+        self.names: dict[int, bytes] = {}
+
+    def times(self, tids: Iterable[int]) -> dict[int, tuple[float, float]]:
+        """``(cpu_s, run_delay_s)`` of each live thread in ``tids``."""
+        wanted = list(tids)
+        for tid in set(self._fds) - set(wanted):
+            self._drop(tid)
+        out = {}
+        for tid in wanted:
+            try:
+                fd = self._fds.get(tid)
+                if fd is None:
+                    fd = os.open(f"{self._proc}/{tid}/schedstat", os.O_RDONLY | os.O_CLOEXEC)
+                    self._fds[tid] = fd
+                    self.names[tid] = thread_name(tid, self._proc)
+                fields = os.pread(fd, 128, 0).split()
+                out[tid] = (int(fields[0]) * NS, int(fields[1]) * NS)
+            except (OSError, ValueError, IndexError):
+                self._drop(tid)
+        return out
+
+    def transport(self, tids: Iterable[int]) -> int | None:
+        return transport_thread({t: self.names.get(t, b"") for t in tids})
+
+    def _drop(self, tid: int) -> None:
+        fd = self._fds.pop(tid, None)
+        if fd is not None:
+            with contextlib.suppress(OSError):
+                os.close(fd)
+
+    def close(self) -> None:
+        for tid in list(self._fds):
+            self._drop(tid)
 
 
 def transport_thread(names: Mapping[int, bytes]) -> int | None:

@@ -24,13 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final
 
-from sandbox.timing import (
-    TaskSample,
-    runnable_threads,
-    thread_name,
-    thread_times,
-    transport_thread,
-)
+from sandbox.timing import TaskSample, ThreadReader, runnable_threads
 
 log = logging.getLogger(__name__)
 
@@ -129,7 +123,7 @@ class ContainerCgroup:
 
     def __post_init__(self) -> None:
         self._fds: dict[str, int] = {}
-        self._names: dict[int, bytes] = {}  # read once per thread
+        self._reader = ThreadReader()
 
     def _read(self, path: str) -> str | None:
         try:
@@ -173,18 +167,17 @@ class ContainerCgroup:
         if cpu is None:
             return None
         tids = self.threads()
-        for tid in tids:
-            if tid not in self._names:
-                self._names[tid] = thread_name(tid)
+        times = self._reader.times(tids)
         runnable = runnable_threads(tids) if states else None
-        transport = transport_thread({t: self._names[t] for t in tids})
-        return TaskSample(cpu, thread_times(tids), self.throttled_seconds(), runnable, transport)
+        transport = self._reader.transport(tids)
+        return TaskSample(cpu, times, self.throttled_seconds(), runnable, transport)
 
     def close(self) -> None:
         for fd in self._fds.values():
             with contextlib.suppress(OSError):
                 os.close(fd)
         self._fds.clear()
+        self._reader.close()
 
 
 def _stat_field(raw: str, key: str, scale: float) -> float | None:

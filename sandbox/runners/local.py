@@ -35,13 +35,7 @@ from sandbox.runners.base import (
 )
 from sandbox.runners.logs import LogBuffer
 from sandbox.runners.workdir import Workdir, create_workdir
-from sandbox.timing import (
-    TaskSample,
-    runnable_threads,
-    thread_name,
-    thread_times,
-    transport_thread,
-)
+from sandbox.timing import TaskSample, ThreadReader, runnable_threads
 from sandbox.wrapper import WRAPPER_SCRIPT
 from simulators import blas
 
@@ -247,6 +241,7 @@ class LocalHandle(ControllerHandle):
         self._pump.join(timeout=2)
         if self.proc.stdout is not None:
             self.proc.stdout.close()
+        self._tree.close()
         self.workdir.cleanup()
         return self.poll_exit()
 
@@ -268,7 +263,7 @@ class ProcessTree:
     def __init__(self, pid: int) -> None:
         self.pid = pid
         self._last: dict[int, tuple[float, float]] = {}
-        self._names: dict[int, bytes] = {}
+        self._reader = ThreadReader()
 
     def tids(self) -> list[int]:
         out: list[int] = []
@@ -294,15 +289,14 @@ class ProcessTree:
 
     def sample(self, states: bool = False) -> TaskSample:
         tids = self.tids()
-        live = thread_times(tids)
+        live = self._reader.times(tids)
         self._last.update(live)
-        for tid in tids:
-            if tid not in self._names:
-                self._names[tid] = thread_name(tid)
         cpu = sum(c for c, _ in self._last.values())
         runnable = runnable_threads(tids) if states else None
-        transport = transport_thread({t: self._names[t] for t in tids})
-        return TaskSample(cpu, live, 0.0, runnable, transport)
+        return TaskSample(cpu, live, 0.0, runnable, self._reader.transport(tids))
+
+    def close(self) -> None:
+        self._reader.close()
 
 
 _CLK_TCK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100

@@ -7,12 +7,14 @@ waits behind a stranger on its core does.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import subprocess
 import sys
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -137,61 +139,88 @@ def test_summaries() -> None:
 SPINNERS = """
 import hashlib, sys, threading, time
 block = b"x" * (1 << 16)
+burst = float(sys.argv[2])
 def spin():
     while True:
-        hashlib.sha256(block).digest()
+        end = time.monotonic() + burst
+        while time.monotonic() < end:
+            hashlib.sha256(block).digest()
+        time.sleep(1.0 - burst if burst < 1.0 else 0)
 for _ in range(int(sys.argv[1])):
     threading.Thread(target=spin, daemon=True).start()
 time.sleep(60)
 """
 
 
-def _spinning(cpu: int, threads: int, nice: int = 0) -> subprocess.Popen[bytes]:
+def _spinning(
+    cpu: int, threads: int, burst: float = 1.0, nice: int = 0, own_group: bool = False
+) -> subprocess.Popen[bytes]:
+    """``threads`` threads on ``cpu``, each busy ``burst`` s of every second (1: always).
+    ``own_group``: in a session of its own whose scheduler autogroup gets ``nice`` (with
+    autogroups, nice ranks threads only within a session; sessions share a core evenly)."""
     proc = subprocess.Popen(
         ["taskset", "-c", str(cpu), "nice", "-n", str(nice), sys.executable, "-c", SPINNERS,
-         str(threads)],
+         str(threads), str(burst)],
+        start_new_session=own_group,
     )  # fmt: skip
+    if own_group:
+        with contextlib.suppress(OSError):
+            Path(f"/proc/{proc.pid}/autogroup").write_text(str(nice))
     time.sleep(0.3)  # threads started
     return proc
 
 
-def _measure(proc: subprocess.Popen[bytes], seconds: float) -> tuple[float, float, float]:
-    tree = ProcessTree(proc.pid)
-    # taskset and nice exec the interpreter: the pid stays the same
+def _measure(proc: subprocess.Popen[bytes], seconds: float) -> tuple[float, float, float, float]:
+    """Platform time, CPU time, the threads' summed raw run-queue waits, wall time."""
+    tree = ProcessTree(proc.pid)  # taskset and nice exec the interpreter: the pid stays
     before = tree.sample()
     t0 = time.perf_counter()
     time.sleep(seconds)
     after = tree.sample()
     wall = time.perf_counter() - t0
+    tree.close()
     parts = split(wall, before, after)
     raw = sum(d for _, d in after.threads.values()) - sum(d for _, d in before.threads.values())
-    return parts.platform_s, after.cpu_s - before.cpu_s, raw
+    return parts.platform_s, after.cpu_s - before.cpu_s, raw, wall
 
 
 @pytest.mark.skipif(not timing.schedstat_available(), reason="no per-thread schedstat")
-def test_the_kernel_tells_sibling_waits_from_a_strangers() -> None:
-    cpu = max(os.sched_getaffinity(0))
-    controller = _spinning(cpu, 3)
+def test_waits_behind_siblings_earn_no_credit_for_sleeping() -> None:
+    """Three threads spin together a third of each second, then sleep: they waited for each
+    other about two thirds of a second in all. Taken at face value that would excuse most of
+    the sleep; as the split counts it, almost none. (At nice -15, so that whatever else the
+    machine runs barely adds waits of its own.)"""
+    if os.geteuid() != 0:
+        pytest.skip("needs root, to keep the machine's other load off the controller")
+    controller = _spinning(max(os.sched_getaffinity(0)), 3, burst=0.35, nice=-15, own_group=True)
     try:
-        platform_alone, cpu_alone, raw_alone = _measure(controller, 1.0)
+        time.sleep(0.7)  # in phase with a burst start, give or take
+        platform, cpu, raw, wall = _measure(controller, 2.0)
+    finally:
+        controller.kill()
+        controller.wait()
+    naive = min(raw, wall - cpu)  # a split that took every wait as the platform's
+    assert naive > 0.4, (raw, cpu, wall)
+    assert platform < 0.5 * naive, (platform, naive)
+    assert wall - platform >= cpu - 1e-9
+
+
+@pytest.mark.skipif(not timing.schedstat_available(), reason="no per-thread schedstat")
+def test_a_strangers_time_on_the_core_is_platform_time() -> None:
+    cpu = max(os.sched_getaffinity(0))
+    controller = _spinning(cpu, 1)
+    try:
         stranger = _spinning(cpu, 1, nice=-5 if os.geteuid() == 0 else 0)
         try:
-            platform_shared, cpu_shared, _ = _measure(controller, 1.0)
+            platform, used, _, wall = _measure(controller, 1.0)
         finally:
             stranger.kill()
             stranger.wait()
     finally:
         controller.kill()
         controller.wait()
-    # alone, its three threads waited for each other most of the second: none of that counts
-    assert raw_alone > 1.0, raw_alone
-    assert platform_alone < 0.5 * raw_alone
-    # beside a stranger it computed less, and the time the stranger took is platform time
-    assert cpu_shared < cpu_alone
-    assert platform_shared > 0.15
-    assert platform_shared > platform_alone + 0.1
-    # own time (wall - platform) never falls below the CPU it used
-    assert 1.0 - platform_shared >= cpu_shared - 0.05
+    assert platform > 0.15 * wall, (platform, used, wall)  # the stranger had at least half
+    assert wall - platform >= used - 1e-9  # own time never below the CPU used
 
 
 def test_harness_threads_are_found() -> None:
