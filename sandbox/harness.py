@@ -264,6 +264,8 @@ class _Late:
 
 #: the shortest wait between two looks at the controller's own time while an answer is due
 _MIN_WAIT_S: Final = 0.001
+#: the longest wait without a look at the controller and at a cancel request
+_LOOK_S: Final = 1.0
 #: a poll that returns within this found the answer already there
 _INSTANT_S: Final = 0.001
 #: two looks this far apart confirm a late answer: longer than a scheduler tick (4 ms at 250 Hz),
@@ -445,6 +447,8 @@ class _Driver:
             return polled[1][1], 0.0
 
         while True:
+            if self.should_stop():
+                raise CancelledError("the evaluation was cancelled")
             elapsed = time.perf_counter() - sent
             if strict:
                 timeout = limit - elapsed
@@ -464,7 +468,7 @@ class _Driver:
                     timeout = _CONFIRM_S
                 else:
                     timeout = max(_MIN_WAIT_S, min(limit - own_now, backstop - elapsed))
-            reply = self.channel.wait(rid, timeout, before_poll)
+            reply = self.channel.wait(rid, min(timeout, _LOOK_S), before_poll)
             if reply is not None:
                 break
             if strict or before is None:

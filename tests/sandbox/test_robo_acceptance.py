@@ -88,13 +88,11 @@ def test_zero_controller_scores_100_through_the_cli(
 
 
 def _tracking(jobs: int) -> dict[str, Any]:
-    # A generous per-step budget: on a shared CI machine a descheduled step must not turn an
-    # answer into zero control, which would (rightly) change the score; the default 80 ms rule
-    # is exercised by the corpus. The tracking controller needs ~0.1 ms per step.
+    # The default 80 ms budget, of the controller's own time: a step the shared CI machine
+    # descheduled costs the controller nothing (it needs ~0.2 ms per step).
     code, result, stderr = score_robo(
-        str(CORPUS / "tracking"), "--runner", "docker", "--phase", "final",
-        "--jobs", str(jobs), "--budget", "step_answer_s=2",
-    )  # fmt: skip
+        str(CORPUS / "tracking"), "--runner", "docker", "--phase", "final", "--jobs", str(jobs)
+    )
     assert code == 0, stderr
     return result
 
@@ -111,7 +109,9 @@ def test_tracking_controller_is_good_and_deterministic(bundle: Bundle, docker_cl
         assert result["verdict"] == "scored", result["message"]
         assert result["late_steps"] == 0
         assert result["provenance"]["runner"]["runner"] == "docker"
-        assert result["provenance"]["budgets"]["step_answer_s"] == 2.0
+        assert result["provenance"]["budgets"]["step_answer_s"] == 0.08
+        assert result["provenance"]["timing"]["rule"] == "own_time"
+        assert result["late_by_cause"] == {"cpu": 0, "wait": 0, "platform": 0}
     assert (one["provenance"]["jobs"], two["provenance"]["jobs"]) == (1, 2)
     assert {t["job"] for t in two["provenance"]["trajectory_timings"]} == {0, 1}
     assert one["score"] < 20, one["score"]  # far below the zero input's 100 (the oracle LQR: 1)
