@@ -15,7 +15,9 @@ trajectory) of the controller's own time (its CPU and its own waits, not the mac
 :class:`sandbox.budgets.Budgets` (repeatable, e.g. ``--budget step_answer_s=0.2 --budget
 backstop_factor=20``), as a phase's budgets do on the server. ``--strict-2021`` keeps the 2021
 wall-clock rule. Each job runs on a core taken from the host-wide allocator (``--cores``,
-:mod:`sandbox.cores`), like the server's workers.
+:mod:`sandbox.cores`), like the server's workers. The ``metadata`` image name selects the runner
+profile by the bundle's image policy, with ``--allowlist`` (default ``$LBD_RUNNER_ALLOWLIST``)
+added as on the server.
 
 Exit codes (:mod:`server.cli.score`): 0 scored; 2 the submission is invalid or its controller
 failed (crash, timeout, bad reply: the verdict and where on stderr); 1 internal failure
@@ -37,6 +39,7 @@ import click
 from sandbox.budgets import Budgets
 from sandbox.cores import DEFAULT_LOCK_DIR, CorePlan
 from sandbox.evaluate import RoboEvaluation, evaluate_robo
+from sandbox.images import ImageAllowlist
 from sandbox.runners import RUNNER_NAMES
 from sandbox.verdicts import Verdict
 from server.cli.score import EXIT_INTERNAL, EXIT_INVALID, EXIT_SCORED
@@ -167,6 +170,14 @@ def _progress(enabled: bool) -> Any:
     default=None,
     help="Competition bundle directory (default: the shipped 2021 bundle).",
 )
+@click.option(
+    "--allowlist",
+    type=click.Path(dir_okay=False, exists=True, path_type=Path),
+    envvar="LBD_RUNNER_ALLOWLIST",
+    default=None,
+    help="The organizer's image allowlist, added to the bundle's image policy (imported images "
+    "included); default: $LBD_RUNNER_ALLOWLIST, else none.",
+)
 def robo(
     path: Path,
     phase: PhaseName,
@@ -178,6 +189,7 @@ def robo(
     reserved_cores: str,
     core_lock_dir: Path,
     bundle_dir: Path | None,
+    allowlist: Path | None,
 ) -> None:
     """Score the ROBO submission PATH (a directory, a zip or a controller.py)."""
     payload: dict[str, Any] = {"track": "robo", "phase": phase, "path": str(path)}
@@ -201,6 +213,12 @@ def robo(
         budgets = Budgets.from_track(bundle.robo, **overrides)
     except ValueError as exc:
         raise click.BadParameter(str(exc), param_hint="--budget") from None
+    organizer = None
+    if allowlist is not None:
+        try:
+            organizer = ImageAllowlist.from_file(allowlist)
+        except (ValueError, OSError) as exc:
+            raise click.BadParameter(str(exc), param_hint="--allowlist") from None
     try:
         evaluation = evaluate_robo(
             bundle,
@@ -211,6 +229,7 @@ def robo(
             budgets=budgets,
             progress=_progress(not as_json and sys.stderr.isatty()),
             cores=cores,
+            allowlist=organizer,
         )
     except Exception as exc:  # an internal failure: report it, never a silent crash
         traceback.print_exc()

@@ -19,7 +19,9 @@ from pathlib import Path
 from typing import Any, Final
 
 from sandbox.budgets import Budgets
+from sandbox.chem_upload import chem_csv
 from sandbox.verdicts import Verdict
+from server import filenames
 from server.evaluation import series
 from server.evaluation.bundles import cached_bundle
 from server.evaluation.job import EvaluationJob
@@ -82,12 +84,17 @@ def evaluate_chem(job: EvaluationJob, progress: ProgressFn, should_stop: StopFn)
     progress(0, total)
     max_bytes = int(job.limits.get("max_upload_bytes", len(data)))
     try:
+        # an uploaded zip holding one CSV: that CSV's bytes (the upload checked it the same way)
+        csv = chem_csv(data, filename=job.filename, max_bytes=max(max_bytes, len(data)))
         parsed = parse_submission(
-            data, track, filename=job.filename, max_bytes=max(max_bytes, len(data))
+            csv.data, track, filename=csv.filename, max_bytes=max(max_bytes, len(csv.data))
         )
     except SubmissionError as exc:
         return _invalid(exc)
-    warnings = tuple(w.as_dict() for w in parsed.warnings)
+    warnings = tuple(
+        [{"rule": "upload", "message": w} for w in csv.warnings]
+        + [w.as_dict() for w in parsed.warnings]
+    )
     try:
         scored = score_controls(track, parsed.controls, job.phase, keep_curves=job.keep_curves)  # type: ignore[arg-type]
     except SimulationError as exc:
@@ -256,8 +263,7 @@ def evaluate_robo(job: EvaluationJob, progress: ProgressFn, should_stop: StopFn)
     except TypeError as exc:
         raise PlatformFault(f"the worker's ROBO limits are invalid: {exc}") from exc
     with tempfile.TemporaryDirectory(prefix=f"lbd-eval-{job.evaluation_id}-") as tmp:
-        name = Path(job.filename).name or "submission.zip"
-        path = Path(tmp) / name
+        path = Path(tmp) / _workdir_name(job.filename)
         path.write_bytes(data)
         result = run_robo(
             bundle,
@@ -276,6 +282,15 @@ def evaluate_robo(job: EvaluationJob, progress: ProgressFn, should_stop: StopFn)
 
 
 # --------------------------------------------------------------------------------------------
+
+
+def _workdir_name(filename: str) -> str:
+    """The name the worker writes a ROBO upload under: the stored one when it is a plain file
+    name (the sandbox tells a lone ``controller.py`` from a zip by it, and names it in
+    messages), else ``submission.zip`` (a name stored before uploads were neutralised: ``..``
+    would be the directory above, NUL or over 255 bytes could not be created at all)."""
+    name = filenames.upload_filename(filename)
+    return name if name == filename else "submission.zip"
 
 
 EVALUATORS: dict[str, Callable[[EvaluationJob, ProgressFn, StopFn], Outcome]] = {

@@ -6,7 +6,9 @@ Accepting is split so the database write lock is held as briefly as possible:
    the sha256 of the bytes;
 2. :func:`accept` in ONE write transaction: quota check-and-reserve, the bytes (content-addressed,
    in the database), the ``Submission`` row, the ``Evaluation`` row (``queued``) in the phase's
-   official result set, the audit event; dispatch happens only after that transaction commits.
+   official result set (and one in every rerun of it still in progress, so that a promoted rerun
+   holds the uploads that arrived while it ran: :func:`server.services.reruns.following`), the
+   audit event; dispatch happens only after that transaction commits.
 
 A bad upload fails in step 1: nothing stored, no quota spent. A quota race lost in step 2 rolls
 back everything, bytes included.
@@ -22,6 +24,7 @@ from typing import Any, BinaryIO
 from sqlalchemy import bindparam, insert, select, update
 from sqlalchemy.orm import Session
 
+from server import filenames
 from server.context import ServiceContext
 from server.db.base import utcnow
 from server.db.engine import rowcount
@@ -38,7 +41,7 @@ from server.db.models import (
 from server.evaluation.validate import check_upload
 from server.evaluation.versions import evaluator_version
 from server.queue.deadlines import dispatch_deadline
-from server.services import audit, board_cache, quota
+from server.services import audit, board_cache, quota, reruns
 from server.services.audit import Actor
 from server.services.errors import (
     ConflictError,
@@ -100,10 +103,8 @@ def upload_limit(ctx: ServiceContext, phase: Phase) -> int:
 
 
 def upload_filename(client_name: str | None) -> str:
-    """The name an upload is stored under: the client's file name without any directory part
-    (``/`` or ``\\``), at most 255 characters, ``upload`` when there is none."""
-    name = (client_name or "upload").replace("\\", "/").rsplit("/", 1)[-1][:255]
-    return name or "upload"
+    """The name an upload is stored under (:func:`server.filenames.upload_filename`)."""
+    return filenames.upload_filename(client_name)
 
 
 def prepare(
@@ -250,6 +251,26 @@ def accept(session: Session, ctx: ServiceContext, upload: PreparedUpload, actor:
             "deadline_at": deadline,
         },
     ).scalar_one()
+    dispatched = [evaluation_id]
+    reruns_in_progress = reruns.following(session, upload.phase_id, official[0])
+    for result_set_id in reruns_in_progress:  # never charged: the upload is charged once
+        dispatched.append(
+            conn.execute(
+                _INSERT_EVALUATION,
+                {
+                    "submission_id": submission_id,
+                    "phase_id": upload.phase_id,
+                    "result_set_id": result_set_id,
+                    "evaluator_version": version,
+                    "track": upload.track,
+                    "state": EvaluationState.QUEUED,
+                    "priority": reruns.RERUN_PRIORITY,
+                    "rerun": True,
+                    "queued_at": now,
+                    "deadline_at": deadline,
+                },
+            ).scalar_one()
+        )
     audit.record(
         session,
         actor,
@@ -260,10 +281,11 @@ def accept(session: Session, ctx: ServiceContext, upload: PreparedUpload, actor:
         size=len(upload.data),
         evaluation_id=evaluation_id,
         quota_used=charged.used,
+        **({"rerun_evaluations": dispatched[1:]} if reruns_in_progress else {}),
     )
     board_cache.bump(session, upload.phase_id)  # submission counts, pending evaluations
     track = upload.track
-    after_commit(session, lambda: ctx.dispatcher.dispatch([evaluation_id], track))
+    after_commit(session, lambda: ctx.dispatcher.dispatch(dispatched, track))
     return Accepted(
         submission_id=submission_id,
         evaluation_id=evaluation_id,
@@ -331,9 +353,22 @@ def get_submission(session: Session, submission_id: int) -> Submission:
 
 
 def cancel(session: Session, submission: Submission, *, refund: bool, actor: Actor) -> int:
-    """Cancel every queued or running evaluation of the submission; returns how many."""
+    """Cancel every queued or running evaluation of the submission; returns how many.
+
+    The submission is marked cancelled by a conditional UPDATE (``cancelled_at IS NULL``), which
+    takes its row lock on PostgreSQL (SQLite: the write lock): of concurrent calls exactly one
+    cancels, and only it refunds; the others wait for its commit and get ``already_cancelled``.
+    """
     now = utcnow()
-    if submission.cancelled_at is not None:
+    won = session.execute(
+        update(Submission)
+        .where(Submission.id == submission.id, Submission.cancelled_at.is_(None))
+        .values(cancelled_at=now)
+        .returning(Submission.charged)
+        .execution_options(synchronize_session=False)
+    ).first()
+    session.refresh(submission)
+    if won is None:
         raise ConflictError("the submission is already cancelled", code="already_cancelled")
     result = session.execute(
         update(Evaluation)
@@ -346,9 +381,8 @@ def cancel(session: Session, submission: Submission, *, refund: bool, actor: Act
             deadline_at=None,
         )
     )
-    submission.cancelled_at = now
     refunded = False
-    if refund and submission.charged:
+    if refund and won.charged:
         submission.charged = False
         quota.refund(session, submission.phase_id, submission.team_id)
         refunded = True
@@ -377,10 +411,36 @@ def disqualify(session: Session, submission: Submission, reason: str, actor: Act
 
 
 def select_for_ranking(session: Session, submission: Submission, actor: Actor) -> None:
-    """Mark the one submission of the team that counts under the ``selected`` rule."""
+    """Mark the one submission of the team that counts under the ``selected`` rule.
+
+    Only while the phase is open and its results are not published, for organizers too: a
+    choice made later would rewrite a ranking already closed or already announced (withdraw the
+    publication first to change one)."""
     if submission.cancelled_at is not None:
         raise ConflictError(
             "a cancelled submission cannot be selected", code="submission_cancelled"
+        )
+    phase = session.get(Phase, submission.phase_id)
+    assert phase is not None  # a foreign key
+    if phase.closes_at is not None and utcnow() >= phase.closes_at:
+        raise ConflictError(
+            f"the phase closed at {phase.closes_at.isoformat()}: the submission that counts can "
+            "no longer be chosen",
+            code="phase_closed",
+            closes_at=phase.closes_at,
+        )
+    published = session.scalar(
+        select(ResultSet.id).where(
+            ResultSet.phase_id == phase.id,
+            ResultSet.official.is_(True),
+            ResultSet.published.is_(True),
+        )
+    )
+    if published is not None:
+        raise ConflictError(
+            "the phase's results are published: the submission that counts can no longer be chosen",
+            code="phase_published",
+            result_set=published,
         )
     session.execute(
         update(Submission)

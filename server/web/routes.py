@@ -9,18 +9,23 @@ a cookie session (:mod:`server.web.session`).
 
 from __future__ import annotations
 
+import io
 from typing import Annotated, Any
 from urllib.parse import urlencode
 
-from fastapi import APIRouter, File, Form, Query, Request, UploadFile
+from fastapi import APIRouter, Form, Query, Request
 from fastapi.responses import FileResponse, HTMLResponse, JSONResponse, RedirectResponse, Response
 from sqlalchemy.orm import Session
+from starlette.concurrency import run_in_threadpool
 
 from leaderboard import pages, urls
 from leaderboard.frame import Frame, Viewer
 from leaderboard.plots.cache import PlotCache
 from leaderboard.plots.render import FORMATS, MEDIA_TYPES
 from leaderboard.static_files import asset
+from server.api.params import DbId
+from server.api.problems import ApiProblemError
+from server.api.uploads import UPLOAD_BODY, UploadForm, read_upload, upload_slot
 from server.context import ServiceContext
 from server.db.base import utcnow
 from server.db.models import EvaluationState, Phase
@@ -28,6 +33,7 @@ from server.services import board_cache, reruns
 from server.services import phases as phase_service
 from server.services import submissions as submission_service
 from server.services.errors import ServiceError
+from server.services.sessions import Refused
 from server.web import (
     board_pages,
     board_view,
@@ -193,13 +199,17 @@ def board(
 
 @router.get("/tracks/{track}/phases/{phase}/status.json")
 def board_status(request: Request, track: str, phase: str) -> JSONResponse:
-    """Polled by the page while evaluations run: how many are active and a results version."""
-    with _ctx(request).db.read() as session:
+    """Polled by the page while evaluations run: how many are active and a results version
+    (for a board whose scores the viewer cannot see: none active, a version that only changes
+    with promotion or publication)."""
+    ctx = _ctx(request)
+    organizer = web_session.current(ctx, request).organizer
+    with ctx.db.read() as session:
         found = _phase(session, track, phase)
         if found is None:
             return JSONResponse({"detail": "no such phase"}, status_code=404)
         rs = queries.official(session, found.id)
-        active, version = (0, "none") if rs is None else queries.result_set_version(session, rs.id)
+        active, version = board_view.activity(session, found, rs, organizer=organizer)
         return _json({"active": active, "version": version})
 
 
@@ -209,7 +219,7 @@ def board_status(request: Request, track: str, phase: str) -> JSONResponse:
 @router.get("/submissions/{submission_id}", response_class=HTMLResponse)
 def submission_page(
     request: Request,
-    submission_id: int,
+    submission_id: DbId,
     trajectory: Annotated[str, Query(max_length=200)] = "",
     instance: Annotated[str, Query(max_length=200)] = "",
 ) -> HTMLResponse:
@@ -227,7 +237,7 @@ def submission_page(
 
 
 @router.get("/submissions/{submission_id}/progress.json")
-def submission_progress(request: Request, submission_id: int) -> JSONResponse:
+def submission_progress(request: Request, submission_id: DbId) -> JSONResponse:
     ctx = _ctx(request)
     web = web_session.current(ctx, request)
     with ctx.db.read() as session:
@@ -248,7 +258,7 @@ def _plot_cache(ctx: ServiceContext) -> PlotCache:
 @router.get("/submissions/{submission_id}/plots/{plot}")
 def plot(
     request: Request,
-    submission_id: int,
+    submission_id: DbId,
     plot: str,
     item: Annotated[str | None, Query(max_length=200)] = None,
 ) -> Response:
@@ -320,19 +330,22 @@ def sign_in(
 ) -> Response:
     ctx = _ctx(request)
     session_token = web_session.sign_in(ctx, token)
-    if session_token is None:
+    if isinstance(session_token, Refused):
+        error = (
+            "This account has been deactivated by the organizers: its tokens no longer work."
+            if session_token is Refused.DEACTIVATED
+            else "That token is not valid (unknown or revoked). Check it and try again."
+        )
         with ctx.db.read() as session:
             body = pages.render_sign_in(
-                _frame(session, WebSession(None, "")),
-                error="That token is not valid (unknown or revoked). Check it and try again.",
-                next_url=_safe_next(next),
+                _frame(session, WebSession(None, "")), error=error, next_url=_safe_next(next)
             )
         return _html(body, 401)
     response = RedirectResponse(_safe_next(next), status_code=303)
     response.set_cookie(
         web_session.COOKIE,
         session_token,
-        max_age=web_session.MAX_AGE_S,
+        max_age=web_session.max_age_s(ctx),
         httponly=True,
         samesite="lax",
         secure=request.url.scheme == "https",
@@ -367,7 +380,7 @@ def _me_response(
 
 
 @router.get("/me", response_class=HTMLResponse)
-def me(request: Request, accepted: int | None = None) -> Response:
+def me(request: Request, accepted: DbId | None = None) -> Response:
     web = web_session.current(_ctx(request), request)
     if web.principal is None:
         return _sign_in_redirect(request)
@@ -387,29 +400,48 @@ def me_status(request: Request) -> JSONResponse:
     return _json({"active": active, "version": version})
 
 
-@router.post("/me/tracks/{track}/phases/{phase}/submissions", response_class=HTMLResponse)
-def upload(
-    request: Request,
-    track: str,
-    phase: str,
-    file: Annotated[UploadFile, File()],
-    csrf: Annotated[str, Form(max_length=200)] = "",
-) -> Response:
-    """The upload form: the same service calls (and so the same errors) as the API's upload."""
+@router.post(
+    "/me/tracks/{track}/phases/{phase}/submissions",
+    response_class=HTMLResponse,
+    openapi_extra=UPLOAD_BODY,
+)
+async def upload(request: Request, track: str, phase: str) -> Response:
+    """The upload form: the same service calls (and so the same errors) as the API's upload.
+
+    The session is checked before the body is read (:mod:`server.api.uploads`)."""
     ctx = _ctx(request)
-    web = web_session.current(ctx, request)
+    web = await run_in_threadpool(web_session.current, ctx, request)
     if web.principal is None:
         return _sign_in_redirect(request)
-    if _csrf_refused(request, web, csrf):
+    user = web.principal
+    try:
+        async with upload_slot(user.user_id, ctx.settings.max_concurrent_uploads):
+            form = await read_upload(request, max_bytes=ctx.settings.max_upload_bytes)
+            return await run_in_threadpool(_accept_form, request, web, track, phase, form)
+    except ApiProblemError as error:
+        refused = ServiceError(error.detail, code=error.code)
+        refused.status = error.status
+        problem = participant_view.problem_of(refused, track, phase)
+        return await run_in_threadpool(
+            _me_response, request, web, status=error.status, problem=problem
+        )
+
+
+def _accept_form(
+    request: Request, web: WebSession, track: str, phase: str, form: UploadForm
+) -> Response:
+    ctx = _ctx(request)
+    if _csrf_refused(request, web, form.fields.get("csrf", "")[:200]):
         with ctx.db.read() as session:
             return _message(session, web, 403, "Form expired", "Reload the page and try again.")
     user = web.principal
+    assert user is not None
     try:
         uploaded = submission_service.upload(
             ctx,
             lambda session: _phase(session, track, phase),
-            file.file,
-            file.filename,
+            io.BytesIO(form.data),
+            form.filename,
             user_id=user.user_id,
             team_id=user.team_id,
             actor=user.actor,
@@ -462,8 +494,8 @@ def result_sets(
     request: Request,
     track: str,
     phase: str,
-    diff_from: Annotated[int | None, Query(alias="from")] = None,
-    diff_to: Annotated[int | None, Query(alias="to")] = None,
+    diff_from: Annotated[DbId | None, Query(alias="from")] = None,
+    diff_to: Annotated[DbId | None, Query(alias="to")] = None,
     notice: Annotated[str, Query(max_length=300)] = "",
 ) -> Response:
     ctx = _ctx(request)
@@ -486,7 +518,7 @@ def result_set_action(
     phase: str,
     action: str,
     csrf: Annotated[str, Form(max_length=200)] = "",
-    result_set: Annotated[int | None, Form()] = None,
+    result_set: Annotated[DbId | None, Form()] = None,
 ) -> Response:
     """Rerun the phase into a new result set, promote a result set to official, or publish the
     phase's official scores (all audited by the service layer)."""
@@ -511,8 +543,18 @@ def result_set_action(
                     raise ServiceError(
                         "that result set belongs to another phase", code="wrong_phase"
                     )
-                reruns.promote(session, rs, web.principal.actor)
-                notice = f"Result set {rs.id} is now official."
+                done = reruns.promote(
+                    session, ctx.settings, ctx.dispatcher, rs, web.principal.actor
+                )
+                if done.promoted:
+                    notice = f"Result set {rs.id} is now official" + (
+                        " and published, as the phase was." if rs.published else "."
+                    )
+                else:
+                    notice = (
+                        f"Not promoted: {reruns.lacking_text(done.missing, rs.id)}; queued "
+                        "into it now. Promote it again when they are done."
+                    )
             elif action == "rerun":
                 rs, queued = reruns.create_rerun(
                     session,

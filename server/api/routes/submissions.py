@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import io
 from typing import Annotated
 
-from fastapi import APIRouter, File, Query, Response, UploadFile, status
+from fastapi import APIRouter, Query, Request, Response, status
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
+from starlette.concurrency import run_in_threadpool
 
 from server.api.deps import Ctx, CurrentUser, Organizer, Principal
+from server.api.params import DbCount, DbId
 from server.api.problems import ApiProblemError, responses
 from server.api.schemas.submissions import (
     CancelIn,
@@ -19,6 +22,8 @@ from server.api.schemas.submissions import (
     SubmissionOut,
 )
 from server.api.serializers import accepted_out, submissions_out
+from server.api.uploads import UPLOAD_BODY, UploadForm, read_upload, upload_slot
+from server.context import ServiceContext
 from server.db.models import Evaluation, ItemResult, Submission, Team
 from server.evaluation import series
 from server.services import phases as phase_service
@@ -42,24 +47,31 @@ def _visible_submission(session: Session, submission_id: int, viewer: Principal)
     "/phases/{phase_id}/submissions",
     response_model=SubmissionOut,
     status_code=status.HTTP_201_CREATED,
-    responses=responses(409, 413, 422, 429),
+    responses=responses(400, 409, 413, 422, 429),
+    openapi_extra=UPLOAD_BODY,
 )
-def upload(
-    phase_id: int,
-    file: Annotated[UploadFile, File(description="a CHEM CSV or a ROBO zip / controller.py")],
-    ctx: Ctx,
-    user: CurrentUser,
-) -> Response:
+async def upload(phase_id: DbId, request: Request, ctx: Ctx, user: CurrentUser) -> Response:
     """Validate, reserve quota and queue an evaluation, in one transaction.
 
-    A file that breaks a rule is rejected with a problem whose ``code`` is the rule and whose
-    ``location`` says where (file, row, column); it costs no quota and nothing is stored.
+    The body is multipart with one ``file``: a CHEM CSV or a ROBO zip / controller.py. It is read
+    only once the token is checked, and a user may have ``max_concurrent_uploads`` uploads in
+    progress at once (429 beyond). A file that breaks a rule is rejected with a problem whose
+    ``code`` is the rule and whose ``location`` says where (file, row, column); it costs no quota
+    and nothing is stored.
     """
+    async with upload_slot(user.user_id, ctx.settings.max_concurrent_uploads):
+        form = await read_upload(request, max_bytes=ctx.settings.max_upload_bytes)
+        return await run_in_threadpool(_accept_upload, ctx, phase_id, form, user)
+
+
+def _accept_upload(
+    ctx: ServiceContext, phase_id: int, form: UploadForm, user: Principal
+) -> Response:
     uploaded = submission_service.upload(
         ctx,
         lambda session: phase_service.get_phase(session, phase_id),
-        file.file,
-        file.filename,
+        io.BytesIO(form.data),
+        form.filename,
         user_id=user.user_id,
         team_id=user.team_id,
         actor=user.actor,
@@ -72,12 +84,12 @@ def upload(
 
 @router.get("/phases/{phase_id}/submissions", response_model=SubmissionList)
 def list_submissions(
-    phase_id: int,
+    phase_id: DbId,
     ctx: Ctx,
     user: CurrentUser,
     team: Annotated[str | None, Query(description="organizers: only this team")] = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 100,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Annotated[DbCount, Query()] = 0,
 ) -> SubmissionList:
     """The caller's team's submissions in the phase, newest first (organizers: every team's)."""
     with ctx.db.read() as session:
@@ -99,7 +111,7 @@ def list_submissions(
 
 
 @router.get("/submissions/{submission_id}", response_model=SubmissionOut)
-def get_submission(submission_id: int, ctx: Ctx, user: CurrentUser) -> SubmissionOut:
+def get_submission(submission_id: DbId, ctx: Ctx, user: CurrentUser) -> SubmissionOut:
     """State, progress, verdict, score, per-system results, warnings, log tail, provenance.
 
     Scores and details of a final phase stay hidden from participants until it is published.
@@ -127,7 +139,7 @@ def _official_evaluation(session: Session, submission: Submission, user: Princip
 
 
 @router.get("/submissions/{submission_id}/items", response_model=list[ItemOut])
-def list_items(submission_id: int, ctx: Ctx, user: CurrentUser) -> list[ItemOut]:
+def list_items(submission_id: DbId, ctx: Ctx, user: CurrentUser) -> list[ItemOut]:
     """Per-instance (CHEM) or per-trajectory (ROBO) results of the official evaluation."""
     with ctx.db.read() as session:
         submission = _visible_submission(session, submission_id, user)
@@ -150,7 +162,7 @@ def list_items(submission_id: int, ctx: Ctx, user: CurrentUser) -> list[ItemOut]
 
 
 @router.get("/submissions/{submission_id}/items/{item}/series", response_model=SeriesOut)
-def get_series(submission_id: int, item: str, ctx: Ctx, user: CurrentUser) -> SeriesOut:
+def get_series(submission_id: DbId, item: str, ctx: Ctx, user: CurrentUser) -> SeriesOut:
     """Plot data of one item: the CHEM Y(t) curve, or the ROBO path and controls."""
     with ctx.db.read() as session:
         submission = _visible_submission(session, submission_id, user)
@@ -168,8 +180,11 @@ def get_series(submission_id: int, item: str, ctx: Ctx, user: CurrentUser) -> Se
 @router.post(
     "/submissions/{submission_id}/select", response_model=SubmissionOut, responses=responses(409)
 )
-def select_submission(submission_id: int, ctx: Ctx, user: CurrentUser) -> SubmissionOut:
-    """Make this the team's submission that counts (phases with the ``selected`` rule)."""
+def select_submission(submission_id: DbId, ctx: Ctx, user: CurrentUser) -> SubmissionOut:
+    """Make this the team's submission that counts (phases with the ``selected`` rule).
+
+    Only while the phase is open and its results unpublished: afterwards a 409 problem
+    (``phase_closed``, ``phase_published``) and the ranking stays as it is."""
     with ctx.db.write() as session:
         submission = _visible_submission(session, submission_id, user)
         submission_service.select_for_ranking(session, submission, user.actor)
@@ -180,8 +195,11 @@ def select_submission(submission_id: int, ctx: Ctx, user: CurrentUser) -> Submis
 @router.post(
     "/submissions/{submission_id}/cancel", response_model=SubmissionOut, responses=responses(409)
 )
-def cancel(submission_id: int, body: CancelIn, ctx: Ctx, organizer: Organizer) -> SubmissionOut:
-    """Cancel the submission's queued or running evaluations (organizers; audited)."""
+def cancel(submission_id: DbId, body: CancelIn, ctx: Ctx, organizer: Organizer) -> SubmissionOut:
+    """Cancel the submission's queued or running evaluations (organizers; audited).
+
+    With ``refund`` the upload is given back to the team's quota. Exactly one of concurrent
+    calls cancels (and refunds); the others get a 409 ``already_cancelled``."""
     with ctx.db.write() as session:
         submission = submission_service.get_submission(session, submission_id)
         submission_service.cancel(session, submission, refund=body.refund, actor=organizer.actor)
@@ -194,7 +212,9 @@ def cancel(submission_id: int, body: CancelIn, ctx: Ctx, organizer: Organizer) -
     response_model=SubmissionOut,
     responses=responses(409, 422),
 )
-def disqualify(submission_id: int, body: ReasonIn, ctx: Ctx, organizer: Organizer) -> SubmissionOut:
+def disqualify(
+    submission_id: DbId, body: ReasonIn, ctx: Ctx, organizer: Organizer
+) -> SubmissionOut:
     """Exclude the submission from every leaderboard (organizers; audited)."""
     with ctx.db.write() as session:
         submission = submission_service.get_submission(session, submission_id)
