@@ -18,9 +18,13 @@ threads at one instant. Two rules keep the split honest whatever a controller do
   interval cannot explain counts (``external_delay``). A controller that starts a hundred
   spinning threads on its core gets no credit for their waits;
 * platform time never exceeds the wall time minus the controller's CPU time in the interval: it
-  is only time in which the controller was *not* computing.
+  is only time in which the controller was *not* computing. (The kernel charges interrupt
+  handling to the thread it interrupts, so near a late decision the interrupt and steal time of
+  the controller's core, :class:`StealClock`, is taken off that CPU time and counted as the
+  platform's.)
 
-So own time is never less than the controller's CPU time, and a controller can never make itself
+So own time is never less than the controller's CPU time less its core's interrupt and steal
+time, and a controller can never make itself
 look stalled by the platform: with nobody but its harness on its core, own time is at least half
 the wall time less the harness's CPU time (see ``docs/DESIGN.md`` "Timing"), far from the
 wall-clock backstop (10x the budget) past which the harness reruns a trajectory as a platform
@@ -227,23 +231,35 @@ def split(
     stolen_s: float = 0.0,
 ) -> Split:
     """The split of an answer that took ``wall_s``, from controller samples taken at the request
-    and at the answer, the harness's own run-queue wait in between and the time the hypervisor
-    took the controller's core away (``stolen_s``). Without samples (a runner that cannot
-    measure) everything is the controller's, as under a wall-clock rule."""
+    and at the answer, the harness's own run-queue wait in between and the time the controller's
+    core spent on others' behalf (``stolen_s``: hypervisor steal and interrupt handling,
+    :class:`StealClock`). Interrupts are charged to whichever thread they interrupt, so the
+    controller's measured CPU may hold up to ``stolen_s`` that was not its own: the cap on
+    platform time is the wall time less the CPU time less that. Without samples (a runner that
+    cannot measure) everything is the controller's, as under a wall-clock rule."""
     if before is None or after is None:
         return Split(wall_s, 0.0, max(0.0, between_cpu_s), 0.0)
     cpu = max(0.0, after.cpu_s - before.cpu_s)
-    idle = max(0.0, wall_s - cpu)
-    waits = external_delay(before, after) + max(0.0, harness_wait_s) + max(0.0, stolen_s)
+    stolen = max(0.0, stolen_s)
+    idle = max(0.0, wall_s - max(0.0, cpu - stolen))
+    waits = external_delay(before, after) + max(0.0, harness_wait_s) + stolen
     return Split(wall_s, cpu, max(0.0, between_cpu_s), max(0.0, min(waits, idle)))
 
 
 class StealClock:
-    """Time the hypervisor ran something else on one of our (virtual) cpus: ``steal`` in
-    ``/proc/stat``, which the kernel keeps exactly and prints in clock ticks (10 ms). While a
-    vCPU is away its thread neither runs nor waits in our kernel's run queue, so without this
-    the time would look like the controller's own. Reading the file costs some 30 us, so the
-    harness reads it only around steps that may be late."""
+    """Time one of our (virtual) cpus spent on others' behalf, from its line of ``/proc/stat``
+    (printed in clock ticks, 10 ms):
+
+    * ``steal``: the hypervisor ran something else. While a vCPU is away its thread neither runs
+      nor waits in our kernel's run queue, so without this the time would look like the
+      controller's own;
+    * ``irq`` and ``softirq``: interrupt handling (block I/O completions, network, timers of the
+      whole host). Without ``CONFIG_IRQ_TIME_ACCOUNTING`` the kernel charges it to the thread it
+      interrupted, so a burst of another's disk I/O on the controller's core shows as the
+      controller's CPU (seen: 70 ms in one step on a busy host).
+
+    Reading the file costs some 30 us, so the harness reads it only around steps that may be
+    late."""
 
     def __init__(self, cpu: int) -> None:
         self._prefix = f"cpu{cpu} ".encode()
@@ -259,8 +275,10 @@ class StealClock:
             return None
         for line in raw.split(b"\n"):
             if line.startswith(self._prefix):
-                fields = line.split()
-                return int(fields[8]) * self._tick if len(fields) > 8 else None
+                fields = line.split()  # cpuN user nice system idle iowait irq softirq steal
+                if len(fields) <= 8:
+                    return None
+                return (int(fields[6]) + int(fields[7]) + int(fields[8])) * self._tick
         return None
 
     def close(self) -> None:

@@ -44,10 +44,21 @@ def owner_token(pid: int | None = None) -> str:
 
 
 def owner_alive(token: str) -> bool:
+    """Whether the process of an ``lbd.owner`` token still lives (a zombie, killed and waiting
+    for its parent to collect it, does not: it will never clean up)."""
     pid_text, _, start = token.partition(":")
     if not pid_text.isdigit():
         return False
-    return process_start_time(int(pid_text)) == start
+    return process_start_time(int(pid_text)) == start and not _is_zombie(int(pid_text))
+
+
+def _is_zombie(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as fh:
+            raw = fh.read()
+    except OSError:
+        return True
+    return raw[raw.rfind(b")") + 2 : raw.rfind(b")") + 3] in (b"Z", b"X")
 
 
 _CONTAINER_ID = re.compile(r"/containers/([0-9a-f]{64})/")

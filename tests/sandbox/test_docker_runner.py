@@ -19,7 +19,14 @@ from sandbox.images import PROFILES
 from sandbox.runners import choose_runner
 from sandbox.runners.base import LaunchSpec, ResourceLimits
 from sandbox.runners.docker import CONTAINER_ENV, DockerRunner
-from sandbox.runners.labels import LABEL_DEADLINE, LABEL_OWNER, LABEL_RUN, LABEL_SANDBOX
+from sandbox.runners.labels import (
+    LABEL_DEADLINE,
+    LABEL_OWNER,
+    LABEL_RUN,
+    LABEL_SANDBOX,
+    owner_alive,
+    process_start_time,
+)
 from sandbox.runners.reaper import Reaper
 from sandbox.runners.workdir import DEFAULT_TMPFS_ROOT
 from sandbox.submission import inspect_path
@@ -130,6 +137,25 @@ def test_reaper_removes_orphans_and_keeps_live_controllers(docker_client: Any) -
                 container.remove(force=True)
 
 
+def test_a_zombie_owner_is_dead_to_the_reaper() -> None:
+    """A killed owner that its parent has not collected yet (a zombie) never cleans up: its
+    containers are orphans, though its pid and start time still read as before."""
+    import subprocess
+
+    child = subprocess.Popen(["sleep", "60"])
+    token = f"{child.pid}:{process_start_time(child.pid)}"
+    assert owner_alive(token)
+    child.kill()
+    stat = Path(f"/proc/{child.pid}/stat")
+    deadline = time.time() + 10
+    while time.time() < deadline and stat.read_text().rpartition(")")[2].split()[0] != "Z":
+        time.sleep(0.01)  # SIGKILL takes effect soon, not at once; it stays a zombie until waited
+    assert process_start_time(child.pid) == token.partition(":")[2]
+    assert not owner_alive(token)
+    child.wait()
+    assert not owner_alive(token)
+
+
 def test_runner_images_have_no_shell_and_run_unprivileged(docker_client: Any) -> None:
     import docker.errors
 
@@ -224,6 +250,11 @@ def test_a_killed_worker_leaves_nothing_the_reaper_does_not_remove(tmp_path: Pat
     finally:
         os.killpg(worker.pid, signal.SIGKILL)  # the worker and its job process at once
         worker.wait(timeout=10)
+    # the job process, reparented, may take a moment to die on a busy machine (SIGKILL is
+    # delivered, not instant): the reaper judges a dying owner alive, a zombie dead
+    deadline = time.time() + 30
+    while time.time() < deadline and owner_alive(f"{owner}:{process_start_time(owner)}"):
+        time.sleep(0.1)
     assert sandbox_containers(owner_pid=owner)  # orphaned, still there
     code = subprocess.run(
         [sys.executable, "-m", "server.cli.main", "runner", "reap"],

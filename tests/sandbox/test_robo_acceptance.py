@@ -156,9 +156,15 @@ def test_human_output_of_a_zipped_submission(bundle: Bundle, tmp_path: Path) -> 
     assert lines[0] == "ROBO validation score: 100.000"
     assert lines[1].startswith("Controller-Runtime: ")
     assert lines[1].endswith(" s")
-    body = [line for line in lines[3:] if not line.startswith("warning: ")]
+    # the split of that time: the controller's own (what budgets count) and the platform's
+    assert lines[2].startswith("Controller own time: ")
+    assert ", platform time (not charged): " in lines[2]
+    own = float(lines[2].split(": ")[1].split(" s")[0])
+    assert 0 < own <= float(lines[1].split(": ")[1].split(" s")[0])
+    assert lines[3] == ""
+    body = [line for line in lines[4:] if not line.startswith("warning: ")]
     # the local runner says it isolates nothing (a busy machine may add late-step warnings)
-    assert any("local runner does NOT isolate" in line for line in lines[3:])
+    assert any("local runner does NOT isolate" in line for line in lines[4:])
     tables: list[list[list[str]]] = [[]]
     for line in body:
         if line:

@@ -105,6 +105,18 @@ def test_stolen_time_is_platform_time() -> None:
     assert timing.StealClock(min(os.sched_getaffinity(0))).seconds() is not None
 
 
+def test_interrupts_charged_to_the_controller_are_platform_time() -> None:
+    """The kernel charges interrupt handling to the thread it interrupts: a burst of another's
+    disk I/O on the controller's core shows as the controller's CPU, and is the platform's."""
+    before = sample(0, {1: (0, 0)})
+    after = sample(100, {1: (100, 0)})  # 100 ms of 'CPU' in 100 ms, 40 ms of it interrupts
+    parts = split(100 * MS, before, after, stolen_s=40 * MS)
+    assert parts.platform_s == pytest.approx(40 * MS)
+    assert parts.own_s == pytest.approx(60 * MS)
+    # no more than the core's interrupt time is ever taken off
+    assert split(100 * MS, before, after, stolen_s=0).own_s == pytest.approx(100 * MS)
+
+
 def test_late_causes() -> None:
     assert late_cause(0.09, 0.088, 0.08) == "cpu"
     assert late_cause(0.09, 0.001, 0.08) == "wait"
