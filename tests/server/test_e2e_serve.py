@@ -25,6 +25,8 @@ from tests_server_helpers import auth
 
 pytestmark = pytest.mark.slow
 LBD = Path(sys.executable).with_name("lbd")
+#: what /api/v1/admin/queue says of ROBO isolation while no worker is alive
+NO_WORKER = "none (ROBO submissions wait for a worker with Docker)"
 ZERO_CONTROLLER = b"""class controller:
     def __init__(self, system, d_control):
         self.p = d_control
@@ -159,8 +161,13 @@ def _zip(files: dict[str, bytes]) -> bytes:
 @pytest.mark.docker
 def test_robo_end_to_end_in_docker(served: Served) -> None:
     with served.client() as http:
-        queue = http.get("/api/v1/admin/queue", headers=auth(served.organizer)).json()
-        assert queue["robo_isolation"] == "docker"
+
+        def isolation() -> str | None:
+            queue = http.get("/api/v1/admin/queue", headers=auth(served.organizer)).json()
+            return str(queue["robo_isolation"]) if queue["robo_isolation"] != NO_WORKER else None
+
+        # the embedded worker registers a moment after lbd serve answers (longer on a busy host)
+        assert wait_for(isolation, 60, "the embedded worker to register") == "docker"
         token = served.admin_user("zero", "Zero")
         phase = phase_id(http, "robo", "validation")
         sub = submit(http, token, phase, "zero.zip", _zip({"controller.py": ZERO_CONTROLLER}))
