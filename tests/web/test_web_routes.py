@@ -12,13 +12,14 @@ import pytest
 from conftest import AJOO, Site, csrf_of, valid_page
 from PIL import Image
 
-from server.db.models import Evaluation, Phase, QuotaCounter
+from server.db.models import Evaluation, Phase, PlotImage, QuotaCounter
 from server.evaluation.run import evaluate
+from server.plots import data as plot_data
 from server.queue.capabilities import Capabilities
 from server.queue.worker import Worker
 from server.services.audit import SYSTEM
 from server.services.phases import update_phase
-from server.web import plot_data, queries, routes
+from server.web import queries, routes
 from simulators.bundle import default_bundle_path, load_bundle
 from simulators.chem.loss import deviation_start_index, j_dev
 
@@ -80,13 +81,20 @@ def test_upload_evaluate_and_see_it_everywhere(site: Site) -> None:
     plots = re.findall(
         r'<img class="plot" src="([^"]+)" alt="[^"]+" width="(\d+)" height="(\d+)"', page
     )
-    assert len(plots) == 1 + 6  # the distribution and the worst instance of each system
+    # the distribution, the controls and the worst instance of each system
+    assert [u.split("/")[-1].split("?")[0] for u, _, _ in plots] == [
+        "distribution.png",
+        "controls.png",
+        *["instance.png"] * 6,
+    ]
+    with site.ctx.db.read() as session:  # drawn by the worker, served from what it stored
+        assert session.query(PlotImage).count() == len(plots)
     for url, width, height in plots:
         response = alice.get(url.replace("&amp;", "&"))
         assert response.status_code == 200
         assert response.headers["content-type"] == "image/png"
         image = Image.open(io.BytesIO(response.content))
-        assert image.size == (int(width), int(height))
+        assert image.size == (2 * int(width), 2 * int(height))
     cache = routes._plot_cache(site.ctx)
     rendered = cache.renders
     for url, _, _ in plots:  # cached per result: nothing is drawn again
@@ -103,7 +111,12 @@ def test_upload_evaluate_and_see_it_everywhere(site: Site) -> None:
     assert f'href="/submissions/{sid}"' in row.group(0)
     cells = re.findall(r'<td class="num">([^<]*)</td>', row.group(0))
     assert cells[:7] == ["0.0841", *AJOO_VALIDATION.values()]
-    assert valid_page(site.client().get("/")) == board  # the front page is this board
+    # the front page is the overview; its CHEM validation leaders are this board's first rows
+    overview = valid_page(site.client().get("/"))
+    leaders = re.search(r'<table class="phases" id="phases-chem">.*?</table>', overview, re.S)
+    assert leaders is not None
+    assert re.search(r"<li><span class=\"team-name\">Team &lt;Alice&gt; &amp; co</span> "
+                     r'<span class="num">0.0841</span></li>', leaders.group(0))  # fmt: skip
 
     # another team sees the public part: scores and plots, but no file, log or provenance
     bob = site.client("bob")
@@ -122,8 +135,11 @@ def test_pick_an_instance_to_plot(site: Site) -> None:
     wanted = bundle.chem.instances_for("validation")[17].id
     page = valid_page(alice.get(f"/submissions/{sid}", params={"instance": wanted}))
     plots = re.findall(r'<img class="plot" src="([^"]+)"', page)
-    assert len(plots) == 2
-    assert plots[1] == f"/submissions/{sid}/plots/instance.png?item={wanted.replace('!', '%21')}"
+    assert len(plots) == 3  # the two plots of every instance and the one picked
+    assert plots[2] == f"/submissions/{sid}/plots/instance.png?item={wanted.replace('!', '%21')}"
+    picked = alice.get(plots[2])  # not among the stored ones: drawn on request
+    assert picked.status_code == 200
+    assert Image.open(io.BytesIO(picked.content)).size == (2300, 840)
     assert f'<option value="{wanted}" selected>' in page
     assert (
         alice.get(f"/submissions/{sid}/plots/instance.png", params={"item": "nope"}).status_code
@@ -188,12 +204,30 @@ def test_hidden_final_phase_never_shows_scores_until_published(site: Site) -> No
     assert "because you are an organizer" in organizer_view
 
     sets = valid_page(olga.get("/organizer/tracks/chem/phases/final/result-sets"))
-    published = olga.post(
+    # the Publish button leads to a confirmation page; a POST without the confirmation only
+    # leads there too, and changes nothing
+    assert 'href="/organizer/tracks/chem/phases/final/result-sets/publish"' in sets
+    unconfirmed = olga.post(
         "/organizer/tracks/chem/phases/final/result-sets/publish", data={"csrf": csrf_of(sets)}
+    )
+    assert unconfirmed.status_code == 303
+    assert (
+        unconfirmed.headers["location"] == "/organizer/tracks/chem/phases/final/result-sets/publish"
+    )
+    assert "Scores are hidden" in valid_page(anon.get("/tracks/chem/phases/final"))
+    confirm = valid_page(olga.get(unconfirmed.headers["location"]))
+    assert "This cannot be undone." in confirm
+    published = olga.post(
+        "/organizer/tracks/chem/phases/final/result-sets/publish",
+        data={"csrf": csrf_of(confirm), "confirm": "yes"},
     )
     assert published.status_code == 303
     after = valid_page(olga.get(published.headers["location"]))
-    assert "Published" in after
+    assert re.search(
+        r'<p class="notice" role="status" id="flash">Published: participants now see', after
+    )
+    # shown once: the next view of the page has no message left
+    assert 'id="flash"' not in valid_page(olga.get(published.headers["location"]))
     board = valid_page(anon.get("/tracks/chem/phases/final"))
     assert ">0.0890<" in board
     assert 'id="score">0.0890<' in valid_page(alice.get(f"/submissions/{sid}"))
@@ -374,11 +408,15 @@ def test_a_rerun_that_changes_scores_shows_its_diff_and_promoting_it_changes_the
     assert diff is not None, page
     assert re.search(rf"Rank and score changes from set \d+ to set {rerun_id}<", diff.group(0))
     lines = dict(re.findall(r'<th scope="row">([^<]+)</th>(.*?)</tr>', diff.group(0)))
-    numbers_of = {t: re.findall(r'<td class="num">([^<]*)</td>', c) for t, c in lines.items()}
+    cell = r'<td class="num"(?: title="([^"]*)")?>([^<]*)</td>'
+    numbers_of = {t: [v for _, v in re.findall(cell, c)] for t, c in lines.items()}
+    # printed as the board prints them (4 decimals for CHEM), the exact value in the title
     assert numbers_of == {
-        "Team &lt;Alice&gt; &amp; co": ["1", "2", "-1", "0.084143", "1.084143"],
-        "bobcats": ["2", "1", "+1", "0.945252", "0.945252"],
+        "Team &lt;Alice&gt; &amp; co": ["1", "2", "-1", "0.0841", "1.0841"],
+        "bobcats": ["2", "1", "+1", "0.9453", "0.9453"],
     }
+    exact = [t for t, _ in re.findall(cell, lines["Team &lt;Alice&gt; &amp; co"]) if t]
+    assert [float(t) for t in exact] == pytest.approx([0.0841433490361742, 1.0841433490361742])
     # the official board is untouched until the rerun is promoted (and then changes at once)
     anon = site.client()
     first = re.search(r"<tr><td>1</td><th[^>]*>.*?</th>", valid_page(anon.get(BOARD)))
@@ -405,7 +443,7 @@ def test_parse_warnings_show_on_the_team_s_submission_page_only(site: Site) -> N
     page = valid_page(alice.get(f"/submissions/{sid}"))
     assert 'id="verdict">scored<' in page
     assert 'id="score">0.9453<' in page
-    warnings = re.search(r'<ul id="warnings">(.*?)</ul>', page, re.S)
+    warnings = re.search(r'<ul id="warnings" class="plain">(.*?)</ul>', page, re.S)
     assert warnings is not None
     empty = re.search(
         r"<li class=\"warning\"><code>chem.empty_value</code>: (.*?)</li>", warnings.group(1)
@@ -430,7 +468,7 @@ def test_me_page_quota_next_slot_and_downloads(site: Site) -> None:
     row = re.search(r'<th scope="row">CHEM · validation</th>.*?</tr>', quota.group(0))
     assert row is not None
     assert re.findall(r'<td class="num">([^<]*)</td>', row.group(0)) == ["0", "1"]
-    assert row.group(0).endswith("<td>now</td></tr>")
+    assert row.group(0).endswith('<td class="wrap">now</td></tr>')
     assert "1 of 1 uploads left" in before
 
     submitted(upload(alice, "chem", "validation", AJOO.read_bytes()))
@@ -439,7 +477,7 @@ def test_me_page_quota_next_slot_and_downloads(site: Site) -> None:
     assert row is not None
     assert re.findall(r'<td class="num">([^<]*)</td>', row.group(0)) == ["1", "1"]
     assert "none left in this phase" in row.group(0)
-    assert 'action="/me/tracks/chem/phases/validation/submissions"' not in after  # no form
+    assert '<option value="chem/validation"' not in after  # not offered in the upload form
     # posting anyway (an old tab): the API's quota problem, nothing stored
     refused = alice.post(
         "/me/tracks/chem/phases/validation/submissions",
@@ -487,7 +525,7 @@ def test_organizer_sees_the_running_evaluation_its_worker_lease_and_the_oldest_w
     assert running is not None
     row = re.search(rf'<a href="/submissions/{first}">{first}</a>.*?</tr>', running.group(0))
     assert row is not None
-    assert "<td>worker-under-watch</td>" in row.group(0)
+    assert '<td class="wrap-any">worker-under-watch</td>' in row.group(0)
     lease = re.search(r'<time datetime="[^"]+">in (\d+) s</time>', row.group(0))
     assert lease is not None  # the lease expires within the configured lease time
     assert 0 < int(lease.group(1)) <= site.settings.lease_seconds
@@ -521,3 +559,42 @@ def test_static_assets_and_unknown_pages(site: Site) -> None:
 @pytest.mark.parametrize("path", ["/", "/tracks/chem/phases/final", "/sign-in"])
 def test_anonymous_pages_are_valid(site: Site, path: str) -> None:
     valid_page(site.client().get(path))
+
+
+def test_the_overview_says_what_to_do_and_how(site: Site) -> None:
+    """The front page: each track's task and formula, the phases with what is public when, the
+    rules with the phase's figures, the data downloadable without signing in, and how to submit
+    (form, CLI, HTTP) with this site's address and the phases' API ids."""
+    anon = site.client()
+    page = valid_page(anon.get("/"))
+    for track in ("chem", "robo"):
+        assert f'<section id="track-{track}"' in page
+    assert "<var>J</var><sub>dev</sub> = √(" in page  # the CHEM formula
+    assert "(dev ⁄ <var>d</var><sub>LQR</sub>)" in page  # the ROBO loss
+    assert "300 instances of 6 systems" in page
+    assert "240 trajectories of 12 robots" in page
+    assert "hidden until the organizers publish the final ranking" in page
+    assert "public as soon as computed" in page
+    assert "the best scored submission" in page
+    assert "the last scored submission" in page
+    rules = re.search(r'<dl class="kv rules" id="rules-robo">(.*?)</dl>', page, re.S)
+    assert rules is not None
+    for words in ("within 16 s", "within 80 ms", "10 late answers in a row", "without network",
+                  "Python 3.8 with the 2021 competition", "python:3.8*"):  # fmt: skip
+        assert words in rules.group(1), words
+    assert "no score yet" in page  # ROBO validation has no scored submission
+    downloads = re.findall(
+        r'<a href="(/api/v1/competitions/[^"]+/downloads/[^"]+)" download>', page
+    )
+    assert {u.rsplit("/", 1)[1] for u in downloads} >= {"submission_template.csv", "controller.py"}
+    for url in downloads:
+        if url.endswith((".csv", ".py")):
+            assert anon.get(url).status_code == 200  # no sign-in needed
+    assert "export LBD_URL=http://testserver" in page
+    with site.ctx.db.read() as session:
+        ids = {(p.track.name, p.name): p.id for p in session.query(Phase).all()}
+    assert f"http://testserver/api/v1/phases/{ids['robo', 'final']}/submissions" in page
+    assert 'href="/sign-in">sign in</a>' in page
+    signed_in = valid_page(site.client("alice").get("/"))
+    assert "you are signed in" in signed_in
+    assert "Sign out" in signed_in
