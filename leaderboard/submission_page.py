@@ -11,6 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from datetime import datetime
 
+from leaderboard.timing_table import TimingTable
+
 ACTIVE_STATES = frozenset({"queued", "running"})
 
 
@@ -116,6 +118,7 @@ class SubmissionPage:
     log_tail: str | None = None
     provenance: tuple[FactGroup, ...] = ()
     provenance_more: tuple[Fact, ...] = ()
+    timing: TimingTable | None = None  # ROBO: own and platform time per step
     plots: tuple[PlotImage, ...] = ()
     picker: Picker | None = None
     private: bool = False

@@ -10,3 +10,5 @@ Modules: ``protocol`` (bytes of the 2021 protocol), ``channel`` (the non-blockin
 policy and the organizer's allowlist), ``image`` (building and importing runner images),
 ``runners`` (docker, local, reaper), ``wrapper`` (our controller-side wrapper), ``verdicts``.
 """
+
+import simulators as _simulators  # noqa: F401  pins the BLAS kernel before any module here loads numpy

@@ -7,7 +7,8 @@ then there are no memory, CPU or process limits beyond a few rlimits (``prlimit`
 ``--runner docker`` for anything you did not write yourself.
 
 The interpreter is the worker's own (``sys.executable``): the controller sees the worker's
-libraries, not a runner image's.
+libraries, not a runner image's. Its threads' times, for the split of each answer into own and
+platform time, come from its process tree (:class:`ProcessTree`).
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from sandbox.runners.base import (
 )
 from sandbox.runners.logs import LogBuffer
 from sandbox.runners.workdir import Workdir, create_workdir
+from sandbox.timing import TaskSample, ThreadReader, runnable_threads
 from sandbox.wrapper import WRAPPER_SCRIPT
 from simulators import blas
 
@@ -204,6 +206,14 @@ class LocalHandle(ControllerHandle):
         self._cpu = 0.0
         self._lock = threading.Lock()
         self._stopped = False
+        self._tree = ProcessTree(proc.pid)
+        self.cheap_cpu = True
+
+    def task_sample(self, states: bool = False) -> TaskSample | None:
+        with self._lock:
+            if self._stopped:
+                return None
+            return self._tree.sample(states)
 
     def poll_exit(self) -> ExitInfo | None:
         code = self.proc.poll()
@@ -236,6 +246,7 @@ class LocalHandle(ControllerHandle):
         self._pump.join(timeout=2)
         if self.proc.stdout is not None:
             self.proc.stdout.close()
+        self._tree.close()
         self.workdir.cleanup()
         return self.poll_exit()
 
@@ -247,6 +258,50 @@ def _chunks(stream: IO[bytes]) -> Iterator[bytes]:
         if not chunk:
             return
         yield chunk
+
+
+class ProcessTree:
+    """The threads of a process and of its descendants, found through ``/proc/PID/task/TID/
+    children`` (cheap enough for every step). CPU and run-queue times of threads that exited are
+    kept, so the sums never go back."""
+
+    def __init__(self, pid: int) -> None:
+        self.pid = pid
+        self._last: dict[int, tuple[float, float]] = {}
+        self._reader = ThreadReader()
+
+    def tids(self) -> list[int]:
+        out: list[int] = []
+        pending = [self.pid]
+        seen: set[int] = set()
+        while pending:
+            pid = pending.pop()
+            if pid in seen:
+                continue
+            seen.add(pid)
+            try:
+                tasks = os.listdir(f"/proc/{pid}/task")
+            except OSError:
+                continue
+            for tid in tasks:
+                out.append(int(tid))
+                try:
+                    with open(f"/proc/{pid}/task/{tid}/children", "rb") as fh:
+                        pending += [int(c) for c in fh.read().split()]
+                except OSError:
+                    continue
+        return out
+
+    def sample(self, states: bool = False) -> TaskSample:
+        tids = self.tids()
+        live = self._reader.times(tids)
+        self._last.update(live)
+        cpu = sum(c for c, _ in self._last.values())
+        runnable = runnable_threads(tids) if states else None
+        return TaskSample(cpu, live, 0.0, runnable, self._reader.transport(tids))
+
+    def close(self) -> None:
+        self._reader.close()
 
 
 _CLK_TCK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100

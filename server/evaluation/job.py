@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 if TYPE_CHECKING:
+    from sandbox.cores import CorePlan
     from sandbox.images import ImageAllowlist
 
 RunnerName = Literal["docker", "local"]
@@ -38,5 +39,8 @@ class EvaluationJob:
     image_allowlist: ImageAllowlist | None = None
     #: ROBO only: the container runtime (e.g. runsc for gVisor); None: the engine's default
     robo_runtime: str | None = None
+    #: ROBO only: the host's reserved cores (``sandbox.cores.CorePlan``) of the worker's settings;
+    #: None: the default plan
+    cores: CorePlan | None = None
     worker_id: str = ""
     attempt: int = 1

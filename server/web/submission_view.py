@@ -22,6 +22,7 @@ from leaderboard.submission_page import (
     SystemLine,
     WarningLine,
 )
+from leaderboard.timing_table import timing_table
 from sandbox.runners.logs import printable, printable_log
 from sandbox.verdicts import VERDICT_HELP, Verdict
 from server.context import ServiceContext
@@ -325,6 +326,7 @@ def build(
         ),
         provenance=provenance[0],
         provenance_more=provenance[1],
+        timing=timing_table(evaluation.provenance) if detail and evaluation is not None else None,
         plots=plots,
         picker=picker,
         private=private,
