@@ -2,6 +2,8 @@
 # The whole test suite: installs and starts the services it uses (scripts/services.sh; as root on
 # Debian), then style, types, layer contracts and pytest with every marker. Extra arguments go to
 # pytest (e.g. `scripts/test.sh -m "not slow" tests/simulators`).
+# pytest runs on as many worker processes as the machine has cores (pytest-xdist; each test file
+# whole on one worker, tests/support/workers.py); LBD_TEST_WORKERS=N sets the number, 0 runs serially.
 # Without root or with LBD_SERVICES=none, tests that need a missing service are skipped with the
 # reason; with CI=true (or LBD_TEST_REQUIRE=docker,postgres,redis,browser) they fail instead.
 set -euo pipefail
@@ -15,4 +17,6 @@ echo "== mypy";          mypy simulators sandbox leaderboard server
 echo "== import-linter"; lint-imports
 # ROBO runner images for the docker-marked tests (skipped when the same pins/recipe are built).
 echo "== runner images"; ! docker info >/dev/null 2>&1 || lbd runner build --profile all --if-missing
-echo "== pytest";        pytest --durations=25 "$@"
+workers=${LBD_TEST_WORKERS:-$(nproc)}
+echo "== pytest ($workers workers)"
+pytest -n "$workers" --dist loadgroup --no-loadscope-reorder --durations=25 "$@"

@@ -4,6 +4,9 @@ Tests marked ``docker``, ``postgres``, ``redis`` or ``browser`` need a real serv
 reachable they are skipped with the reason shown in the summary, except when the service is
 required (``CI=true``, or ``LBD_TEST_REQUIRE`` lists it): then they fail, so CI cannot go green by
 skipping.
+
+Under pytest-xdist (scripts/test.sh) each worker gets its own Redis database, every test file runs
+whole on one worker, and files sharing a fixed host resource share a worker (tests/support/workers.py).
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ import shutil
 from pathlib import Path
 
 import pytest
+from support import workers
 
 # Before any test module loads numpy: the suite computes with the pinned BLAS kernel, whatever
 # OPENBLAS_* the calling shell has (pytest_configure checks that it took).
@@ -93,5 +97,22 @@ def pytest_runtest_setup(item: pytest.Item) -> None:
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    """Every figure the suite checks is computed with the pinned BLAS kernel."""
+    """Every figure the suite checks is computed with the pinned BLAS kernel; an xdist worker
+    takes the Redis database of its own."""
     blas.check()
+    url = os.environ.get("LBD_TEST_REDIS_URL")
+    if url and "PYTEST_XDIST_WORKER" in os.environ:
+        os.environ["LBD_TEST_REDIS_URL"] = workers.worker_redis_url(url, workers.worker_index())
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Each test joins its file's xdist group (a shared one for files using one fixed host
+    resource); under xdist the long groups are put first, each keeping its tests' order."""
+    if not config.pluginmanager.hasplugin("xdist"):
+        return
+    groups = {}
+    for item in items:
+        groups[item.nodeid] = group = workers.group_of(item.path.relative_to(REPO).as_posix())
+        item.add_marker(pytest.mark.xdist_group(group))
+    if "PYTEST_XDIST_WORKER" in os.environ:
+        items.sort(key=lambda item: workers.start_rank(groups[item.nodeid]))
