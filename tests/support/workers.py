@@ -49,6 +49,10 @@ SHARED_GROUPS: Final[dict[str, str]] = {
     "tests/sandbox/test_docker_runner.py": ROBO_EPISODES,
     "tests/sandbox/test_sandbox_harness.py": ROBO_EPISODES,
     "tests/sandbox/test_image_policy.py": ROBO_EPISODES,
+    "tests/sandbox/test_robo_under_load.py": ROBO_EPISODES,  # it also loads the machine itself
+    "tests/sandbox/test_seccomp_profile.py": ROBO_EPISODES,
+    "tests/sandbox/test_gvisor_runtime.py": ROBO_EPISODES,
+    "tests/server/test_hostile_output.py": ROBO_EPISODES,
     "tests/server/test_e2e_serve.py": ROBO_EPISODES,
     "tests/server/test_celery_chaos.py": ROBO_EPISODES,
     "tests/server/test_robo_limits_allowlist.py": ROBO_EPISODES,
