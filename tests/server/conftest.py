@@ -167,14 +167,19 @@ CHEM_ONLY = Capabilities(robo_runner=None, robo_problem="tests: no runner")
 def run_queue(
     db: Database, settings: Settings, *, worker_id: str = "test-worker", **kwargs: Any
 ) -> list[Any]:
-    """Process queued evaluations in this process with a real Worker until the queue is empty."""
+    """Process queued evaluations in this process with a real Worker (heartbeat included) until
+    the queue is empty."""
     worker = Worker(
         db, settings, kwargs.pop("capabilities", CHEM_ONLY), worker_id=worker_id, **kwargs
     )
     worker.register()
-    results = []
-    while (result := worker.process()) is not None:
-        results.append(result)
+    worker.start_heartbeat()  # as a real worker: a long evaluation keeps its lease
+    try:
+        results = []
+        while (result := worker.process()) is not None:
+            results.append(result)
+    finally:
+        worker.stop_heartbeat()
     return results
 
 

@@ -19,9 +19,12 @@ from server.db.engine import Database
 from server.evaluation.job import EvaluationJob
 from server.evaluation.outcome import Outcome
 from server.settings import Settings
+from simulators.bundle import default_bundle_path
 
 #: a valid JSON body per operation that takes one (so only the caller's role can be refused)
 BODIES: dict[tuple[str, str], dict[str, Any]] = {
+    # the bundle already hosted: adding it again is the organizer's no-op (200)
+    ("post", "/api/v1/competitions"): {"bundle": str(default_bundle_path().resolve())},
     ("post", "/api/v1/teams"): {"name": "NewTeam"},
     ("post", "/api/v1/users"): {"name": "newbie", "team": "NewTeam"},
     ("post", "/api/v1/users/{user_id}/tokens"): {"label": "x"},

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from typing import Any
-from urllib.parse import unquote_plus
 
 from conftest import ChemFiles, accepted, run_queue, submission
 from fastapi.testclient import TestClient
@@ -203,9 +202,11 @@ def test_the_organizer_page_completes_a_set_before_promoting_it(
     assert f"1 submission of the phase is not in result set {r['id']}" in shown
     first = page.post(f"{url}/promote", data=form)
     assert first.status_code == 303
-    assert "Not promoted" in unquote_plus(first.headers["location"])
+    # the outcome is a one-shot message of the session, shown on the page redirected to
+    assert "Not promoted" in page.get(first.headers["location"]).text
     assert evaluated_in(db, r["id"])[late] == "queued"
     run_queue(db, settings)
     second = page.post(f"{url}/promote", data=form)
-    assert f"Result set {r['id']} is now official" in unquote_plus(second.headers["location"])
+    assert second.status_code == 303
+    assert f"Result set {r['id']} is now official" in page.get(second.headers["location"]).text
     assert client.get(f"/api/v1/phases/{phase}/leaderboard").json()["result_set_id"] == r["id"]

@@ -34,6 +34,7 @@ SIGNED_IN = {
     ("post", "/api/v1/submissions/{submission_id}/select"),
 }
 ORGANIZER = {
+    ("post", "/api/v1/competitions"),
     ("get", "/api/v1/teams"),
     ("post", "/api/v1/teams"),
     ("get", "/api/v1/users"),
