@@ -13,9 +13,12 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, NoReturn
 
 import click
+
+if TYPE_CHECKING:
+    from server.services.errors import ServiceError
 
 
 @click.group()
@@ -36,6 +39,16 @@ def _describe(comp: Any) -> dict[str, Any]:
     }
 
 
+def _refuse(exc: ServiceError, as_json: bool) -> NoReturn:
+    """Report a refused addition (a ServiceError): one JSON object on stdout with --json, every
+    problem on stderr, exit 1."""
+    if as_json:
+        click.echo(json.dumps({"error": {"code": exc.code, "detail": exc.detail, **exc.extra}}))
+    for line in exc.extra.get("problems", [exc.detail]):
+        click.echo(line, err=True)
+    raise click.ClickException(f"{exc.code}: the competition is not added")
+
+
 @competition.command("add")
 @click.argument("bundle", type=click.Path(path_type=Path, file_okay=False))
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
@@ -51,11 +64,7 @@ def add(bundle: Path, as_json: bool) -> None:
     try:
         loaded = competition_setup.verified_bundle(bundle.resolve())
     except ServiceError as exc:
-        if as_json:
-            click.echo(json.dumps({"error": {"code": exc.code, "detail": exc.detail, **exc.extra}}))
-        for line in exc.extra.get("problems", [exc.detail]):
-            click.echo(line, err=True)
-        raise click.ClickException(f"{exc.code}: the bundle is not added") from None
+        _refuse(exc, as_json)
     db = open_database(settings)
     try:
         with db.write() as session:
@@ -64,9 +73,7 @@ def add(bundle: Path, as_json: bool) -> None:
             )
             out = {**_describe(comp), "created": created}
     except ServiceError as exc:
-        if as_json:
-            click.echo(json.dumps({"error": {"code": exc.code, "detail": exc.detail}}))
-        raise click.ClickException(f"{exc.code}: {exc.detail}") from None
+        _refuse(exc, as_json)
     finally:
         db.dispose()
     if as_json:

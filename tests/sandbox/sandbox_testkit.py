@@ -5,6 +5,8 @@ from __future__ import annotations
 import io
 import json
 import os
+import shutil
+import sys
 import zipfile
 from pathlib import Path
 from typing import Any
@@ -127,8 +129,6 @@ def host_paths(bundle: Bundle) -> list[str]:
     """Files this machine really has that a controller must not read: the bundle the worker
     scores with (its manifest, hidden targets and baselines), the checkout, the worker's Python
     environment. A probe tries exactly these instead of guessing one machine's layout."""
-    import sys
-
     checkout = Path(__file__).resolve().parents[2]
     files = [
         bundle.root / "MANIFEST.sha256",
@@ -145,8 +145,6 @@ def host_paths(bundle: Bundle) -> list[str]:
 
 def with_host_paths(case_dir: Path, bundle: Bundle, into: Path) -> Path:
     """A copy of the corpus case at ``case_dir`` in ``into`` that carries :func:`host_paths`."""
-    import shutil
-
     copy = into / case_dir.name
     shutil.copytree(case_dir, copy)
     (copy / HOST_PATHS_FILE).write_text(json.dumps(host_paths(bundle)))
