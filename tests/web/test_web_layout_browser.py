@@ -215,6 +215,10 @@ def test_keyboard_only_sign_in_and_upload(competition: Competition, browser: Bro
     server = competition.server
     token = server.create_user("kay", "keyboarders")
     page = new_page(browser, 1400, server)
+    # Playwright turns on file-chooser interception with a message it does not wait for; a
+    # listener from the start makes sure it is on long before the key press (else a loaded
+    # machine can see the native chooser open unobserved, and the wait below times out)
+    page.on("filechooser", lambda _chooser: None)
     page.goto(f"{server.url}/sign-in")
     tab_to(page, "#token")
     page.keyboard.type(token)
