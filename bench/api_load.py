@@ -591,7 +591,8 @@ def fresh_database(url: str | None) -> Iterator[str]:
         finally:
             shutil.rmtree(root, ignore_errors=True)
         return
-    from server.db.scratch import scratch_database as postgres_scratch
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests.support: the checkout
+    from tests.support.scratch_database import scratch_database as postgres_scratch
 
     with postgres_scratch(url, "lbd_bench") as scratch:
         yield scratch

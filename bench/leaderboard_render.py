@@ -38,6 +38,7 @@ import argparse
 import os
 import random
 import statistics
+import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterator
@@ -339,7 +340,8 @@ def scratch_database(server_url: str | None, root: Path) -> Iterator[str]:
     if server_url is None:
         yield f"sqlite:///{root / 'lbd.sqlite3'}"
         return
-    from server.db.scratch import scratch_database as postgres_scratch
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests.support: the checkout
+    from tests.support.scratch_database import scratch_database as postgres_scratch
 
     with postgres_scratch(server_url, "lbd_bench") as scratch:
         yield scratch

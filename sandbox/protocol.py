@@ -15,7 +15,6 @@ learns exactly what was wrong: :class:`ReplyNotJSONError`, :class:`ReplyNotNumbe
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
 from typing import Final
 
 import numpy as np
@@ -91,14 +90,6 @@ def encode_request(
     return json.dumps(message, allow_nan=False).encode("utf-8")
 
 
-def decode_request(data: bytes) -> dict[str, object]:
-    """Parse a request (used by our wrapper's tests and by stand-in controllers)."""
-    message = json.loads(data)
-    if not isinstance(message, dict) or tuple(message) != REQUEST_KEYS:
-        raise ValueError(f"not a request: keys {list(message)!r}")
-    return message
-
-
 def decode_reply(
     data: bytes, d_control: int, *, max_bytes: int = MAX_REPLY_BYTES, decimals: int = DECIMALS
 ) -> FloatArray:
@@ -149,11 +140,6 @@ def _round_finite(u: FloatArray, decimals: int) -> FloatArray:
     if overflowed.any():
         rounded = np.where(overflowed, u, rounded)
     return rounded
-
-
-def encode_reply(u: Sequence[float] | FloatArray) -> bytes:
-    """A reply as a controller sends it (for tests and stand-in controllers)."""
-    return json.dumps(np.asarray(u, dtype=np.float64).reshape(-1).tolist()).encode("utf-8")
 
 
 def _short(exc: BaseException) -> str:

@@ -24,15 +24,3 @@ class NullDispatcher:
 
     def dispatch(self, evaluation_ids: Sequence[int], track: str | None = None) -> None:
         return None
-
-
-class RecordingDispatcher:
-    """Remembers what was dispatched (tests)."""
-
-    def __init__(self) -> None:
-        self.dispatched: list[int] = []
-        self.tracks: list[str | None] = []
-
-    def dispatch(self, evaluation_ids: Sequence[int], track: str | None = None) -> None:
-        self.dispatched.extend(evaluation_ids)
-        self.tracks.extend(track for _ in evaluation_ids)

@@ -4,27 +4,16 @@ The harness drives an :class:`Episode` per trajectory (observation, target, adva
 combines the results with :func:`aggregate`. Numerics follow ``bundles/lbd2021/SPEC.md`` Part 2.
 """
 
-from simulators.robo.episode import (
-    Episode,
-    Policy,
-    SimulationDiverged,
-    run_open_loop,
-    run_policy,
-    zero_controller,
-)
+from simulators.robo.episode import Episode, SimulationDiverged
 from simulators.robo.loss import TrajectoryResult, trajectory_loss
 from simulators.robo.scoring import LossMeans, RoboScore, aggregate
 
 __all__ = [
     "Episode",
     "LossMeans",
-    "Policy",
     "RoboScore",
     "SimulationDiverged",
     "TrajectoryResult",
     "aggregate",
-    "run_open_loop",
-    "run_policy",
     "trajectory_loss",
-    "zero_controller",
 ]

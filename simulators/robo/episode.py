@@ -3,14 +3,12 @@
 The harness asks an :class:`Episode` for the observation at ``t_k`` and the target for ``t_{k+1}``,
 gets the controller's answer, and calls :meth:`Episode.advance` with it; after 200 steps
 :meth:`Episode.result` gives the loss. The episode owns the exact state; it never rounds (the wire
-protocol does). :func:`run_open_loop` drives a fixed control sequence, :func:`run_policy` an
-in-process policy, e.g. :func:`zero_controller`.
+protocol does).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 
 import numpy as np
 
@@ -19,9 +17,6 @@ from simulators.robo.dynamics import generalised_force, model_for
 from simulators.robo.kinematics import observer_for
 from simulators.robo.loss import TrajectoryResult, trajectory_loss
 from simulators.robo.stepper import StepError, WorkLimitError, WorkMeter, driver_named
-
-#: ``policy(observation, position, target_next) -> u`` (the stock ``get_input`` signature, flat).
-Policy = Callable[[FloatArray, FloatArray, FloatArray], FloatArray]
 
 
 class SimulationDiverged(Exception):  # noqa: N818 - the name is the harness API
@@ -175,42 +170,3 @@ class Episode:
             positions=positions,
             controls=controls,
         )
-
-
-def run_open_loop(
-    track: RoboTrack, trajectory: RoboTrajectory, controls: FloatArray, *, driver: str = "fast"
-) -> TrajectoryResult:
-    """Drive a trajectory with a fixed ``(200, p)`` control sequence; row k is held on step k."""
-    episode = Episode(track, trajectory, driver=driver)
-    controls = np.asarray(controls, dtype=np.float64)
-    expected = (track.n_steps, episode.system.control_dim)
-    if controls.shape != expected:
-        raise ValueError(
-            f"{trajectory.file}: controls must have shape {expected}, got {controls.shape}"
-        )
-    for u in controls:
-        episode.advance(u)
-    return episode.result()
-
-
-def zero_controller(system: RoboSystem) -> Policy:
-    """The all-zero input (the 2021 ``zero`` baseline; scores 100 on every trajectory)."""
-    p = system.control_dim
-
-    def policy(observation: FloatArray, position: FloatArray, target: FloatArray) -> FloatArray:
-        return np.zeros(p)
-
-    return policy
-
-
-def run_policy(
-    track: RoboTrack, trajectory: RoboTrajectory, policy: Policy, *, driver: str = "fast"
-) -> TrajectoryResult:
-    """Drive a trajectory with an in-process policy, fed as the 2021 harness feeds a controller.
-
-    No rounding and no time limits: this is for tests and self-checks, not for participant code.
-    """
-    episode = Episode(track, trajectory, driver=driver)
-    while not episode.done:
-        episode.advance(policy(episode.observation(), episode.position(), episode.target_next()))
-    return episode.result()

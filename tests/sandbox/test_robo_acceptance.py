@@ -16,7 +16,7 @@ import pytest
 from sandbox_testkit import CORPUS, zip_bytes
 
 from simulators.bundle import Bundle, PhaseName
-from simulators.robo.episode import run_policy, zero_controller
+from tests.support.robo_episodes import run_policy, zero_controller
 
 LBD = [sys.executable, "-m", "server.cli.main"]
 REPO = Path(__file__).resolve().parents[2]

@@ -30,7 +30,7 @@ from sandbox.runners.cgroups import CGROUP_ROOT, PARENT_CPU_SHARES, PARENT_NAME
 from sandbox.runners.workdir import DEFAULT_TMPFS_ROOT
 from sandbox.verdicts import Verdict
 from simulators.bundle import Bundle
-from simulators.robo.episode import run_policy
+from tests.support.robo_episodes import run_policy
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from support.robo_controllers import burning_tracker

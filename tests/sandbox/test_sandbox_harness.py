@@ -22,7 +22,7 @@ from sandbox.runners.base import ResourceLimits, RunnerError
 from sandbox.runners.logs import TRUNCATION_NOTE, LogBuffer
 from sandbox.verdicts import Verdict
 from simulators.bundle import Bundle
-from simulators.robo.episode import run_policy
+from tests.support.robo_episodes import run_policy
 
 NO_CORES = CorePlan.from_setting("none")
 

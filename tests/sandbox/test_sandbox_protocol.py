@@ -17,9 +17,16 @@ from sandbox.protocol import (
     ReplyTooLargeError,
     ReplyWrongShapeError,
     decode_reply,
-    decode_request,
     encode_request,
 )
+
+
+def decode_request(data: bytes) -> dict[str, object]:
+    """A request as a controller parses it: a JSON object with the 2021 keys in their order."""
+    message = json.loads(data)
+    if not isinstance(message, dict) or tuple(message) != REQUEST_KEYS:
+        raise ValueError(f"not a request: keys {list(message)!r}")
+    return message
 
 
 def test_request_keys_in_2021_order_and_rounded_to_6_decimals() -> None:

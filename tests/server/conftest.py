@@ -24,12 +24,12 @@ from server.bootstrap import first_organizer, load_competition
 from server.db import migrate
 from server.db.base import Base
 from server.db.engine import Database
-from server.db.scratch import scratch_database
 from server.queue.capabilities import Capabilities
-from server.queue.dispatch import RecordingDispatcher
 from server.queue.worker import Worker
 from server.settings import Settings
 from simulators.bundle import default_bundle_path
+from tests.support.dispatch import RecordingDispatcher
+from tests.support.scratch_database import scratch_database
 
 BUNDLE = default_bundle_path()
 AJOO = BUNDLE / "chem" / "prize_winners" / "1_Ajoo" / "submission.csv"

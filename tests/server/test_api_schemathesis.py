@@ -29,10 +29,10 @@ from server.app import create_app
 from server.bootstrap import first_organizer, load_competition
 from server.db.engine import Database
 from server.db.models import Role, User
-from server.queue.dispatch import RecordingDispatcher
 from server.services import accounts
 from server.services.audit import Actor
 from server.settings import Settings
+from tests.support.dispatch import RecordingDispatcher
 
 pytestmark = pytest.mark.slow
 

@@ -20,8 +20,8 @@ from tests_server_helpers import PROBLEM, auth
 
 from server.db.engine import Database
 from server.db.models import StoredBlob
-from server.queue.dispatch import RecordingDispatcher
 from server.settings import Settings
+from tests.support.dispatch import RecordingDispatcher
 
 # ACCEPTANCE.md, CHEM: Ajoo's validation score (6 decimals printed) and per-system figures (4)
 AJOO_VALIDATION = 0.084143

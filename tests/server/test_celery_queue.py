@@ -30,10 +30,10 @@ from server.queue.celery_app import TASK
 from server.queue.celery_dispatch import CeleryDispatcher
 from server.queue.celery_worker import CeleryWorker, WorkerSetupError, resolve_tracks
 from server.queue.deadlines import REDISPATCH_BACKOFF_CAP, dispatch_deadline
-from server.queue.dispatch import RecordingDispatcher
 from server.queue.janitor_loop import JanitorLoop
 from server.queue.recording import Recorded
 from server.settings import Settings
+from tests.support.dispatch import RecordingDispatcher
 
 
 def messages(client: Any, queue: str) -> list[int]:

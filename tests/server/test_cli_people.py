@@ -21,9 +21,9 @@ from service_stack import free_port, wait_for
 from server.app import create_app
 from server.cli.main import cli
 from server.db.engine import Database
-from server.queue.dispatch import RecordingDispatcher
 from server.queue.worker import Worker
 from server.settings import Settings
+from tests.support.dispatch import RecordingDispatcher
 
 AJOO_VALIDATION = 0.0841433490361742
 AJOO_FINAL = 0.08900573360205216

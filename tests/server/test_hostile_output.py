@@ -22,8 +22,8 @@ from server.cli.main import cli
 from server.db.engine import Database
 from server.db.models import Evaluation, EvaluationState
 from server.queue.capabilities import Capabilities
-from server.queue.dispatch import RecordingDispatcher
 from server.settings import Settings
+from tests.support.dispatch import RecordingDispatcher
 
 CORPUS = Path(__file__).resolve().parents[1] / "corpus" / "robo"
 #: the corpus case's output, then a crash at the first step (the evaluation ends quickly)

@@ -14,8 +14,8 @@ import pytest
 from sqlalchemy import text
 
 from server.db.engine import Checkpointer, Database
-from server.queue.dispatch import RecordingDispatcher
 from server.queue.wakeup import WakeupDispatcher, WakeupListener, decode, encode, socket_address
+from tests.support.dispatch import RecordingDispatcher
 
 WRITER = """
 import sys

@@ -33,10 +33,10 @@ from server.db.models import (
 from server.evaluation.job import EvaluationJob
 from server.evaluation.outcome import Outcome, SystemOutcome
 from server.queue import janitor, leases, recording
-from server.queue.dispatch import RecordingDispatcher
 from server.queue.recording import Recorded
 from server.queue.worker import Worker
 from server.settings import Settings
+from tests.support.dispatch import RecordingDispatcher
 
 
 def scored(value: float) -> Outcome:

@@ -22,8 +22,8 @@ from tests_server_helpers import auth
 from server.app import create_app
 from server.db.engine import Database
 from server.db.models import AuditEvent, Evaluation, QuotaCounter, Submission
-from server.queue.dispatch import RecordingDispatcher
 from server.settings import Settings
+from tests.support.dispatch import RecordingDispatcher
 
 
 def _free_port() -> int:

@@ -34,10 +34,10 @@ from server.context import ServiceContext
 from server.db.base import utcnow
 from server.db.engine import Database
 from server.db.models import Evaluation, Phase, User
-from server.queue.dispatch import RecordingDispatcher
 from server.services import reruns, submissions
 from server.services.audit import Actor
 from server.settings import Settings
+from tests.support.dispatch import RecordingDispatcher
 
 pytestmark = pytest.mark.postgres
 

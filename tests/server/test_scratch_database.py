@@ -10,7 +10,7 @@ from sqlalchemy import create_engine, text
 from sqlalchemy.engine import make_url
 from sqlalchemy.exc import DBAPIError
 
-from server.db import scratch
+from tests.support import scratch_database as scratch
 
 pytestmark = pytest.mark.postgres
 

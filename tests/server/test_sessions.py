@@ -18,10 +18,10 @@ from tests_server_helpers import PROBLEM, auth
 from server.db.base import utcnow
 from server.db.engine import Database
 from server.db.models import ApiToken, User, WebSession
-from server.queue.dispatch import RecordingDispatcher
 from server.queue.janitor_loop import JanitorLoop
 from server.settings import Settings
 from server.web.session import COOKIE, csrf_token
+from tests.support.dispatch import RecordingDispatcher
 
 
 def browser(client: TestClient, token: str | None = None) -> TestClient:

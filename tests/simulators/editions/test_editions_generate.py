@@ -16,8 +16,9 @@ from simulators.bundle import MANIFEST_NAME, Bundle, load_bundle
 from simulators.bundle_verify import verify_bundle
 from simulators.editions import chem_recipe, oracle
 from simulators.editions.generate import EditionError, new_edition, parse_hide
-from simulators.robo.episode import Episode, run_policy, zero_controller
+from simulators.robo.episode import Episode
 from simulators.robo.loss import trajectory_loss
+from tests.support.robo_episodes import run_policy, zero_controller
 
 
 def _csv(bundle: Bundle, rel: str) -> list[dict[str, str]]:

@@ -10,14 +10,8 @@ import pytest
 from robo_golden import sine_controls
 
 from simulators.bundle import RoboSystem, RoboTrack
-from simulators.robo import (
-    Episode,
-    SimulationDiverged,
-    run_open_loop,
-    run_policy,
-    stepper,
-    zero_controller,
-)
+from simulators.robo import Episode, SimulationDiverged, stepper
+from tests.support.robo_episodes import run_open_loop, run_policy, zero_controller
 
 
 def test_stepping_reports_the_protocol_quantities(track: RoboTrack) -> None:

@@ -11,7 +11,7 @@ import pytest
 from robo_golden import DEFAULT_FILES, first_trajectory, read_golden
 
 from simulators.bundle import FloatArray, RoboTrack, RoboTrajectory
-from simulators.robo import Episode, SimulationDiverged, run_policy, zero_controller
+from simulators.robo import Episode, SimulationDiverged
 from simulators.robo.stepper import (
     MAX_INTERNAL_STEPS,
     MAX_RHS_PER_STEP,
@@ -20,6 +20,7 @@ from simulators.robo.stepper import (
     TRAJECTORY_WORK_RULE,
     WorkMeter,
 )
+from tests.support.robo_episodes import run_policy, zero_controller
 
 UNBOUNDED = {"per_step": 10**9, "per_trajectory": 10**12}
 

@@ -18,7 +18,8 @@ import math
 import pytest
 
 from simulators.bundle import RoboTrack, RoboTrajectory
-from simulators.robo import TrajectoryResult, aggregate, run_policy, zero_controller
+from simulators.robo import TrajectoryResult, aggregate
+from tests.support.robo_episodes import run_policy, zero_controller
 
 #: Half a unit in the 8th decimal (the baselines' rounding), plus the simulator's own error.
 DEV2_TOLERANCE = 5e-9 + 1e-10
