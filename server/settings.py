@@ -30,11 +30,12 @@ from __future__ import annotations
 import json
 from enum import StrEnum
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Final, Literal
+from typing import TYPE_CHECKING, Any, Final
 
 from pydantic import Field, PrivateAttr, ValidationError, field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from sandbox.runners.names import RequestedRunner
 from simulators import blas
 
 if TYPE_CHECKING:
@@ -194,7 +195,7 @@ class Settings(BaseSettings):
         description="run ROBO controllers as plain subprocesses when no Docker engine answers "
         "(NO isolation: trusted code only)",
     )
-    runner: Literal["auto", "docker", "local"] = Field(
+    runner: RequestedRunner = Field(
         default="auto",
         description="auto: docker when an engine answers, else local only if allowed",
     )

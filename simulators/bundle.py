@@ -32,6 +32,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from simulators.image_policy import CompetitionImages, ImagePolicyError, parse_image_policy
+from simulators.names import PHASES as PHASES
+from simulators.names import TRACKS as TRACKS
+from simulators.names import PhaseName as PhaseName
+from simulators.names import phase_selector
 
 MANIFEST_NAME = "MANIFEST.sha256"
 COMPETITION_NAME = "competition.json"
@@ -39,13 +43,10 @@ COMPETITION_NAME = "competition.json"
 BUNDLE_FORMAT = "lbd-bundle/1"
 #: the competition's ROBO image policy (optional; see simulators.image_policy)
 IMAGE_POLICY_FILE = "robo/images.json"
-PHASES: tuple[str, ...] = ("validation", "final")
-TRACKS: tuple[str, ...] = ("chem", "robo")
 VISIBILITIES: tuple[str, ...] = ("public", "on_publish")
 COUNTING_RULES: tuple[str, ...] = ("best", "last", "selected")
 #: a competition's slug: what URLs and the database name it by
 SLUG_PATTERN = re.compile(r"^[a-z0-9][a-z0-9-]{0,62}[a-z0-9]$")
-PhaseName = Literal["validation", "final", "all"]
 RobotKind = Literal["Prismatic2", "Rotational2", "Rotational3"]
 ROBOT_KINDS: tuple[RobotKind, ...] = ("Prismatic2", "Rotational2", "Rotational3")
 #: Names the 2021 evaluator printed for the robot kinds.
@@ -88,12 +89,6 @@ def write_manifest(root: Path) -> Path:
 def select_phase(phase: PhaseName, item_phase: str) -> bool:
     """Whether an item (system, instance, trajectory) of ``item_phase`` is scored in ``phase``."""
     return phase == "all" or item_phase == phase
-
-
-def _check_phase_name(phase: str) -> PhaseName:
-    if phase not in (*PHASES, "all"):
-        raise ValueError(f"unknown phase {phase!r}: expected one of validation, final, all")
-    return phase  # type: ignore[return-value]
 
 
 # --------------------------------------------------------------------------------------------
@@ -226,7 +221,7 @@ def parse_competition(spec: Any, where: str) -> CompetitionSpec:
     if problems:
         field_name, message = problems[0]
         raise BundleError(f"broken bundle: {where}: {field_name}: {message}")
-    phases = {
+    phases: dict[str, PhaseSpec] = {
         name: PhaseSpec(
             title=str(raw["title"]),
             visibility=str(raw["visibility"]),
@@ -304,11 +299,11 @@ class ChemTrack:
         raise KeyError(name)
 
     def instances_for(self, phase: PhaseName) -> tuple[ChemInstance, ...]:
-        _check_phase_name(phase)
+        phase_selector(phase)
         return tuple(i for i in self.instances if select_phase(phase, i.phase))
 
     def systems_for(self, phase: PhaseName) -> tuple[ChemSystem, ...]:
-        _check_phase_name(phase)
+        phase_selector(phase)
         return tuple(s for s in self.systems if select_phase(phase, s.phase))
 
     @cached_property
@@ -443,11 +438,11 @@ class RoboTrack:
         raise KeyError(name)
 
     def trajectories_for(self, phase: PhaseName) -> tuple[RoboTrajectory, ...]:
-        _check_phase_name(phase)
+        phase_selector(phase)
         return tuple(t for t in self.trajectories if select_phase(phase, t.phase))
 
     def systems_for(self, phase: PhaseName) -> tuple[RoboSystem, ...]:
-        _check_phase_name(phase)
+        phase_selector(phase)
         return tuple(s for s in self.systems if select_phase(phase, s.phase))
 
 
@@ -858,4 +853,4 @@ def default_bundle_path() -> Path:
 
 def phases_of(phase: PhaseName) -> Sequence[str]:
     """The concrete phases a phase selector covers."""
-    return PHASES if phase == "all" else (_check_phase_name(phase),)
+    return PHASES if phase == "all" else (phase_selector(phase),)

@@ -12,22 +12,20 @@ import logging
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 from sandbox.images import PROFILES
 from sandbox.runners.base import Runner, RunnerError
+from sandbox.runners.names import REQUESTED_RUNNERS, RunnerName
 
 log = logging.getLogger(__name__)
-
-RunnerName = Literal["auto", "docker", "local"]
-RUNNER_NAMES: tuple[RunnerName, ...] = ("auto", "docker", "local")
 
 
 @dataclass(frozen=True)
 class RunnerConfig:
     """Which backend, with which options; ``create`` builds it (in any process)."""
 
-    name: Literal["docker", "local"]
+    name: RunnerName
     options: Mapping[str, Any] = field(default_factory=dict)
 
     def create(self, *, reap: bool = True) -> Runner:
@@ -65,8 +63,8 @@ def choose_runner(
     when a profile's image is missing or not the vetted one (only the 2021 profile falls back,
     to current: the same runtime).
     """
-    if requested not in RUNNER_NAMES:
-        raise ValueError(f"unknown runner {requested!r}: expected one of {RUNNER_NAMES}")
+    if requested not in REQUESTED_RUNNERS:
+        raise ValueError(f"unknown runner {requested!r}: expected one of {REQUESTED_RUNNERS}")
     tags: dict[str, str] = {name: p.tag for name, p in PROFILES.items()}
     if images:
         tags.update(images)

@@ -22,6 +22,7 @@ import click
 from sandbox.bundle_budgets import check_budgets
 from simulators.bundle import Bundle, BundleError, default_bundle_path, load_bundle, write_manifest
 from simulators.bundle_verify import verify_bundle
+from simulators.names import TRACKS, track_name
 
 
 @click.group()
@@ -154,9 +155,7 @@ def new(
 
 @bundle.command("check")
 @click.argument("path", type=click.Path(path_type=Path), default=default_bundle_path)
-@click.option(
-    "--track", type=click.Choice(["chem", "robo", "all"]), default="all", show_default=True
-)
+@click.option("--track", type=click.Choice([*TRACKS, "all"]), default="all", show_default=True)
 @click.option(
     "--chem-iterations", type=click.IntRange(0, 50), default=6, show_default=True,
     help="Steps of the CHEM oracle's search (0: best of its starting controls).",
@@ -167,7 +166,7 @@ def check(path: Path, track: str, chem_iterations: int, as_json: bool) -> None:
     from simulators.editions.check import check_bundle, report_lines
 
     loaded = _load(path)
-    tracks = ("chem", "robo") if track == "all" else (track,)
+    tracks = TRACKS if track == "all" else (track_name(track),)
     report = check_bundle(
         loaded, tracks=tracks, chem_iterations=chem_iterations,
         progress=lambda m: click.echo(m, err=True),

@@ -40,8 +40,8 @@ from sandbox.budgets import Budgets
 from sandbox.cores import DEFAULT_LOCK_DIR, CorePlan
 from sandbox.evaluate import RoboEvaluation, evaluate_robo
 from sandbox.images import ImageAllowlist
-from sandbox.runners import RUNNER_NAMES
 from sandbox.runners.logs import printable
+from sandbox.runners.names import REQUESTED_RUNNERS
 from sandbox.verdicts import Verdict
 from server.cli.score import EXIT_INTERNAL, EXIT_INVALID, EXIT_SCORED
 from server.services.jsonsafe import json_safe
@@ -129,7 +129,7 @@ def _progress(enabled: bool) -> Any:
 )
 @click.option(
     "--runner",
-    type=click.Choice(RUNNER_NAMES),
+    type=click.Choice(REQUESTED_RUNNERS),
     default="auto",
     show_default=True,
     help="docker (isolated), local (a plain subprocess: NOT isolated) or auto (docker if usable).",

@@ -5,13 +5,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any
+
+from sandbox.runners.names import RunnerName as RunnerName
 
 if TYPE_CHECKING:
     from sandbox.cores import CorePlan
     from sandbox.images import ImageAllowlist
-
-RunnerName = Literal["docker", "local"]
 
 
 @dataclass(frozen=True)

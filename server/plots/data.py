@@ -51,6 +51,7 @@ from leaderboard.plots.robo import (
 from server.evaluation import series as series_codec
 from simulators.bundle import Bundle, ChemTrack
 from simulators.chem.model import fine_grid, interval_t_eval
+from simulators.names import phase_selector
 
 KINDS: Mapping[str, tuple[str, ...]] = {
     "robo": ("grid", "timing", "trajectory"),
@@ -202,7 +203,7 @@ def zero_control(bundle: Bundle, phase: str) -> dict[str, ChemTrace]:
             return found
         track = bundle.chem
         zeros = np.zeros((len(track.instances), track.control_dim))
-        scored = score_controls(track, zeros, phase, keep_curves=True)  # type: ignore[arg-type]
+        scored = score_controls(track, zeros, phase_selector(phase), keep_curves=True)
         curves = scored.curves
         out = {
             inst.id: ChemTrace(

@@ -34,6 +34,7 @@ from server.services.audit import SYSTEM, Actor
 from server.services.errors import ConflictError, InvalidBundleError
 from simulators.bundle import Bundle
 from simulators.bundle_verify import verify_bundle
+from simulators.names import phase_selector
 
 TRACK_TITLES = {
     "chem": "CHEM: controlling reaction networks",
@@ -46,7 +47,7 @@ def robo_budgets(bundle: Bundle, phase: str) -> dict[str, Any]:
     """The 2021 harness budgets (SPEC.md 2.9) for a ROBO phase with the bundle's overrides
     (``competition.json`` ``budgets.robo``), as :class:`sandbox.budgets.Budgets` fields; the total
     is written out (2021: 32 s x the phase's trajectories = 7680 s)."""
-    n = len(bundle.robo.trajectories_for(phase))  # type: ignore[arg-type]
+    n = len(bundle.robo.trajectories_for(phase_selector(phase)))
     budgets = Budgets.from_track(bundle.robo, **bundle.competition.budgets.get("robo", {}))
     return budgets.replace(total_s=budgets.total_for(n)).as_dict()
 

@@ -24,6 +24,7 @@ from simulators.bundle import Bundle, FloatArray
 from simulators.chem.scoring import score_controls
 from simulators.editions.chem_oracle import chem_oracle
 from simulators.editions.oracle import track_target, zero_input
+from simulators.names import TRACKS, TrackName
 from simulators.robo.loss import trajectory_loss
 
 #: a system whose zero-control score is within this factor of the oracle's is nearly trivial
@@ -58,7 +59,7 @@ class Spread:
 class SystemCheck:
     """One CHEM system or ROBO robot: the zero and oracle losses over its items."""
 
-    track: str
+    track: TrackName
     name: str
     phase: str
     n: int
@@ -249,7 +250,7 @@ def _compare(
 def check_bundle(
     bundle: Bundle,
     *,
-    tracks: Sequence[str] = ("chem", "robo"),
+    tracks: Sequence[TrackName] = TRACKS,
     chem_iterations: int = 6,
     progress: Progress = lambda _message: None,
 ) -> CheckReport:
@@ -272,7 +273,7 @@ def report_lines(report: CheckReport) -> list[str]:
                 f"{track.upper()} {phase:<10} zero {values['zero']:>9.{decimals}f}   "
                 f"oracle {values['oracle']:>9.{decimals}f}"
             )
-    for track in ("chem", "robo"):
+    for track in TRACKS:
         rows = [s for s in report.systems if s.track == track]
         if not rows:
             continue

@@ -35,6 +35,7 @@ from simulators.editions.chem_edition import ChemPlan, build_chem
 from simulators.editions.formats import json_text
 from simulators.editions.robo_edition import RoboPlan, RobotFiles
 from simulators.editions.robots import SET_WORDS
+from simulators.names import TRACKS
 
 #: bumped whenever a recipe changes what a seed produces
 GENERATOR_VERSION: Final = 1
@@ -80,7 +81,7 @@ def parse_hide(values: Sequence[str]) -> tuple[tuple[str, ...], tuple[str, ...]]
     robo: list[str] = []
     for value in values:
         track, sep, names = value.partition(":")
-        if not sep or track not in ("chem", "robo"):
+        if not sep or track not in TRACKS:
             raise EditionError(
                 f"--hide {value!r}: expected chem:NAME[,NAME...] or robo:NAME[,NAME...]"
             )

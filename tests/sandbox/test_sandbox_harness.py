@@ -22,13 +22,14 @@ from sandbox.runners.base import ResourceLimits, RunnerError
 from sandbox.runners.logs import TRUNCATION_NOTE, LogBuffer
 from sandbox.verdicts import Verdict
 from simulators.bundle import Bundle
+from simulators.names import PhaseName
 from tests.support.robo_episodes import run_policy
 
 NO_CORES = CorePlan.from_setting("none")
 
 
-def first(bundle: Bundle, n: int, phase: str = "validation") -> list[str]:
-    return [t.file for t in bundle.robo.trajectories_for(phase)][:n]  # type: ignore[arg-type]
+def first(bundle: Bundle, n: int, phase: PhaseName = "validation") -> list[str]:
+    return [t.file for t in bundle.robo.trajectories_for(phase)][:n]
 
 
 # ---------------------------------------------------------------------------- budgets

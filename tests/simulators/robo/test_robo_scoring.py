@@ -10,13 +10,14 @@ import numpy as np
 import pytest
 
 from simulators.bundle import KIND_NICKNAMES, RoboTrack
+from simulators.names import PhaseKind
 from simulators.robo import TrajectoryResult, aggregate
 
 
-def _fake_results(track: RoboTrack, phase: str) -> list[TrajectoryResult]:
+def _fake_results(track: RoboTrack, phase: PhaseKind) -> list[TrajectoryResult]:
     """Results with distinct, known loss terms derived from each trajectory's sysid and repetition."""
     results = []
-    for t in track.trajectories_for(phase):  # type: ignore[arg-type]
+    for t in track.trajectories_for(phase):
         system = track.system(t.system)
         base = t.sysid + t.repetition / 100
         results.append(
@@ -37,9 +38,9 @@ def _fake_results(track: RoboTrack, phase: str) -> list[TrajectoryResult]:
 
 
 @pytest.mark.parametrize("phase", ["validation", "final"])
-def test_means_over_the_phase(track: RoboTrack, phase: str) -> None:
+def test_means_over_the_phase(track: RoboTrack, phase: PhaseKind) -> None:
     results = _fake_results(track, phase)
-    score = aggregate(track, phase, results)  # type: ignore[arg-type]
+    score = aggregate(track, phase, results)
     assert score.n_trajectories == 240
     assert score.score == pytest.approx(sum(r.loss for r in results) / 240, rel=1e-14)
     assert set(score.kinds) == set(KIND_NICKNAMES.values())

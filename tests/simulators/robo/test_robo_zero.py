@@ -18,6 +18,7 @@ import math
 import pytest
 
 from simulators.bundle import RoboTrack, RoboTrajectory
+from simulators.names import PhaseKind
 from simulators.robo import TrajectoryResult, aggregate
 from tests.support.robo_episodes import run_policy, zero_controller
 
@@ -50,12 +51,12 @@ def test_zero_controller_scores_hundred_on_one_trajectory_per_robot(track: RoboT
 
 @pytest.mark.slow
 @pytest.mark.parametrize("phase", ["validation", "final"])
-def test_zero_controller_phase_score_is_hundred(track: RoboTrack, phase: str) -> None:
-    trajectories = track.trajectories_for(phase)  # type: ignore[arg-type]
+def test_zero_controller_phase_score_is_hundred(track: RoboTrack, phase: PhaseKind) -> None:
+    trajectories = track.trajectories_for(phase)
     results = [_zero_run(track, t) for t in trajectories]
     for trajectory, result in zip(trajectories, results, strict=True):
         _check_scores_hundred(trajectory, result)
-    score = aggregate(track, phase, results)  # type: ignore[arg-type]
+    score = aggregate(track, phase, results)
     assert score.n_trajectories == 240
     assert f"{score.score:.3f}" == "100.000"
     assert score.score == pytest.approx(100.0, abs=1e-6)
