@@ -22,11 +22,6 @@ def precision_for(track: str) -> int:
     return TRACK_PRECISION.get(track, DEFAULT_PRECISION)
 
 
-def is_number(value: float | None) -> bool:
-    """Whether ``value`` is a finite number (None and NaN are "no score")."""
-    return value is not None and math.isfinite(value)
-
-
 def number(value: float | None, decimals: int) -> str:
     """``value`` with ``decimals`` decimals; an em dash for a missing or non-finite value."""
     if value is None or value != value:  # None or NaN
@@ -41,13 +36,6 @@ def full(value: float | None) -> str:
     if value is None:
         return ""
     return repr(float(value))
-
-
-def sort_key(value: float | None) -> str:
-    """A sort key for the page's script: the exact value, missing and NaN as ``inf`` (rank last)."""
-    if not is_number(value):
-        return "inf"
-    return repr(float(value))  # type: ignore[arg-type]
 
 
 def as_utc(moment: datetime) -> datetime:

@@ -65,13 +65,6 @@ class CancelledError(ChannelError):
 
 
 @dataclass
-class Answer:
-    reply: bytes | None  # None: no answer within the budget
-    waited_s: float
-    request_id: int
-
-
-@dataclass
 class Channel:
     """A DEALER connected to one controller's REP socket."""
 
@@ -158,12 +151,6 @@ class Channel:
     def next_id(self) -> int:
         """The id the next request will carry."""
         return self._next_id
-
-    def ask(self, request: bytes, budget_s: float) -> Answer:
-        """Send ``request`` and wait at most ``budget_s`` for its answer."""
-        rid, sent = self.send(request, budget_s)
-        reply = self.wait(rid, sent + budget_s - time.perf_counter())
-        return Answer(reply, time.perf_counter() - sent, rid)
 
     def send(self, request: bytes, give_up_s: float) -> tuple[int, float]:
         """Send ``request``; returns its id and when it was sent (``perf_counter``). While there

@@ -370,9 +370,6 @@ class ImageAllowlist:
             out["imported"] = {name: image.as_dict() for name, image in self.imported.items()}
         return out
 
-    def patterns(self) -> Iterable[str]:
-        return (pattern for pattern, _ in self.entries)
-
     def with_import(self, image: ImportedImage, accepts: Sequence[str] = ()) -> ImageAllowlist:
         """This list with ``image`` recorded (replacing one of that name) and names mapped to it."""
         imported = {**self.imported, image.name: image}

@@ -1,5 +1,5 @@
-"""What a running service holds: settings, database, blob store, dispatcher, bundles, and the
-process's leaderboard cache.
+"""What a running service holds: settings, database, dispatcher, bundles, and the process's
+leaderboard cache.
 
 Built once by the entry point and handed to :func:`server.app.create_app`; request handlers get it
 from ``request.app.state.ctx``.
@@ -17,7 +17,6 @@ from server.queue.dispatch import Dispatcher, NullDispatcher
 from server.services.board_cache import BoardCache
 from server.services.generation_reads import GenerationReads
 from server.settings import Settings
-from server.storage.blobs import BlobStore
 from simulators.bundle import Bundle
 
 
@@ -25,7 +24,6 @@ from simulators.bundle import Bundle
 class ServiceContext:
     settings: Settings
     db: Database
-    blobs: BlobStore
     dispatcher: Dispatcher = field(default_factory=NullDispatcher)
     boards: BoardCache = field(default_factory=BoardCache)
     #: :meth:`bundle` by (recorded path, checksum)
@@ -38,7 +36,6 @@ class ServiceContext:
         return cls(
             settings=settings,
             db=db or Database(settings.resolved_database_url()),
-            blobs=BlobStore(settings.data_dir / "blobs"),
             dispatcher=dispatcher or NullDispatcher(),
             boards=BoardCache(enabled=settings.leaderboard_cache),
         )

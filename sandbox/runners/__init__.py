@@ -11,7 +11,6 @@ from __future__ import annotations
 import logging
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 from sandbox.images import PROFILES
@@ -118,8 +117,3 @@ def _fallback(local: RunnerChoice, why: str) -> RunnerChoice:
     message = f"falling back to the local runner, which does NOT isolate the controller: {why}"
     log.warning("%s", message)
     return RunnerChoice(local.config, None, None, (message,))
-
-
-def bundle_paths_to_hide(bundle_root: Path) -> tuple[Path, ...]:
-    """What a local bubblewrap sandbox hides: the bundle with the hidden targets and baselines."""
-    return (bundle_root,)

@@ -49,14 +49,6 @@ def _v2() -> bool:
     return (CGROUP_ROOT / "cgroup.controllers").exists()
 
 
-def parent_dirs(parent: str) -> dict[str, Path]:
-    """controller -> directory of the parent (v1: per controller; v2: one directory as "all")."""
-    name = parent.strip("/")
-    if _v2():
-        return {"all": CGROUP_ROOT / name}
-    return {c: CGROUP_ROOT / c / name for c in ("cpu", "memory", "pids")}
-
-
 def _mem_total() -> int | None:
     try:
         for line in Path("/proc/meminfo").read_text().splitlines():
