@@ -12,6 +12,16 @@ from datetime import datetime
 
 from leaderboard.entries import Ranked
 
+__all__ = [
+    "Board",
+    "BoardRow",
+    "Column",
+    "PhaseTab",
+    "board_rows",
+    "chem_system_columns",
+    "robo_kind_columns",
+]
+
 
 @dataclass(frozen=True)
 class Column:

@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 from datetime import datetime
 from enum import StrEnum
 
+__all__ = ["CountingRule", "Entry", "Ranked"]
+
 
 class CountingRule(StrEnum):
     """Which of a team's submissions counts for the leaderboard of a phase.

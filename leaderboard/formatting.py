@@ -11,6 +11,18 @@ import math
 from collections.abc import Mapping
 from datetime import UTC, datetime, timedelta
 
+__all__ = [
+    "MISSING",
+    "duration",
+    "full",
+    "iso",
+    "minute_utc",
+    "number",
+    "precision_for",
+    "relative",
+    "timestamp",
+]
+
 #: Decimals the 2021 evaluator printed per track (SPEC.md 1.8 and 2.7).
 TRACK_PRECISION: Mapping[str, int] = {"chem": 4, "robo": 3}
 DEFAULT_PRECISION = 4

@@ -6,6 +6,8 @@ from dataclasses import dataclass, field
 
 from leaderboard.board import PhaseTab
 
+__all__ = ["Frame", "Viewer"]
+
 
 @dataclass(frozen=True)
 class Viewer:

@@ -6,6 +6,19 @@ from __future__ import annotations
 from dataclasses import dataclass
 from datetime import datetime
 
+__all__ = [
+    "DiffLine",
+    "FailureCount",
+    "FailureLine",
+    "PhaseLink",
+    "ResultSetLine",
+    "ResultSetsPage",
+    "RunningLine",
+    "StatusPage",
+    "WaitingLine",
+    "WorkerLine",
+]
+
 
 @dataclass(frozen=True)
 class RunningLine:

@@ -15,6 +15,8 @@ from datetime import datetime
 from leaderboard.board import BoardRow
 from leaderboard.participant_page import Download
 
+__all__ = ["OverviewPage", "PhaseSummary", "Rule", "TrackOverview"]
+
 
 @dataclass(frozen=True)
 class Rule:

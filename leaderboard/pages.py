@@ -25,6 +25,23 @@ from leaderboard.participant_page import MePage
 from leaderboard.static_files import version
 from leaderboard.submission_page import SubmissionPage
 
+__all__ = [
+    "RULE_TEXT",
+    "my_row",
+    "render_board",
+    "render_board_region",
+    "render_home",
+    "render_me",
+    "render_message",
+    "render_overview",
+    "render_publish_confirmation",
+    "render_result_sets",
+    "render_sign_in",
+    "render_status",
+    "render_submission",
+    "static_url",
+]
+
 TEMPLATES_DIR = Path(__file__).resolve().parent / "templates"
 RULE_TEXT: Mapping[str, str] = {
     "best": "the best scored submission",

@@ -6,6 +6,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from datetime import datetime
 
+__all__ = ["Download", "MePage", "MySubmission", "PhaseSlot", "Problem"]
+
 
 @dataclass(frozen=True)
 class MySubmission:

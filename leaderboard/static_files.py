@@ -11,6 +11,8 @@ from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
 
+__all__ = ["STATIC_DIR", "asset", "version"]
+
 MEDIA_TYPES = {".css": "text/css; charset=utf-8", ".js": "text/javascript; charset=utf-8"}
 NAMES = ("lbd.css", "lbd.js")
 STATIC_DIR = Path(__file__).resolve().parent / "static"

@@ -13,6 +13,18 @@ from datetime import datetime
 
 from leaderboard.timing_table import TimingTable
 
+__all__ = [
+    "Actions",
+    "Choice",
+    "Fact",
+    "FactGroup",
+    "Picker",
+    "PlotImage",
+    "SubmissionPage",
+    "SystemLine",
+    "WarningLine",
+]
+
 ACTIVE_STATES = frozenset({"queued", "running"})
 
 

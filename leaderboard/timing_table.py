@@ -14,6 +14,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Final
 
+__all__ = ["TimingTable", "timing_table"]
+
 CAUSES: Final = ("cpu", "wait", "platform")
 STATS: Final = ("p50", "p99", "max")
 

@@ -12,6 +12,28 @@ import re
 from urllib.parse import quote as _quote
 from urllib.parse import urlencode
 
+__all__ = [
+    "board",
+    "board_status",
+    "cancel_mine",
+    "home",
+    "me",
+    "organizer",
+    "organizer_status",
+    "plot",
+    "publish_confirmation",
+    "result_set_action",
+    "result_sets",
+    "sign_in",
+    "sign_out",
+    "static",
+    "submission",
+    "submission_action",
+    "submission_progress",
+    "upload",
+    "upload_chosen",
+]
+
 STATIC_PREFIX = "/static"
 _UNRESERVED = re.compile(r"[A-Za-z0-9_.~-]+")
 

@@ -42,6 +42,18 @@ from typing import IO, Any, Final
 
 from simulators.errors import Location, SubmissionError
 
+__all__ = [
+    "Member",
+    "SafeZip",
+    "UploadLimits",
+    "count_folders",
+    "file_chunks",
+    "is_zip",
+    "prepare_dest",
+    "safe_dir",
+    "write_new",
+]
+
 #: a zip starts with a local file header (or, when empty, with the end record)
 ZIP_SIGNATURES: Final = (b"PK\x03\x04", b"PK\x05\x06")
 #: the file-system limit on one part of a path (NAME_MAX), in bytes

@@ -29,6 +29,8 @@ from typing import Any
 
 from simulators.bundle import RoboTrack
 
+__all__ = ["Budgets"]
+
 
 @dataclass(frozen=True)
 class Budgets:

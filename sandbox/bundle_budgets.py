@@ -14,6 +14,8 @@ from sandbox.budgets import Budgets
 from simulators.bundle import Bundle
 from simulators.bundle_verify import Report
 
+__all__ = ["check_budgets"]
+
 
 def check_budgets(loaded: Bundle, report: Report) -> None:
     """The phase budgets of ``competition.json`` are fields of the runner's Budgets, in range."""

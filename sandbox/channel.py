@@ -28,6 +28,15 @@ from zmq.utils.monitor import recv_monitor_message
 
 from sandbox.runners.base import ControllerHandle, ExitInfo
 
+__all__ = [
+    "CancelledError",
+    "Channel",
+    "ChannelProtocolError",
+    "ControllerExitedError",
+    "StartupStalledError",
+    "StartupTimeoutError",
+]
+
 _SLICE_S: Final = 0.05
 _ID_BYTES: Final = 8
 

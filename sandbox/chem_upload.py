@@ -20,6 +20,8 @@ from typing import Final
 from sandbox.archive import Member, SafeZip, UploadLimits, is_zip
 from simulators.errors import Location, SubmissionError
 
+__all__ = ["chem_csv"]
+
 _IGNORED_TOP: Final = frozenset({"__MACOSX"})
 _LISTED: Final = 8  # names shown in a message
 

@@ -29,6 +29,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
 
+__all__ = [
+    "DEFAULT_LOCK_DIR",
+    "CoreLease",
+    "CorePlan",
+    "CoreWaitCancelledError",
+    "acquire",
+    "default_reserved",
+    "leave_reserved",
+    "lock_directory",
+    "parse_cpu_list",
+    "try_acquire",
+]
+
 log = logging.getLogger(__name__)
 
 DEFAULT_LOCK_DIR: Final = Path("/run/lbd-cores")

@@ -46,6 +46,8 @@ from simulators.errors import Location, SubmissionError
 from simulators.robo.loss import TrajectoryResult
 from simulators.robo.scoring import RoboScore, aggregate
 
+__all__ = ["SERVER_CAPS", "RoboEvaluation", "evaluate_robo"]
+
 log = logging.getLogger(__name__)
 
 LOG_TAIL_TOTAL = 64 << 10

@@ -56,6 +56,15 @@ from simulators.bundle import FloatArray, RoboTrack, RoboTrajectory
 from simulators.robo.episode import Episode, SimulationDiverged
 from simulators.robo.loss import TrajectoryResult
 
+__all__ = [
+    "EpisodeFactory",
+    "HarnessOutcome",
+    "LateStep",
+    "TrajectoryRun",
+    "run_trajectories",
+    "split_blocks",
+]
+
 log = logging.getLogger(__name__)
 
 #: libzmq drops a connection whose peer sends a message larger than this

@@ -39,6 +39,25 @@ from typing import Any, Final, Literal
 from simulators.errors import Location, SubmissionError
 from simulators.image_policy import UNKNOWN_ACTIONS, CompetitionImages, UnknownAction
 
+__all__ = [
+    "IMAGE_REPOSITORY",
+    "IMPORT_NAME",
+    "PROFILES",
+    "PROFILE_NAMES",
+    "PYTHON_INTERPRETER",
+    "RUNTIMES",
+    "R_ENVIRONMENT",
+    "R_EXECUTABLE",
+    "ImageAllowlist",
+    "ImagePolicy",
+    "ImportedImage",
+    "Interpreter",
+    "Launch",
+    "ProfileName",
+    "RunnerProfile",
+    "UnknownImages",
+]
+
 ProfileName = Literal["current", "2021", "r"]
 PROFILE_NAMES: Final[tuple[ProfileName, ...]] = ("current", "2021", "r")
 IMAGE_REPOSITORY: Final = "lbd-runner"

@@ -26,6 +26,8 @@ import threading
 from collections.abc import Callable, Iterator
 from typing import IO, Any, Final
 
+__all__ = ["JobProcess", "events"]
+
 _LENGTH: Final = struct.Struct(">Q")
 
 

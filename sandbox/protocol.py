@@ -20,6 +20,19 @@ from typing import Final
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+__all__ = [
+    "MAX_REPLY_BYTES",
+    "REQUEST_KEYS",
+    "ReplyError",
+    "ReplyNotFiniteError",
+    "ReplyNotJSONError",
+    "ReplyNotNumbersError",
+    "ReplyTooLargeError",
+    "ReplyWrongShapeError",
+    "decode_reply",
+    "encode_request",
+]
+
 REQUEST_KEYS: Final = ("system", "init", "d_control", "state", "target", "position")
 DECIMALS: Final = 6
 #: A reply of 6 numbers is about 100 bytes; anything near this cap is not a control.

@@ -30,6 +30,16 @@ from typing import Final
 
 from sandbox.runners.labels import process_start_time
 
+__all__ = [
+    "MAX_AGE_S",
+    "PREFIX",
+    "create_scratch",
+    "host_tag",
+    "owner_prefix",
+    "remove_scratch",
+    "stale_scratch",
+]
+
 log = logging.getLogger(__name__)
 
 PREFIX: Final = "lbd-robo-"

@@ -46,6 +46,23 @@ import numpy as np
 
 from simulators.bundle import FloatArray
 
+__all__ = [
+    "LATE_CAUSES",
+    "HarnessThreads",
+    "Split",
+    "StealClock",
+    "TaskSample",
+    "ThreadReader",
+    "external_delay",
+    "harness_delay",
+    "late_cause",
+    "percentiles_ms",
+    "runnable_threads",
+    "schedstat_available",
+    "split",
+    "summarise",
+]
+
 NS: Final = 1e-9
 
 

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from enum import StrEnum
 
+__all__ = ["VERDICT_HELP", "Verdict"]
+
 
 class Verdict(StrEnum):
     SCORED = "scored"

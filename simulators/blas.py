@@ -32,6 +32,20 @@ from dataclasses import asdict, dataclass
 from functools import cache
 from typing import Final
 
+__all__ = [
+    "CORETYPE_SETTING",
+    "DEFAULT_CORETYPE",
+    "DEFAULT_L2_SIZE",
+    "L2_SIZE_SETTING",
+    "BlasPinError",
+    "check",
+    "cpu_problem",
+    "cpu_problem_for_flags",
+    "pin",
+    "pinned_environment",
+    "provenance",
+]
+
 DEFAULT_CORETYPE: Final = "Haswell"
 DEFAULT_L2_SIZE: Final = "512"
 #: the project's settings (read from the environment: they must be known before numpy loads)

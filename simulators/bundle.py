@@ -37,6 +37,33 @@ from simulators.names import TRACKS as TRACKS
 from simulators.names import PhaseName as PhaseName
 from simulators.names import phase_selector
 
+__all__ = [
+    "BUNDLE_FORMAT",
+    "COMPETITION_NAME",
+    "IMAGE_POLICY_FILE",
+    "KIND_NICKNAMES",
+    "MANIFEST_NAME",
+    "PHASES",
+    "ROBOT_KINDS",
+    "SLUG_PATTERN",
+    "TRACKS",
+    "Baselines",
+    "Bundle",
+    "BundleError",
+    "ChemInstance",
+    "ChemTrack",
+    "FloatArray",
+    "PhaseName",
+    "RoboSystem",
+    "RoboTrack",
+    "RoboTrajectory",
+    "competition_problems",
+    "default_bundle_path",
+    "full_observation_columns",
+    "load_bundle",
+    "write_manifest",
+]
+
 MANIFEST_NAME = "MANIFEST.sha256"
 COMPETITION_NAME = "competition.json"
 #: the format ``competition.json`` declares (``format``); a bundle without the file is this format

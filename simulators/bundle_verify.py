@@ -40,6 +40,8 @@ from simulators.bundle import (
 )
 from simulators.image_policy import ImagePolicyError, parse_image_policy
 
+__all__ = ["Report", "verify_bundle"]
+
 #: problems reported per file at most (then "and N more")
 PER_FILE: Final = 20
 SPECIES: Final = ("Y", *(f"Z{i}" for i in range(1, 15)))

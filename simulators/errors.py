@@ -12,6 +12,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+__all__ = ["Location", "SubmissionError", "SubmissionWarning"]
+
 
 @dataclass(frozen=True)
 class Location:

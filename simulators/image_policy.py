@@ -25,6 +25,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Final, Literal
 
+__all__ = [
+    "UNKNOWN_ACTIONS",
+    "CompetitionImages",
+    "ImagePolicyError",
+    "UnknownAction",
+    "parse_image_policy",
+]
+
 UnknownAction = Literal["run", "refuse"]
 UNKNOWN_ACTIONS: Final[tuple[UnknownAction, ...]] = ("run", "refuse")
 _KEYS: Final = frozenset({"description", "images", "unknown_images", "default_profile"})

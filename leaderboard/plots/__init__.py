@@ -6,4 +6,6 @@ cached images of old results are re-rendered instead of served stale.
 
 from __future__ import annotations
 
+__all__ = ["PLOT_VERSION"]
+
 PLOT_VERSION = "3"

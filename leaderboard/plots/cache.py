@@ -17,6 +17,8 @@ from pathlib import Path
 
 from leaderboard.plots import PLOT_VERSION
 
+__all__ = ["PlotCache", "plot_key"]
+
 
 def plot_key(
     result_id: str, kind: str, fmt: str, item: str | None = None, version: str = PLOT_VERSION

@@ -35,6 +35,16 @@ from leaderboard.plots.render import (
     style,
 )
 
+__all__ = [
+    "CONTROLS_INCHES",
+    "INSTANCE_INCHES",
+    "ChemTrace",
+    "controls_figure",
+    "distribution_figure",
+    "distribution_inches",
+    "instance_figure",
+]
+
 FloatArray = NDArray[np.float64]
 
 SCORED_WINDOW = (40.0, 80.0)

@@ -19,6 +19,28 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from PIL import Image
 
+__all__ = [
+    "BASELINE",
+    "EFFORT",
+    "ERROR",
+    "FORMATS",
+    "LATE",
+    "LEGEND_PT",
+    "MEDIA_TYPES",
+    "REALIZED",
+    "TARGET",
+    "TICK_PT",
+    "TITLE_PT",
+    "WINDOW",
+    "ImageFormat",
+    "margins",
+    "new_figure",
+    "pixels",
+    "png_pixels",
+    "style",
+    "to_bytes",
+]
+
 ImageFormat = Literal["png", "svg"]
 FORMATS: tuple[ImageFormat, ...] = ("png", "svg")
 MEDIA_TYPES: dict[str, str] = {"png": "image/png", "svg": "image/svg+xml"}

@@ -35,6 +35,21 @@ from leaderboard.plots.render import (
     style,
 )
 
+__all__ = [
+    "ANSWER_TIMES_INCHES",
+    "TRAJECTORY_INCHES",
+    "RoboTrace",
+    "StepTimings",
+    "answer_times_figure",
+    "control_effort",
+    "grid_inches",
+    "grid_shape",
+    "short_label",
+    "thumbnail_grid_figure",
+    "tracking_error",
+    "trajectory_figure",
+]
+
 FloatArray = NDArray[np.float64]
 
 #: A trajectory loss at or above this is flagged in the grid (the zero controller scores 100).

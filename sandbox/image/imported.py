@@ -44,6 +44,8 @@ from sandbox.images import (
 )
 from sandbox.runners.seccomp import profile_text
 
+__all__ = ["import_image"]
+
 Log = Callable[[str], None]
 #: the container environment recorded in a flattened image (the runner sets it again at start)
 _SMOKE: Final[Mapping[str, tuple[str, ...]]] = {

@@ -17,6 +17,8 @@ from sandbox.images import PROFILES
 from sandbox.runners.base import Runner, RunnerError
 from sandbox.runners.names import REQUESTED_RUNNERS, RunnerName
 
+__all__ = ["RunnerChoice", "RunnerConfig", "choose_runner"]
+
 log = logging.getLogger(__name__)
 
 

@@ -23,6 +23,17 @@ from sandbox.runners.logs import LogBuffer
 from sandbox.submission import Layout
 from sandbox.timing import TaskSample
 
+__all__ = [
+    "SERVER_CAPS",
+    "SOCKET_NAME",
+    "ControllerHandle",
+    "ExitInfo",
+    "LaunchSpec",
+    "ResourceLimits",
+    "Runner",
+    "RunnerError",
+]
+
 SOCKET_NAME: Final = "socket"
 
 

@@ -26,6 +26,20 @@ from typing import Any, Final
 
 from sandbox.timing import TaskSample, ThreadReader, runnable_threads
 
+__all__ = [
+    "CGROUP_ROOT",
+    "PARENT_CPU_SHARES",
+    "PARENT_CPU_WEIGHT_V2",
+    "PARENT_MEMORY_FRACTION",
+    "PARENT_NAME",
+    "PARENT_PIDS",
+    "ContainerCgroup",
+    "apply_parent",
+    "block_device_for",
+    "find_container_cgroup",
+    "parent_for",
+]
+
 log = logging.getLogger(__name__)
 
 CGROUP_ROOT: Final = Path("/sys/fs/cgroup")

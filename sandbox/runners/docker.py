@@ -60,6 +60,18 @@ from sandbox.timing import TaskSample
 from sandbox.wrapper import WRAPPER_SCRIPT
 from simulators import blas
 
+__all__ = [
+    "CFS_PERIOD_US",
+    "CONTAINER_ENV",
+    "CONTROLLER_UID",
+    "SUBMISSION_IN_CONTAINER",
+    "WORKDIR_IN_CONTAINER",
+    "DockerRunner",
+    "docker_client",
+    "image_id",
+    "runtime_problem",
+]
+
 log = logging.getLogger(__name__)
 
 CONTROLLER_UID: Final = 65534

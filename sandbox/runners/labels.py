@@ -17,6 +17,23 @@ from typing import Any, Final
 
 from sandbox.runners.base import LaunchSpec
 
+__all__ = [
+    "LABEL_DEADLINE",
+    "LABEL_HOST",
+    "LABEL_OWNER",
+    "LABEL_OWNER_CONTAINER",
+    "LABEL_RUN",
+    "LABEL_SANDBOX",
+    "SANDBOX_FILTER",
+    "container_incarnation",
+    "container_labels",
+    "own_container_id",
+    "owner_alive",
+    "owner_container_label",
+    "owner_token",
+    "process_start_time",
+]
+
 LABEL_SANDBOX: Final = "lbd.sandbox"
 LABEL_RUN: Final = "lbd.run"
 LABEL_JOB: Final = "lbd.job"

@@ -39,6 +39,8 @@ from sandbox.timing import TaskSample, ThreadReader, runnable_threads
 from sandbox.wrapper import WRAPPER_SCRIPT
 from simulators import blas
 
+__all__ = ["SCRATCH_DIRS", "LocalRunner", "ProcessTree"]
+
 log = logging.getLogger(__name__)
 
 NOT_ISOLATED = (

@@ -16,6 +16,8 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable, Iterable
 
+__all__ = ["TRUNCATION_NOTE", "LogBuffer", "printable", "printable_log", "tail_bytes"]
+
 TRUNCATION_NOTE = "[... earlier output dropped ...]\n"
 
 

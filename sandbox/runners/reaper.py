@@ -31,6 +31,8 @@ from sandbox.runners.labels import (
 )
 from sandbox.runners.workdir import remove_stale_workdirs
 
+__all__ = ["Reaper", "is_orphan", "remove_run"]
+
 log = logging.getLogger(__name__)
 
 

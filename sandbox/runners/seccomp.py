@@ -34,6 +34,16 @@ from functools import cache
 from pathlib import Path
 from typing import Any, Final
 
+__all__ = [
+    "DENIED",
+    "DOCKER_DEFAULT",
+    "SOCKET_FAMILIES",
+    "build_profile",
+    "docker_default",
+    "profile_text",
+    "seccomp_option",
+]
+
 DOCKER_DEFAULT: Final = Path(__file__).with_name("seccomp_docker_default.json")
 
 DENIED: Final = frozenset(

@@ -29,6 +29,8 @@ from typing import Final
 from sandbox.runners.base import SOCKET_NAME, LaunchSpec
 from sandbox.runners.labels import owner_alive, owner_token
 
+__all__ = ["DEFAULT_TMPFS_ROOT", "Workdir", "create_workdir", "remove_stale_workdirs"]
+
 log = logging.getLogger(__name__)
 
 DEFAULT_TMPFS_ROOT: Final = Path("/run/lbd-sandbox")

@@ -43,6 +43,15 @@ from numpy.typing import NDArray
 
 from simulators.chem.model import FloatArray, IntArray, SimulationError
 
+__all__ = [
+    "ERROR_EXPONENT",
+    "MAX_FACTOR",
+    "MIN_FACTOR",
+    "SAFETY",
+    "LockstepResult",
+    "integrate_lockstep",
+]
+
 #: right-hand side ``f(x (m, n), rates (m, r), forcing (m, f)) -> (m, n)``, elementwise per row
 NDArrayBool = NDArray[np.bool_]
 Rhs = Callable[[FloatArray, FloatArray, FloatArray], FloatArray]

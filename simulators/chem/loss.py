@@ -22,6 +22,15 @@ import numpy as np
 
 from simulators.chem.model import FloatArray
 
+__all__ = [
+    "CONTROL_COST_DIVISOR",
+    "deviation_start_index",
+    "j_ctrl",
+    "j_ctrl_rows",
+    "j_dev",
+    "j_dev_rows",
+]
+
 #: the deviation integral starts at the fine-grid point nearest to this time
 DEVIATION_START: float = 40.0
 #: J_ctrl = sqrt(mean squared control) / CONTROL_COST_DIVISOR

@@ -20,6 +20,18 @@ from typing import Final
 import numpy as np
 from numpy.typing import NDArray
 
+__all__ = [
+    "FloatArray",
+    "IntArray",
+    "SimulationError",
+    "dynamic_controls",
+    "fine_grid",
+    "inflows",
+    "interval_forcing",
+    "interval_t_eval",
+    "rhs",
+]
+
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
 

@@ -12,6 +12,8 @@ from scipy.integrate import solve_ivp
 
 from simulators.chem.model import FloatArray, SimulationError, rhs
 
+__all__ = ["simulate_instance"]
+
 
 def simulate_instance(
     x0: FloatArray,

@@ -28,6 +28,8 @@ from simulators.chem.model import (
     rhs,
 )
 
+__all__ = ["METHODS", "ChemScore", "Method", "score_controls", "simulate_y"]
+
 Method = Literal["lockstep", "solve_ivp"]
 METHODS: tuple[Method, ...] = ("lockstep", "solve_ivp")
 

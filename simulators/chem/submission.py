@@ -46,6 +46,19 @@ from simulators.bundle import ChemTrack
 from simulators.chem.model import FloatArray
 from simulators.errors import Location, SubmissionError, SubmissionWarning
 
+__all__ = [
+    "DEFAULT_MAX_BYTES",
+    "DEFAULT_MAX_COLUMNS",
+    "DEFAULT_MAX_LINES",
+    "ID_COLUMN",
+    "MAX_REPORTED",
+    "RULES",
+    "WARNINGS",
+    "find_submission_file",
+    "parse_submission",
+    "read_submission_file",
+]
+
 DEFAULT_MAX_BYTES: Final = 8 * 1024 * 1024
 #: lines read at most (blank ones included); a submission has one row per instance (600 in 2021)
 DEFAULT_MAX_LINES: Final = 100_000

@@ -27,6 +27,8 @@ from simulators.editions.oracle import track_target, zero_input
 from simulators.names import TRACKS, TrackName
 from simulators.robo.loss import trajectory_loss
 
+__all__ = ["check_bundle", "report_lines"]
+
 #: a system whose zero-control score is within this factor of the oracle's is nearly trivial
 TRIVIAL_RATIO: Final = 1.5
 #: the zero input should deviate at least this much more than the oracle (d_0 / d_L)

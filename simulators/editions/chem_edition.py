@@ -27,6 +27,8 @@ from simulators.editions.seeds import (
     stream_seed,
 )
 
+__all__ = ["ChemPlan", "build_chem"]
+
 TRAINING_RULES: Final = {
     0: "X0 = U(0,1)^2 iid (15), u ~ N(0, 2^2) iid (8), independent",
     1: "confounded: v = AA H + eps, H ~ N(0, I_10); X0 = v[0:15]^2, u = v[15:23]",

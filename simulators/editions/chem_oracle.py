@@ -29,6 +29,8 @@ from simulators.chem.loss import (
 from simulators.chem.model import IntArray, fine_grid, interval_t_eval
 from simulators.editions.chem_recipe import simulate
 
+__all__ = ["chem_oracle"]
+
 FD_STEP: Final = 0.05
 #: Levenberg-Marquardt damping tried each iteration, relative to the mean curvature
 DAMPING: Final = (1e-4, 1e-3, 1e-2, 1e-1, 1.0)

@@ -19,6 +19,18 @@ from simulators.chem.lockstep_rk45 import LockstepResult, integrate_lockstep
 from simulators.chem.model import inflows, interval_forcing, interval_t_eval, rhs
 from simulators.editions.seeds import DRAWN_SEED_HIGH, rng
 
+__all__ = [
+    "TARGET_DECIMALS",
+    "ChemSystemDraw",
+    "draw_instance",
+    "draw_observation_mask",
+    "draw_systems",
+    "draw_training",
+    "noisy",
+    "rates_2021_random",
+    "simulate",
+]
+
 #: 2021's six designs (``corind``), one per pair of systems (system_01/02, 03/04, ...)
 DESIGNS: Final[tuple[tuple[int, int], ...]] = ((0, 1), (1, 1), (0, 1), (1, 1), (1, 2), (0, 0))
 #: 2021's rate pattern of each pair: slow (0.1/0.05), fast (0.5/0.7), mixed, random U(0.2, 0.5)

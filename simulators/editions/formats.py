@@ -17,6 +17,8 @@ import numpy as np
 
 from simulators.bundle import FloatArray
 
+__all__ = ["as_written", "csv_text", "exact", "f6", "json_text"]
+
 
 def f6(value: float) -> str:
     return f"{float(value):.6f}"

@@ -37,6 +37,8 @@ from simulators.editions.robo_edition import RoboPlan, RobotFiles
 from simulators.editions.robots import SET_WORDS
 from simulators.names import TRACKS
 
+__all__ = ["EditionError", "EditionOptions", "new_edition", "parse_hide"]
+
 #: bumped whenever a recipe changes what a seed produces
 GENERATOR_VERSION: Final = 1
 MAX_ROBOTS: Final = 4 * len(SET_WORDS)

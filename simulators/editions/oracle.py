@@ -30,6 +30,17 @@ from simulators.robo.dynamics import FORCE_SCALE
 from simulators.robo.episode import Episode
 from simulators.robo.kinematics import observer_for
 
+__all__ = [
+    "PLACEHOLDER_BASELINES",
+    "REFERENCE_SPAN",
+    "Oracle",
+    "Run",
+    "drive_to_point",
+    "lqr_gain",
+    "track_target",
+    "zero_input",
+]
+
 #: LQR weights of SPEC.md 2.11: position error 10, velocity error 1, acceleration 0.01
 STATE_WEIGHTS: Final = (10.0, 10.0, 1.0, 1.0)
 CONTROL_WEIGHT: Final = 0.01

@@ -44,6 +44,8 @@ from simulators.editions.workspace import (
 )
 from simulators.robo.episode import SimulationDiverged
 
+__all__ = ["RoboEditionError", "RoboPlan", "RobotFiles", "assemble", "build_robot", "plan_robots"]
+
 #: a drawn target is redrawn when its oracle fails or does not beat the zero input
 MAX_REDRAWS: Final = 50
 

@@ -32,6 +32,8 @@ import numpy as np
 
 from simulators.bundle import ROBOT_KINDS, FloatArray, RoboSystem, full_observation_columns
 
+__all__ = ["SET_WORDS", "draw_robots"]
+
 INTERFACES: Final = ("identity", "square", "rectangular-small", "rectangular")
 PRISMATIC_SCALE: Final = 3 * math.sqrt(math.pi) / 4
 PRISMATIC_FACTOR: Final = (6 / 7, 7 / 6)

@@ -15,6 +15,17 @@ from typing import Final
 
 import numpy as np
 
+__all__ = [
+    "CHEM_INSTANCE",
+    "CHEM_TRAINING",
+    "DRAWN_SEED_HIGH",
+    "ROBO_TRAJECTORY",
+    "item_id",
+    "item_seed",
+    "rng",
+    "stream_seed",
+]
+
 SEED_MODULUS: Final = 2**32
 #: 2021's seed formulas (multipliers of sysid and repetition): SPEC.md 1.6 and 2.6
 CHEM_INSTANCE: Final = (71993, 999331)

@@ -24,6 +24,17 @@ from simulators.bundle import FloatArray
 from simulators.editions.formats import as_written
 from simulators.editions.workspace import Workspace
 
+__all__ = [
+    "PATH_REPETITIONS",
+    "REPETITIONS",
+    "SHAPE_REPETITIONS",
+    "SPLINE_REPETITIONS",
+    "TargetError",
+    "distant_pair",
+    "shapes",
+    "spline",
+]
+
 SPLINE_REPETITIONS: Final = (0, 2, 4, 6, 8)
 PATH_REPETITIONS: Final = (10, 12, 14, 16, 18)
 SHAPE_REPETITIONS: Final = tuple(range(20, 30))

@@ -27,6 +27,8 @@ from simulators.bundle import FloatArray, RoboSystem
 from simulators.editions.seeds import DRAWN_SEED_HIGH, ROBO_TRAJECTORY, item_seed, rng
 from simulators.robo.kinematics import observation
 
+__all__ = ["IKError", "Workspace", "common_workspace", "ik_seed", "inverse_kinematics", "workspace"]
+
 #: random points stay this fraction of the workspace's size inside its edges
 POINT_MARGIN: Final = 0.1
 IK_TOLERANCE: Final = 1e-9

@@ -25,6 +25,8 @@ from numpy.linalg import _umath_linalg
 
 from simulators.bundle import FloatArray, RoboSystem
 
+__all__ = ["FORCE_SCALE", "Rhs", "generalised_force", "model_for", "solve"]
+
 #: ``f(t, x) -> dx/dt``; may modify ``x`` in place (prismatic joint limits, see the module docstring).
 Rhs = Callable[[float, FloatArray], FloatArray]
 

@@ -18,6 +18,8 @@ from simulators.robo.kinematics import observer_for
 from simulators.robo.loss import TrajectoryResult, trajectory_loss
 from simulators.robo.stepper import StepError, WorkLimitError, WorkMeter, driver_named
 
+__all__ = ["Episode", "SimulationDiverged"]
+
 
 class SimulationDiverged(Exception):  # noqa: N818 - the name is the harness API
     """The state stopped being finite (or LSODA gave up) during the step ``step`` (0-based), or

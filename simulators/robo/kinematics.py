@@ -14,6 +14,8 @@ import numpy as np
 
 from simulators.bundle import FloatArray, RoboSystem
 
+__all__ = ["observation", "observer_for"]
+
 Observe = Callable[[FloatArray], FloatArray]
 
 

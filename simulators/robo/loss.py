@@ -24,6 +24,8 @@ import numpy as np
 
 from simulators.bundle import Baselines, FloatArray
 
+__all__ = ["TrajectoryResult", "trajectory_loss"]
+
 LOSS_CAP = 100.0
 #: ln 200: the zero input's deviation maps to a scaled deviation of 200 / 2 = 100.
 _LOG_ZERO_RATIO = math.log(200.0)

@@ -17,6 +17,8 @@ import numpy as np
 from simulators.bundle import KIND_NICKNAMES, PhaseName, RoboTrack
 from simulators.robo.loss import TrajectoryResult
 
+__all__ = ["TERMS", "LossMeans", "RoboScore", "aggregate"]
+
 TERMS: tuple[str, ...] = ("loss", "dev", "scaled_dev", "ctrl", "scaled_ctrl")
 
 

@@ -42,6 +42,21 @@ from scipy.integrate import _odepack, solve_ivp
 from simulators.bundle import FloatArray
 from simulators.robo.dynamics import Rhs
 
+__all__ = [
+    "DRIVERS",
+    "MAX_INTERNAL_STEPS",
+    "MAX_RHS_PER_STEP",
+    "MAX_RHS_PER_TRAJECTORY",
+    "STEP_WORK_RULE",
+    "TRAJECTORY_WORK_RULE",
+    "StepError",
+    "WorkLimitError",
+    "WorkMeter",
+    "driver_named",
+    "step_lsoda",
+    "step_solve_ivp",
+]
+
 #: scipy's ``ode('lsoda')`` defaults that ``solve_ivp`` leaves alone.
 _MXSTEP: Final = 500
 _MAX_ORDER_NONSTIFF: Final = 12
