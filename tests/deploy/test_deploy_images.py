@@ -20,6 +20,7 @@ from click.testing import CliRunner
 from deploy_support import REPO
 
 from server.cli import images
+from server.stack_images import docker_build, recipes
 
 STAND_IN_DOCKER = """#!/bin/sh
 echo "$*" >> "{calls}"
@@ -40,17 +41,17 @@ def _tree(root: Path, files: dict[str, str]) -> Path:
 
 def test_hash_depends_on_content_paths_and_exec_bits(tmp_path: Path) -> None:
     root = _tree(tmp_path, {"a/x.py": "1", "a/y.txt": "2", "b.sh": "echo"})
-    files = images._listed_files(root, ["a", "b.sh"])
+    files = recipes._listed_files(root, ["a", "b.sh"])
     assert files == ["a/x.py", "a/y.txt", "b.sh"]
-    first = images.recipe_hash(root, files)
-    assert images.recipe_hash(root, files) == first
+    first = recipes.recipe_hash(root, files)
+    assert recipes.recipe_hash(root, files) == first
     (root / "a/x.py").write_text("2")
-    changed = images.recipe_hash(root, files)
+    changed = recipes.recipe_hash(root, files)
     assert changed != first
     (root / "b.sh").chmod((root / "b.sh").stat().st_mode | stat.S_IXUSR)
-    assert images.recipe_hash(root, files) != changed
+    assert recipes.recipe_hash(root, files) != changed
     (root / "a/x.py").rename(root / "a/z.py")
-    assert images.recipe_hash(root, images._listed_files(root, ["a", "b.sh"])) != changed
+    assert recipes.recipe_hash(root, recipes._listed_files(root, ["a", "b.sh"])) != changed
 
 
 def test_caches_and_bytecode_are_not_inputs(tmp_path: Path) -> None:
@@ -58,27 +59,27 @@ def test_caches_and_bytecode_are_not_inputs(tmp_path: Path) -> None:
         tmp_path,
         {"pkg/m.py": "x", "pkg/__pycache__/m.cpython-311.pyc": "b", "pkg/n.pyc": "b"},
     )
-    assert images._listed_files(root, ["pkg"]) == ["pkg/m.py"]
+    assert recipes._listed_files(root, ["pkg"]) == ["pkg/m.py"]
 
 
 def test_app_inputs_cover_sources_bundles_and_pins() -> None:
-    files = images.recipe_files(REPO, images.RECIPES["app"])
+    files = recipes.recipe_files(REPO, recipes.RECIPES["app"])
     assert "requirements/runtime.txt" in files
     assert "deploy/offline/common.sh" in files
     assert "bundles/lbd2021/MANIFEST.sha256" in files
     assert "server/cli/images.py" in files
     assert "pyproject.toml" in files
     assert not [f for f in files if f.endswith(".pyc") or "__pycache__" in f]
-    pg = images.recipe_files(REPO, images.RECIPES["postgres"])
+    pg = recipes.recipe_files(REPO, recipes.RECIPES["postgres"])
     assert "deploy/entrypoints/postgres-entrypoint.sh" in pg
     assert not [f for f in pg if f.startswith("server/")]
 
 
 def test_missing_recipe_input_is_an_error_naming_it(tmp_path: Path) -> None:
-    recipe = images.Recipe("x", "deploy/offline/x.sh", ("deploy/offline/x.sh", "nope.txt"))
+    recipe = recipes.Recipe("x", "deploy/offline/x.sh", ("deploy/offline/x.sh", "nope.txt"))
     _tree(tmp_path, {"deploy/offline/common.sh": "", "deploy/offline/x.sh": ""})
-    with pytest.raises(images.ImageBuildError, match=r"recipe x: missing inputs nope\.txt"):
-        images.recipe_files(tmp_path, recipe)
+    with pytest.raises(recipes.ImageBuildError, match=r"recipe x: missing inputs nope\.txt"):
+        recipes.recipe_files(tmp_path, recipe)
 
 
 def test_source_tree_exports_a_commit_without_working_tree_edits(tmp_path: Path) -> None:
@@ -90,17 +91,17 @@ def test_source_tree_exports_a_commit_without_working_tree_edits(tmp_path: Path)
     subprocess.run([*git, "commit", "-qm", "c"], check=True)
     (repo / "server/x.py").write_text("edited\n")
     (repo / "server/new.py").write_text("untracked\n")
-    with images.source_tree(repo, "HEAD") as exported:
+    with recipes.source_tree(repo, "HEAD") as exported:
         assert (exported / "server/x.py").read_text() == "1\n"
         assert not (exported / "server/new.py").exists()
         assert os.access(exported / "deploy/offline/common.sh", os.X_OK)
-        files = images._listed_files(exported, ["server", "deploy"])
+        files = recipes._listed_files(exported, ["server", "deploy"])
         assert files == ["deploy/offline/common.sh", "server/x.py"]
-    with images.source_tree(repo, None) as same:
+    with recipes.source_tree(repo, None) as same:
         assert same == repo
     with (
-        pytest.raises(images.ImageBuildError, match="cannot export nope"),
-        images.source_tree(repo, "nope"),
+        pytest.raises(recipes.ImageBuildError, match="cannot export nope"),
+        recipes.source_tree(repo, "nope"),
     ):
         pass
 
@@ -123,12 +124,12 @@ def test_build_is_skipped_when_an_image_has_the_hash(
     result = CliRunner().invoke(images.images, ["build", "redis", "--json"])
     assert result.exit_code == 0, result.output
     state = json.loads(result.output)
-    recipe_hash = images.recipe_hash(REPO, images.recipe_files(REPO, images.RECIPES["redis"]))
+    recipe_hash = recipes.recipe_hash(REPO, recipes.recipe_files(REPO, recipes.RECIPES["redis"]))
     assert state["recipe_hash"] == recipe_hash
     assert state["built"] is False
     assert state["image_id"] == "sha256:feed"
     lines = calls.read_text().splitlines()
-    assert f"label={images.HASH_LABEL}={recipe_hash}" in lines[0]
+    assert f"label={recipes.HASH_LABEL}={recipe_hash}" in lines[0]
     assert lines[1:3] == [
         f"tag sha256:feed lbd-eval/redis:{recipe_hash[:12]}",
         "tag sha256:feed lbd-eval/redis:latest",
@@ -148,7 +149,7 @@ def test_prune_keeps_latest_and_the_newest_hash_tags(
         "handmade sha256:h 2025-01-01 10:00:00 +0000 UTC",
     ]
     calls = _stand_in(tmp_path, monkeypatch, "\n".join(rows) + "\n")
-    removed = images.prune(images.RECIPES["app"], keep=2)
+    removed = docker_build.prune(recipes.RECIPES["app"], keep=2)
     assert removed == ["lbd-eval/app:aaaaaaaaaaaa", "lbd-eval/app:999999999999"]
     rmi = [line for line in calls.read_text().splitlines() if line.startswith("rmi")]
     assert rmi == ["rmi lbd-eval/app:aaaaaaaaaaaa", "rmi lbd-eval/app:999999999999"]
@@ -177,9 +178,9 @@ def test_failed_recipe_reports_its_log_tail(
         tmp_path / "repo",
         {"deploy/offline/common.sh": "", "deploy/offline/bad.sh": "echo broken step; exit 3\n"},
     )
-    recipe = images.Recipe("bad", "deploy/offline/bad.sh", ("deploy/offline/bad.sh",))
-    with pytest.raises(images.ImageBuildError, match=r"failed \(exit 3\)[\s\S]*broken step"):
-        images.build(root, recipe)
+    recipe = recipes.Recipe("bad", "deploy/offline/bad.sh", ("deploy/offline/bad.sh",))
+    with pytest.raises(recipes.ImageBuildError, match=r"failed \(exit 3\)[\s\S]*broken step"):
+        docker_build.build(root, recipe)
 
 
 # -- recipe syntax --------------------------------------------------------------------------------
