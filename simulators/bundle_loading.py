@@ -4,7 +4,7 @@ failure a :class:`~simulators.bundle_files.BundleError` naming the file."""
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -100,6 +100,29 @@ def load_chem(reader: BundleReader) -> ChemTrack:
     if timegrid.shape != (20,) or timegrid[0] != 0.0 or not (np.diff(timegrid) > 0).all():
         raise broken(reader.root / where, "timegrid must be 20 increasing times starting at 0")
     timegrid.setflags(write=False)
+    _check_chem_systems(reader, where, systems, phases)
+    instances = _load_chem_instances(reader, systems)
+    return ChemTrack(
+        systems=systems,
+        instances=tuple(instances),
+        control_matrix=B,
+        timegrid=timegrid,
+        observation_mask=mask,
+        n_impulse_intervals=n_impulse,
+        fine_resolution=fine,
+        control_clip=(clip[0], clip[1]),
+        rtol=rtol,
+        atol=atol,
+        training_dir=reader.root / "chem" / "training_data",
+        starter_kit_dir=reader.root / "chem" / "starter_kit",
+        hidden_species=hidden,
+    )
+
+
+def _check_chem_systems(
+    reader: BundleReader, where: str, systems: Sequence[ChemSystem], phases: dict[str, set[int]]
+) -> None:
+    """Systems are numbered 0.. in order, each in the phase chem/phases.json gives it."""
     for i, system in enumerate(systems):
         if system.sysid != i:
             raise broken(
@@ -111,6 +134,10 @@ def load_chem(reader: BundleReader) -> ChemTrack:
                 reader.root / where, f"{system.name}: phase disagrees with chem/phases.json"
             )
 
+
+def _load_chem_instances(reader: BundleReader, systems: Sequence[ChemSystem]) -> list[ChemInstance]:
+    """chem/test_instances.csv: each row agreeing with its system, IDs unique, every system with
+    the same number of instances."""
     rows = reader.csv_rows("chem/test_instances.csv")
     species = ["x0_Y", *(f"x0_Z{i}" for i in range(1, 15))]
     instances = []
@@ -138,21 +165,7 @@ def load_chem(reader: BundleReader) -> ChemTrack:
         raise broken(reader.root / "chem/test_instances.csv", "duplicate instance IDs")
     if len(set(per_system.values())) != 1 or not instances:
         raise broken(reader.root / "chem/test_instances.csv", f"uneven instances {per_system}")
-    return ChemTrack(
-        systems=systems,
-        instances=tuple(instances),
-        control_matrix=B,
-        timegrid=timegrid,
-        observation_mask=mask,
-        n_impulse_intervals=n_impulse,
-        fine_resolution=fine,
-        control_clip=(clip[0], clip[1]),
-        rtol=rtol,
-        atol=atol,
-        training_dir=reader.root / "chem" / "training_data",
-        starter_kit_dir=reader.root / "chem" / "starter_kit",
-        hidden_species=hidden,
-    )
+    return instances
 
 
 def _load_robo_system(s: Mapping[str, Any], where: str) -> RoboSystem:
@@ -237,14 +250,32 @@ def load_robo(reader: BundleReader) -> RoboTrack:
         raise broken(
             reader.root / "robo/harness.json", "steps_per_trajectory != timegrid points - 1"
         )
-    by_name = {s.name: s for s in systems}
     for i, system in enumerate(systems):
         expected = "final" if i in phases["final"] else "validation"
         if system.sysid != i or system.phase != expected:
             raise broken(
                 reader.root / where, f"{system.name}: sysid/phase disagree with phases.json"
             )
+    trajectories = _load_trajectories(reader, systems, n_points)
+    return RoboTrack(
+        systems=systems,
+        trajectories=tuple(trajectories),
+        timegrid=timegrid,
+        rtol=float(solver["rtol"]),
+        atol=float(solver["atol"]),
+        t_eval_points_per_step=int(solver["t_eval_points_per_step"]),
+        request_decimals=int(harness["request_rounding_decimals"]),
+        limits=robo_limits,
+        training_dir=reader.root / "robo" / "training_trajectories",
+    )
 
+
+def _load_trajectories(
+    reader: BundleReader, systems: Sequence[RoboSystem], n_points: int
+) -> list[RoboTrajectory]:
+    """robo/trajectories: each initial state with its target and baselines, in file order, every
+    robot with the same number of trajectories."""
+    by_name = {s.name: s for s in systems}
     trajectories = []
     for lineno, row in enumerate(reader.csv_rows("robo/trajectories/initial_states.csv"), 2):
         place = f"robo/trajectories/initial_states.csv line {lineno}"
@@ -276,14 +307,4 @@ def load_robo(reader: BundleReader) -> RoboTrack:
     counts = {s.name: sum(1 for t in trajectories if t.system == s.name) for s in systems}
     if len(set(counts.values())) != 1 or not trajectories:
         raise broken(reader.root / "robo/trajectories", f"uneven trajectory counts {counts}")
-    return RoboTrack(
-        systems=systems,
-        trajectories=tuple(trajectories),
-        timegrid=timegrid,
-        rtol=float(solver["rtol"]),
-        atol=float(solver["atol"]),
-        t_eval_points_per_step=int(solver["t_eval_points_per_step"]),
-        request_decimals=int(harness["request_rounding_decimals"]),
-        limits=robo_limits,
-        training_dir=reader.root / "robo" / "training_trajectories",
-    )
+    return trajectories
