@@ -115,7 +115,6 @@ class ColumnStore:
         self.result_sets = result_sets
         self._by_result_set: OrderedDict[int, dict[int, Columns]] = OrderedDict()
         self._guard = threading.Lock()
-        self.reads = 0  # evaluations read from the database so far (tests, benches)
 
     def columns(
         self,
@@ -147,8 +146,6 @@ class ColumnStore:
             out.append(found)
         if missing:
             read_now = read(connection, missing)
-            with self._guard:
-                self.reads += len(missing)
             for i, index in enumerate(entries):
                 if out[i] is None:
                     out[i] = read_now[evaluation_ids[index]]

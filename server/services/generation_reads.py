@@ -46,7 +46,6 @@ class CoalescedGenerationReader:
 
     def __init__(self, url: str) -> None:
         self.conninfo = _conninfo(url)
-        self.reads = 0  # round trips made (tests and benches look at it)
         self._loop: asyncio.AbstractEventLoop | None = None
         self._conn: Any = None
         self._lock: asyncio.Lock | None = None
@@ -114,7 +113,6 @@ class CoalescedGenerationReader:
             except Exception:
                 self._drop()
                 raise
-            self.reads += 1
         return int(row[0]) if row else 0
 
     def _drop(self) -> None:

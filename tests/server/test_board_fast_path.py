@@ -301,6 +301,21 @@ class World:
         self.seen["same_time"] = self.seen.get("same_time", 0) + len(times) - len(set(times))
 
 
+class ReadCount:
+    """How many evaluations' figures the board service read from the database: it wraps
+    ``board_columns.read`` (the store keeps no count of its own)."""
+
+    def __init__(self, monkeypatch: pytest.MonkeyPatch) -> None:
+        self.evaluations = 0
+        real = board_columns.read
+
+        def counting(connection: Any, wanted: Any) -> Any:
+            self.evaluations += len(wanted)
+            return real(connection, wanted)
+
+        monkeypatch.setattr(board_columns, "read", counting)
+
+
 def store(db: Database) -> board_columns.ColumnStore:
     with db.engine.connect() as conn:
         return board_columns.store_for(conn)
@@ -339,20 +354,21 @@ def test_robo_per_kind_means_and_both_result_sets(
 
 
 def test_a_new_result_reads_only_its_own_figures(
-    db: Database, competition: dict[tuple[str, str], int]
+    db: Database, competition: dict[tuple[str, str], int], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """After a board, the next one reads per-system scores and summaries only for evaluations
     that were not counting before (here: at most the one just recorded)."""
     world = World(db, competition[("chem", "validation")], 11)
     world.check()
     kept = store(db)
+    reads = ReadCount(monkeypatch)
     for _ in range(8):
-        before = kept.reads
+        before = reads.evaluations
         world.add_submission()  # at most one new finished evaluation per result set
         world.check()  # computes each result set's board once (plus the reference)
-        assert kept.reads - before <= len(world.result_sets)
+        assert reads.evaluations - before <= len(world.result_sets)
     kept.forget()  # nothing kept: every counting evaluation is read, once
-    before = kept.reads
+    before = reads.evaluations
     with db.read() as session:
         phase = session.get(Phase, world.phase_id)
         assert phase is not None
@@ -361,17 +377,18 @@ def test_a_new_result_reads_only_its_own_figures(
             rs = session.get(ResultSet, rs_id)
             assert rs is not None
             shown += len(leaderboards.board(session, phase, rs))
-    assert kept.reads - before == shown > 20
+    assert reads.evaluations - before == shown > 20
 
 
 def test_a_kept_figure_that_does_not_match_its_row_is_read_again(
-    db: Database, competition: dict[tuple[str, str], int]
+    db: Database, competition: dict[tuple[str, str], int], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """Kept figures are checked against the evaluation's submission and its stored time, so an
     evaluation id that came to mean another row (ids reused after a restore) is read again."""
     world = World(db, competition[("chem", "validation")], 5)
     world.check()
     kept = store(db)
+    reads = ReadCount(monkeypatch)
     official = world.result_sets[0]
     forged = {
         eid: dataclasses.replace(
@@ -386,9 +403,9 @@ def test_a_kept_figure_that_does_not_match_its_row_is_read_again(
         for i, (eid, c) in enumerate(kept.kept(official).items())
     }
     kept.keep(official, forged)
-    before = kept.reads
+    before = reads.evaluations
     world.check()
-    assert kept.reads - before >= len(forged) > 0
+    assert reads.evaluations - before >= len(forged) > 0
 
 
 def test_a_kept_row_is_reused_only_while_all_it_shows_is_current(

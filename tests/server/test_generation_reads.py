@@ -27,11 +27,24 @@ def bump(db: Database, phase: int, times: int = 1) -> None:
             board_cache.bump(session, phase)
 
 
+class CountingReader(CoalescedGenerationReader):
+    """Counts the round trips that answered (the reader itself keeps no count)."""
+
+    def __init__(self, url: str) -> None:
+        super().__init__(url)
+        self.reads = 0
+
+    async def _query(self, phase_id: int) -> int:
+        value = await super()._query(phase_id)
+        self.reads += 1
+        return value
+
+
 def test_follows_bumps_shares_reads_and_recovers(
     pg: Database, competition: dict[tuple[str, str], int]
 ) -> None:
     phase = competition[("chem", "validation")]
-    reader = CoalescedGenerationReader(pg.url)
+    reader = CountingReader(pg.url)
 
     async def scenario() -> None:
         start = await reader.read(phase)
@@ -54,7 +67,7 @@ def test_follows_bumps_shares_reads_and_recovers(
         reader.close()
 
 
-class GatedReader(CoalescedGenerationReader):
+class GatedReader(CountingReader):
     """Holds the first read's answer (read from the database) until the test releases it."""
 
     def __init__(self, url: str) -> None:
