@@ -10,11 +10,13 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from datetime import UTC, datetime, timedelta
+from typing import TypeGuard
 
 __all__ = [
     "MISSING",
     "duration",
     "full",
+    "is_score",
     "iso",
     "minute_utc",
     "number",
@@ -34,9 +36,18 @@ def precision_for(track: str) -> int:
     return TRACK_PRECISION.get(track, DEFAULT_PRECISION)
 
 
+def is_score(value: float | None) -> TypeGuard[float]:
+    """Whether ``value`` is a score: neither missing (None) nor NaN, which both rank last.
+
+    The NaN test is ``value == value`` (NaN is the only float unequal to itself): one comparison
+    where ``math.isnan`` is a call. The board's row loop (:func:`leaderboard.pages.board_lines`,
+    10,000 rows a page) writes the same test inline rather than call this."""
+    return value is not None and value == value
+
+
 def number(value: float | None, decimals: int) -> str:
     """``value`` with ``decimals`` decimals; an em dash for a missing or non-finite value."""
-    if value is None or value != value:  # None or NaN
+    if not is_score(value):
         return MISSING
     if value in (math.inf, -math.inf):
         return "∞" if value > 0 else "−∞"

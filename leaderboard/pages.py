@@ -118,7 +118,7 @@ def board_lines(board: Board) -> list[BoardLine]:
     missing = formatting.MISSING
 
     def number(value: float | None) -> str:
-        if value is None or value != value:  # None or NaN
+        if value is None or value != value:  # not formatting.is_score(value), inlined: hot loop
             return missing
         text = format(value, spec)
         return text if text[-1] != "f" else ("∞" if value > 0 else "−∞")  # "inf"
@@ -132,7 +132,7 @@ def board_lines(board: Board) -> list[BoardLine]:
         sid = r.submission_id
         team = escape(r.team)
         score = r.score
-        ranked = score is not None and score == score
+        ranked = score is not None and score == score  # formatting.is_score(score), inlined
         title = f' title="{team}"' if len(r.team) > LONG_TEAM else ""
         if sid is None:
             name = f"<span{title}>{team}</span>"
@@ -155,7 +155,7 @@ def board_lines(board: Board) -> list[BoardLine]:
 
 def ranked_count(board: Board) -> int:
     """Rows with a score (the others are listed after them, unranked)."""
-    return sum(1 for r in board.rows if r.score is not None and r.score == r.score)
+    return sum(1 for r in board.rows if formatting.is_score(r.score))
 
 
 def render_board_region(board: Board) -> Markup:

@@ -18,6 +18,15 @@ def test_number_at_precision_and_missing() -> None:
     assert f.precision_for("robo") == 3
 
 
+def test_a_score_is_neither_missing_nor_nan() -> None:
+    assert f.is_score(0.0)
+    assert f.is_score(-1e308)
+    assert f.is_score(math.inf)  # a score (it prints as infinity), not a missing one
+    assert not f.is_score(None)
+    assert not f.is_score(math.nan)
+    assert not f.is_score(float("-nan"))
+
+
 def test_times_are_utc() -> None:
     cet = timezone(timedelta(hours=1))
     moment = datetime(2021, 11, 30, 15, 5, 59, tzinfo=cet)
