@@ -587,23 +587,29 @@ def run_job(
         if driver is not None:
             driver.close()
         if handle is not None:
-            outcome.cpu_seconds = handle.cpu_seconds()
-            outcome.exit = handle.stop()
-            outcome.log_tail = handle.log.tail()
-            outcome.log_bytes = handle.log.total_bytes
-            f = outcome.failure
-            if (
-                f is not None
-                and f.verdict is Verdict.RUNTIME_ERROR
-                and outcome.exit is not None
-                and outcome.exit.oom_killed
-            ):
-                outcome.failure = HarnessFailure(
-                    Verdict.MEMORY_LIMIT,
-                    "memory_limit",
-                    "the controller was killed for exceeding its memory limit",
-                    f.trajectory,
-                    f.step,
-                )
+            _record_end(outcome, handle)
         runner.close()
     return outcome
+
+
+def _record_end(outcome: JobOutcome, handle: ControllerHandle) -> None:
+    """Stop the controller and record its CPU time, exit and log; a runtime error of a controller
+    the kernel killed for its memory is the memory limit's verdict."""
+    outcome.cpu_seconds = handle.cpu_seconds()
+    outcome.exit = handle.stop()
+    outcome.log_tail = handle.log.tail()
+    outcome.log_bytes = handle.log.total_bytes
+    f = outcome.failure
+    if (
+        f is not None
+        and f.verdict is Verdict.RUNTIME_ERROR
+        and outcome.exit is not None
+        and outcome.exit.oom_killed
+    ):
+        outcome.failure = HarnessFailure(
+            Verdict.MEMORY_LIMIT,
+            "memory_limit",
+            "the controller was killed for exceeding its memory limit",
+            f.trajectory,
+            f.step,
+        )

@@ -100,13 +100,7 @@ def job_entry(
             failure = HarnessFailure(Verdict.PLATFORM_ERROR, "cancelled", str(exc))
             emit(("outcome", JobOutcome(job, failure=failure)))
             return
-        spec = dataclasses.replace(
-            spec, cpuset=str(lease.core), deadline=spec.deadline + lease.waited_s
-        )
-        try:
-            os.sched_setaffinity(0, {lease.core})
-        except OSError as exc:  # a cpuset that excludes the core: run on, unpinned
-            log.warning("cannot pin the harness to cpu %d: %s", lease.core, exc)
+        spec = _pinned(spec, lease)
     priority = raise_priority()
     try:
         outcome = run_job(
@@ -136,6 +130,18 @@ def job_entry(
     finally:
         if lease is not None:
             lease.release()
+
+
+def _pinned(spec: LaunchSpec, lease: CoreLease) -> LaunchSpec:
+    """This process pinned to the leased core, and the controller's launch with it (its deadline
+    moved by the wait for the core)."""
+    try:
+        os.sched_setaffinity(0, {lease.core})
+    except OSError as exc:  # a cpuset that excludes the core: run on, unpinned
+        log.warning("cannot pin the harness to cpu %d: %s", lease.core, exc)
+    return dataclasses.replace(
+        spec, cpuset=str(lease.core), deadline=spec.deadline + lease.waited_s
+    )
 
 
 def run_trajectories(
@@ -192,15 +198,23 @@ def run_trajectories(
         common["cores"] = cores if reserved else None
         outcomes = _run_parallel(blocks, shares, spec, common, tick, stop_requested)
     runs = sorted((run for o in outcomes for run in o.runs), key=lambda r: order[r.file])
-    failures = [o.failure for o in outcomes if o.failure is not None]
-    failure = None
-    if failures:
-        real = [f for f in failures if f.rule != "cancelled"] or failures
-        failure = min(
-            real,
-            key=lambda f: (order.get(f.trajectory or "", -1), f.step if f.step is not None else -1),
-        )
+    failure = _earliest_failure(outcomes, order)
     return HarnessOutcome(runs=runs, failure=failure, jobs=sorted(outcomes, key=lambda o: o.job))
+
+
+def _earliest_failure(
+    outcomes: Sequence[JobOutcome], order: dict[str, int]
+) -> HarnessFailure | None:
+    """The failure a single job would have met first: the earliest in file order (and step),
+    a job's cancellation only when nothing else failed."""
+    failures = [o.failure for o in outcomes if o.failure is not None]
+    if not failures:
+        return None
+    real = [f for f in failures if f.rule != "cancelled"] or failures
+    return min(
+        real,
+        key=lambda f: (order.get(f.trajectory or "", -1), f.step if f.step is not None else -1),
+    )
 
 
 def _run_parallel(
