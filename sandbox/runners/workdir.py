@@ -116,14 +116,14 @@ def create_workdir(spec: LaunchSpec, *, root: Path | None, uid: int | None, tmpf
 
 def copy_submission(src: Path, dest: Path, *, uid: int | None) -> None:
     """Copy regular files and folders only (the unpacked submission has nothing else)."""
-    chown = uid is not None and os.geteuid() == 0
+    owner = uid if uid is not None and os.geteuid() == 0 else None  # only root may give files away
     for dirpath, dirnames, filenames in os.walk(src, followlinks=False):
         rel = Path(dirpath).relative_to(src)
         target_dir = dest / rel
         if rel != Path("."):
             target_dir.mkdir(mode=0o755)
-            if chown:
-                os.chown(target_dir, uid, uid)  # type: ignore[arg-type]
+            if owner is not None:
+                os.chown(target_dir, owner, owner)
         for name in filenames:
             source = Path(dirpath) / name
             st = source.lstat()
@@ -132,8 +132,8 @@ def copy_submission(src: Path, dest: Path, *, uid: int | None) -> None:
             target = target_dir / name
             shutil.copyfile(source, target, follow_symlinks=False)
             target.chmod(0o644)
-            if chown:
-                os.chown(target, uid, uid)  # type: ignore[arg-type]
+            if owner is not None:
+                os.chown(target, owner, owner)
         dirnames[:] = [d for d in dirnames if not (Path(dirpath) / d).is_symlink()]
 
 
