@@ -28,6 +28,15 @@ from zmq.utils.monitor import recv_monitor_message
 
 from sandbox.runners.base import ControllerHandle, ExitInfo
 
+__all__ = [
+    "CancelledError",
+    "Channel",
+    "ChannelProtocolError",
+    "ControllerExitedError",
+    "StartupStalledError",
+    "StartupTimeoutError",
+]
+
 _SLICE_S: Final = 0.05
 _ID_BYTES: Final = 8
 
@@ -62,13 +71,6 @@ class ChannelProtocolError(ChannelError):
 
 class CancelledError(ChannelError):
     pass
-
-
-@dataclass
-class Answer:
-    reply: bytes | None  # None: no answer within the budget
-    waited_s: float
-    request_id: int
 
 
 @dataclass
@@ -158,12 +160,6 @@ class Channel:
     def next_id(self) -> int:
         """The id the next request will carry."""
         return self._next_id
-
-    def ask(self, request: bytes, budget_s: float) -> Answer:
-        """Send ``request`` and wait at most ``budget_s`` for its answer."""
-        rid, sent = self.send(request, budget_s)
-        reply = self.wait(rid, sent + budget_s - time.perf_counter())
-        return Answer(reply, time.perf_counter() - sent, rid)
 
     def send(self, request: bytes, give_up_s: float) -> tuple[int, float]:
         """Send ``request``; returns its id and when it was sent (``perf_counter``). While there

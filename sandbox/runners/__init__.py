@@ -11,23 +11,22 @@ from __future__ import annotations
 import logging
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 from sandbox.images import PROFILES
 from sandbox.runners.base import Runner, RunnerError
+from sandbox.runners.names import REQUESTED_RUNNERS, RunnerName
+
+__all__ = ["RunnerChoice", "RunnerConfig", "choose_runner"]
 
 log = logging.getLogger(__name__)
-
-RunnerName = Literal["auto", "docker", "local"]
-RUNNER_NAMES: tuple[RunnerName, ...] = ("auto", "docker", "local")
 
 
 @dataclass(frozen=True)
 class RunnerConfig:
     """Which backend, with which options; ``create`` builds it (in any process)."""
 
-    name: Literal["docker", "local"]
+    name: RunnerName
     options: Mapping[str, Any] = field(default_factory=dict)
 
     def create(self, *, reap: bool = True) -> Runner:
@@ -65,8 +64,8 @@ def choose_runner(
     when a profile's image is missing or not the vetted one (only the 2021 profile falls back,
     to current: the same runtime).
     """
-    if requested not in RUNNER_NAMES:
-        raise ValueError(f"unknown runner {requested!r}: expected one of {RUNNER_NAMES}")
+    if requested not in REQUESTED_RUNNERS:
+        raise ValueError(f"unknown runner {requested!r}: expected one of {REQUESTED_RUNNERS}")
     tags: dict[str, str] = {name: p.tag for name, p in PROFILES.items()}
     if images:
         tags.update(images)
@@ -120,8 +119,3 @@ def _fallback(local: RunnerChoice, why: str) -> RunnerChoice:
     message = f"falling back to the local runner, which does NOT isolate the controller: {why}"
     log.warning("%s", message)
     return RunnerChoice(local.config, None, None, (message,))
-
-
-def bundle_paths_to_hide(bundle_root: Path) -> tuple[Path, ...]:
-    """What a local bubblewrap sandbox hides: the bundle with the hidden targets and baselines."""
-    return (bundle_root,)

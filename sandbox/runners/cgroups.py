@@ -26,6 +26,20 @@ from typing import Any, Final
 
 from sandbox.timing import TaskSample, ThreadReader, runnable_threads
 
+__all__ = [
+    "CGROUP_ROOT",
+    "PARENT_CPU_SHARES",
+    "PARENT_CPU_WEIGHT_V2",
+    "PARENT_MEMORY_FRACTION",
+    "PARENT_NAME",
+    "PARENT_PIDS",
+    "ContainerCgroup",
+    "apply_parent",
+    "block_device_for",
+    "find_container_cgroup",
+    "parent_for",
+]
+
 log = logging.getLogger(__name__)
 
 CGROUP_ROOT: Final = Path("/sys/fs/cgroup")
@@ -47,14 +61,6 @@ def parent_for(driver: str | None) -> str:
 
 def _v2() -> bool:
     return (CGROUP_ROOT / "cgroup.controllers").exists()
-
-
-def parent_dirs(parent: str) -> dict[str, Path]:
-    """controller -> directory of the parent (v1: per controller; v2: one directory as "all")."""
-    name = parent.strip("/")
-    if _v2():
-        return {"all": CGROUP_ROOT / name}
-    return {c: CGROUP_ROOT / c / name for c in ("cpu", "memory", "pids")}
 
 
 def _mem_total() -> int | None:
