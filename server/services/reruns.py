@@ -25,8 +25,12 @@ Concurrency (PostgreSQL, READ COMMITTED): creating a rerun and promoting take th
 takes it ``FOR KEY SHARE`` in its first statement and reads the sets it evaluates into after
 that. So a rerun or a promotion waits for the uploads in flight to commit and then sees them, and
 an upload that starts meanwhile waits for it and then sees the new set: no interleaving leaves
-an upload out of a set it belongs in. (Uploads do not wait for one another: their locks share.
-SQLite serialises every write transaction anyway.)
+an upload out of a set it belongs in. The API's one-statement accept on PostgreSQL reads the
+sets in its statement's snapshot, which a rerun committed while it waited is not in: it locks
+the row ``FOR SHARE`` and checks the phase's ``rerun_generation``, which :func:`lock_phase`
+bumps, and writes nothing when it changed (the upload then takes the transaction path). (Uploads
+do not wait for one another: their locks share. SQLite serialises every write transaction
+anyway.)
 """
 
 from __future__ import annotations
@@ -65,8 +69,20 @@ RERUN_PRIORITY = 10
 
 def lock_phase(session: Session, phase_id: int) -> None:
     """Wait for the phase's uploads in flight to commit, and hold off new ones until this
-    transaction ends (the phase row ``FOR UPDATE``; a no-op on SQLite, which serialises writers)."""
+    transaction ends (the phase row ``FOR UPDATE``; SQLite serialises writers anyway).
+
+    The phase's ``rerun_generation`` is bumped too: an upload's one-statement accept
+    (:data:`server.services.submissions._ACCEPT_POSTGRES`) locks the row ``FOR SHARE`` and reads
+    every other table in its statement's snapshot, which may predate this transaction's commit;
+    PostgreSQL re-checks only the locked row's latest version, where the changed generation
+    makes the statement write nothing, and the upload takes the transaction path instead."""
     session.execute(select(Phase.id).where(Phase.id == phase_id).with_for_update())
+    session.execute(
+        update(Phase)
+        .where(Phase.id == phase_id)
+        .values(rerun_generation=Phase.rerun_generation + 1)
+        .execution_options(synchronize_session=False)
+    )
 
 
 def get_result_set(session: Session, result_set_id: int) -> ResultSet:

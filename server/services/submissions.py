@@ -323,18 +323,29 @@ _ACTIVE = ", ".join(f"'{state.value}'" for state in ACTIVE_STATES)
 #: (``ON CONFLICT DO UPDATE`` locks the counter row and re-checks ``used`` against its latest
 #: committed version), and every other row is inserted only from its result: when the quota is
 #: spent, or the case is not the common one, the statement writes nothing and returns no row.
+#:
+#: Reruns: ``ph`` locks the phase row ``FOR SHARE`` (uploads share it; rerun creation and
+#: promotion hold it ``FOR UPDATE``, :func:`server.services.reruns.lock_phase`) and requires its
+#: ``rerun_generation`` to be the one the upload's target read saw. A rerun or promotion that
+#: commits while the statement waits for the lock bumped it: PostgreSQL re-checks the locked
+#: row's latest version (the ``NOT EXISTS`` below still sees the older snapshot, which lacks the
+#: new set), the generation differs, and nothing is written: the transaction path then reads the
+#: sets after taking the lock. One that starts after the lock is taken waits for this statement
+#: and then sees its submission.
 _ACCEPT_POSTGRES = text(
     f"""
 WITH ph AS (
     SELECT p.quota AS quota, rs.id AS rs_id, rs.name AS rs_name, rs.published AS rs_published
     FROM phases p JOIN result_sets rs ON rs.phase_id = p.id AND rs.official
     WHERE p.id = :phase_id AND (p.quota IS NULL OR p.quota > 0)
+      AND p.rerun_generation = :rerun_generation
       AND NOT EXISTS (
         SELECT 1 FROM result_sets f
         WHERE f.phase_id = p.id AND f.parent_id = rs.id AND EXISTS (
             SELECT 1 FROM evaluations fe WHERE fe.result_set_id = f.id AND fe.state IN ({_ACTIVE})
         )
       )
+    FOR SHARE OF p
 ), q AS (
     INSERT INTO quota_counters AS c (phase_id, team_id, used, granted)
     SELECT :phase_id, :team_id, 1, 0 FROM ph
@@ -380,11 +391,13 @@ SELECT s.id, e.id, ph.rs_id, ph.rs_name, ph.rs_published, q.used FROM s, e, ph, 
 
 
 def accept_in_one_statement(
-    ctx: ServiceContext, upload: PreparedUpload, actor: Actor
+    ctx: ServiceContext, upload: PreparedUpload, actor: Actor, *, rerun_generation: int
 ) -> Accepted | None:
     """:func:`accept` in one round trip on PostgreSQL, committed, and dispatched; None (nothing
-    written) when the upload is not the common case or the quota is spent: the caller then runs
-    :func:`accept`, which raises the rule's error or takes the path with reruns."""
+    written) when the upload is not the common case, the quota is spent, or the phase's
+    ``rerun_generation`` is no longer the one read with the upload's target (a rerun or a
+    promotion since): the caller then runs :func:`accept`, which raises the rule's error or
+    takes the path with reruns."""
     if ctx.db.dialect != "postgresql":
         return None
     now = utcnow()
@@ -405,6 +418,7 @@ def accept_in_one_statement(
         "track": upload.track,
         "actor": actor.label,
         "actor_user_id": actor.user_id,
+        "rerun_generation": rerun_generation,
     }
     with ctx.db.statements() as conn:
         row = conn.execute(_ACCEPT_POSTGRES, params).first()
@@ -500,7 +514,9 @@ def upload_to(
         now=utcnow(),
         counter=counter,
     )
-    accepted = accept_in_one_statement(ctx, prepared, actor)
+    accepted = accept_in_one_statement(
+        ctx, prepared, actor, rerun_generation=phase.rerun_generation
+    )
     if accepted is None:
         with ctx.db.write() as session:  # quota, bytes, rows and audit: one transaction
             accepted = accept(session, ctx, prepared, actor)

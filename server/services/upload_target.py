@@ -31,7 +31,7 @@ from server.services.tokens import hash_token
 #: track and competition (the bundle); the transient objects have only these set
 _PHASE_COLUMNS = (
     Phase.id, Phase.name, Phase.opens_at, Phase.closes_at, Phase.visibility, Phase.quota,
-    Phase.limits,
+    Phase.limits, Phase.rerun_generation,
 )  # fmt: skip
 _TRACK_COLUMNS = (Track.id, Track.name)
 _COMPETITION_COLUMNS = (

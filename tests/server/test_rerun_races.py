@@ -14,7 +14,13 @@ without seeing it and the submission was missing from the set:
 * a promotion while an upload is uncommitted: the promoted set would have lacked the upload
   (silently: the upload went into the set that was official when it started); instead the
   promotion finds it missing and queues it into the set first;
-* an upload while a promotion is uncommitted: the upload goes into the newly official set.
+* an upload while a promotion is uncommitted: the upload goes into the newly official set;
+* the same two through the one-statement accept of the API's CHEM path
+  (:func:`server.services.submissions.upload_to`), whose target was read before the rerun or
+  the promotion: its statement waits for the phase row and, finding the phase's rerun
+  generation changed, writes nothing; the transaction path then accepts the upload into the
+  sets as they are now (before the generation check it did not wait, and the upload was
+  missing from the rerun's set).
 """
 
 from __future__ import annotations
@@ -35,7 +41,7 @@ from server.db.base import utcnow
 from server.db.engine import Database
 from server.db.models import Evaluation, Phase, User
 from server.queue.dispatch import RecordingDispatcher
-from server.services import reruns, submissions
+from server.services import reruns, submissions, upload_target
 from server.services.audit import Actor
 from server.settings import Settings
 
@@ -270,3 +276,81 @@ def test_an_upload_while_a_promotion_commits_goes_into_the_promoted_set(
     assert official_missing(db, scored_phase) == []
     assert upload["result"].result_set_id == result_set_id
     assert upload.get("waited"), "the upload did not wait for the promotion's transaction"
+
+
+def one_statement_uploader(
+    ctx: ServiceContext, phase_id: int, token: str, data: bytes
+) -> Callable[[Any], submissions.Accepted]:
+    """The API's CHEM upload of ``token``'s user, its target (token, phase, quota) read now,
+    before whatever the test runs next; the returned work ignores its session (the one-statement
+    accept and its fallback use their own)."""
+    target = upload_target.read(ctx.db, token, phase_id)
+    assert target is not None
+    assert target.phase is not None
+    assert target.quota is not None
+    identity = target.identity
+    actor = Actor(f"user:{identity.user_id}:{identity.name}", user_id=identity.user_id)
+
+    def work(session: Any) -> submissions.Accepted:
+        assert target.phase is not None
+        assert target.quota is not None
+        return submissions.upload_to(
+            ctx, target.phase, target.quota, data, "s.csv",
+            user_id=identity.user_id, team_id=identity.team_id, actor=actor,
+        ).accepted  # fmt: skip
+
+    return work
+
+
+def test_a_one_statement_upload_while_a_rerun_commits_is_evaluated_into_it(
+    db: Database,
+    ctx: ServiceContext,
+    scored_phase: int,
+    make_user: Callable[..., str],
+    chem_files: ChemFiles,
+) -> None:
+    token = make_user("late", "Laters")
+    upload_work = one_statement_uploader(ctx, scored_phase, token, chem_files.ajoo)
+    rerun = Held(db, rerunner(ctx, scored_phase))
+    with concurrently(db, upload_work) as upload:
+        result_set_id = rerun.commit()
+    assert upload.get("waited"), "the one-statement accept did not wait for the rerun"
+    assert upload["result"].submission_id in evaluated_in(db, result_set_id)
+    assert official_missing(db, scored_phase) == []
+
+
+def test_a_one_statement_upload_after_a_rerun_committed_is_evaluated_into_it(
+    db: Database,
+    ctx: ServiceContext,
+    scored_phase: int,
+    make_user: Callable[..., str],
+    chem_files: ChemFiles,
+) -> None:
+    token = make_user("late", "Laters")
+    upload_work = one_statement_uploader(ctx, scored_phase, token, chem_files.ajoo)
+    with db.write() as session:
+        result_set_id = rerunner(ctx, scored_phase)(session)
+    with db.write() as session:
+        accepted_upload = upload_work(session)
+    assert accepted_upload.submission_id in evaluated_in(db, result_set_id)
+
+
+def test_a_one_statement_upload_while_a_promotion_commits_goes_into_the_promoted_set(
+    db: Database,
+    ctx: ServiceContext,
+    settings: Settings,
+    scored_phase: int,
+    make_user: Callable[..., str],
+    chem_files: ChemFiles,
+) -> None:
+    with db.write() as session:
+        result_set_id = rerunner(ctx, scored_phase)(session)
+    run_queue(db, settings)
+    token = make_user("late", "Laters")
+    upload_work = one_statement_uploader(ctx, scored_phase, token, chem_files.ajoo)
+    promotion = Held(db, promoter(ctx, result_set_id))
+    with concurrently(db, upload_work) as upload:
+        assert promotion.commit().promoted
+    assert upload.get("waited"), "the one-statement accept did not wait for the promotion"
+    assert upload["result"].result_set_id == result_set_id
+    assert official_missing(db, scored_phase) == []

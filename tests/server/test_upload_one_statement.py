@@ -96,7 +96,7 @@ def test_one_statement_writes_what_the_transaction_writes(
 
     with db.write() as session:
         by_transaction = submission_service.accept(session, ctx, first, actor)
-    one = submission_service.accept_in_one_statement(ctx, second, actor)
+    one = submission_service.accept_in_one_statement(ctx, second, actor, rerun_generation=0)
     if db.dialect != "postgresql":
         assert one is None  # SQLite: the transaction path only
         return
@@ -152,7 +152,9 @@ def test_one_statement_writes_nothing_when_the_quota_is_spent(
         )  # fmt: skip
         before = session.scalars(select(Submission.id)).all()
     actor = Actor(label="user:x", user_id=None)
-    assert submission_service.accept_in_one_statement(ctx, prepared, actor) is None
+    assert (
+        submission_service.accept_in_one_statement(ctx, prepared, actor, rerun_generation=0) is None
+    )
     with db.read() as session:
         assert session.scalars(select(Submission.id)).all() == before
         counter = session.get(QuotaCounter, (phase_id, user.team_id))

@@ -79,6 +79,10 @@ class Phase(Base):
     )
     budgets: Mapped[dict[str, Any]] = mapped_column(default=dict)
     limits: Mapped[dict[str, Any]] = mapped_column(default=dict)
+    #: bumped by every rerun creation and promotion (:func:`server.services.reruns.lock_phase`),
+    #: so that an upload's one-statement accept, which reads the row under a lock, sees that one
+    #: committed while it waited (its other reads are of the statement's older snapshot)
+    rerun_generation: Mapped[int] = mapped_column(default=0, server_default="0")
 
     track: Mapped[Track] = relationship(back_populates="phases")
 
