@@ -15,7 +15,7 @@ import dataclasses
 import logging
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, TypeVar
 
 from sqlalchemy import select
@@ -92,16 +92,21 @@ def render_page_set(job: EvaluationJob, items: Sequence[ItemLike]) -> tuple[Rend
     return tuple(out)
 
 
-def attach(outcome: Outcome, job: EvaluationJob) -> Outcome:
+def attach(
+    outcome: Outcome,
+    job: EvaluationJob,
+    render: Callable[[EvaluationJob, Sequence[ItemLike]], tuple[RenderedPlot, ...]] | None = None,
+) -> Outcome:
     """``outcome`` with its page's plots rendered, and how long that took in its provenance.
 
-    Never fails the evaluation: a plot that cannot be rendered is logged and left to be drawn
-    on request."""
+    ``render`` draws them (default :func:`render_page_set`, here; the worker draws them in a
+    child process, :mod:`server.queue.plot_process`). Never fails the evaluation: a plot that
+    cannot be rendered is logged and left to be drawn on request."""
     if not outcome.items:
         return outcome
     started = time.perf_counter()
     try:
-        plots = render_page_set(job, outcome.items)
+        plots = (render or render_page_set)(job, outcome.items)
     except Exception:  # plots are a view of the result, never a reason to lose it
         log.exception("plots of evaluation %s were not rendered", job.evaluation_id)
         return outcome

@@ -46,7 +46,7 @@ from server.evaluation.bundles import local_bundle_path
 from server.evaluation.job import EvaluationJob
 from server.evaluation.outcome import Outcome
 from server.plots import stored as stored_plots
-from server.queue import clock, leases, recording
+from server.queue import clock, leases, plot_process, recording
 from server.queue.capabilities import Capabilities
 from server.queue.dispatch import Dispatcher
 from server.queue.leases import Claim
@@ -115,8 +115,11 @@ class Worker:
         blobs: BlobStore | None = None,
         dispatcher: Dispatcher | None = None,
         tracks: tuple[str, ...] | None = None,
+        plots: plot_process.PlotProcess | None = None,
     ) -> None:
         self.db = db
+        #: draws each result's page plots in a child process: never on the heartbeat's lock
+        self.plots = plots if plots is not None else plot_process.shared()
         self.dispatcher = dispatcher
         #: what this worker claims: what it can run, possibly narrowed by the operator
         self.tracks = tuple(t for t in (tracks or capabilities.tracks) if t in capabilities.tracks)
@@ -158,6 +161,8 @@ class Worker:
         the lease lapsed and the evaluation was taken away from a healthy worker.
         """
         import server.evaluation.run  # noqa: F401
+
+        self.plots.start()
 
         if "robo" in self.tracks:
             import sandbox.evaluate
@@ -362,7 +367,13 @@ class Worker:
                     f"evaluator crashed: {type(exc).__name__}: {exc}",
                     traceback=traceback.format_exc(limit=8)[-4000:],
                 )
-            outcome = stored_plots.attach(outcome, job)  # the page's plots, drawn here once
+            # the page's plots, drawn once, in the plot process: matplotlib's C code holds the
+            # interpreter lock for long stretches, which starved the heartbeat thread here
+            outcome = stored_plots.attach(
+                outcome,
+                job,
+                lambda j, items: self.plots.render(j, items, should_stop=should_stop),
+            )
             finished_at = utcnow()
             outcome = self._with_provenance(outcome, job, claimed_at, finished_at, started)
             if current.lapsed and outcome.verdict is Verdict.PLATFORM_ERROR:

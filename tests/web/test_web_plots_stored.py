@@ -19,7 +19,7 @@ from sandbox.verdicts import Verdict
 from server.db.models import Evaluation, PlotImage
 from server.evaluation import run, series
 from server.plots import data as plot_data
-from server.plots import stored as stored_plots
+from server.queue import plot_process
 from simulators.bundle import default_bundle_path, load_bundle
 from simulators.chem.submission import parse_submission
 
@@ -49,7 +49,8 @@ def test_a_result_whose_plots_failed_is_recorded_and_drawn_on_request(
     def broken(*args: object, **kwargs: object) -> tuple[object, ...]:
         raise RuntimeError("matplotlib fell over")
 
-    monkeypatch.setattr(stored_plots, "render_page_set", broken)
+    # the worker draws in its plot process (server.queue.plot_process): it fails there
+    monkeypatch.setattr(plot_process.PlotProcess, "render", broken)
     alice = site.client("alice")
     sid = upload(alice)
     assert site.run_queue() == 1
