@@ -16,6 +16,7 @@ from server.evaluation.bundles import cached_bundle, local_bundle_path
 from server.queue.dispatch import Dispatcher, NullDispatcher
 from server.services.board_cache import BoardCache
 from server.services.generation_reads import GenerationReads
+from server.services.upload_target import AsyncTargetReads
 from server.settings import Settings
 from server.storage.blobs import BlobStore
 from simulators.bundle import Bundle
@@ -47,6 +48,14 @@ class ServiceContext:
     def generations(self) -> GenerationReads:
         """The leaderboard route's generation reads (the event loop's own connection)."""
         return GenerationReads(self.db.engine, self.db.url)
+
+    @functools.cached_property
+    def upload_targets(self) -> AsyncTargetReads | None:
+        """An upload's target read on the event loop's own connections (PostgreSQL; None:
+        :func:`server.services.upload_target.read` in the thread pool)."""
+        if self.db.dialect != "postgresql":
+            return None
+        return AsyncTargetReads(self.db.url, self.db.engine.dialect, self.settings.api_threads)
 
     def bundle(self, path: str, checksum: str | None = None) -> Bundle:
         """The competition's bundle: at its recorded path, or (same checksum) at ours.

@@ -29,7 +29,7 @@ from server.services.board_cache import GenerationReader
 _SQL = GenerationReader.SQL.format(mark="%s")  # psycopg's placeholder
 
 
-def _conninfo(sqlalchemy_url: str) -> str:
+def conninfo(sqlalchemy_url: str) -> str:
     """A libpq URL for psycopg from a SQLAlchemy ``postgresql+psycopg://`` URL."""
     url = make_url(sqlalchemy_url).set(drivername="postgresql")
     return url.render_as_string(hide_password=False)
@@ -45,7 +45,7 @@ class CoalescedGenerationReader:
     """
 
     def __init__(self, url: str) -> None:
-        self.conninfo = _conninfo(url)
+        self.conninfo = conninfo(url)
         self.reads = 0  # round trips made (tests and benches look at it)
         self._loop: asyncio.AbstractEventLoop | None = None
         self._conn: Any = None

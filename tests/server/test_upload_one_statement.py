@@ -6,18 +6,22 @@ answers hold."""
 
 from __future__ import annotations
 
+import asyncio
 from collections.abc import Callable
+from datetime import UTC, datetime
 from typing import Any
 
+import pytest
 from conftest import ChemFiles, accepted, upload
 from fastapi.testclient import TestClient
-from sqlalchemy import select
+from sqlalchemy import select, update
 from tests_server_helpers import auth
 
 from server.context import ServiceContext
 from server.db.base import utcnow
 from server.db.engine import Database
 from server.db.models import (
+    ApiToken,
     AuditEvent,
     BoardGeneration,
     Evaluation,
@@ -26,8 +30,10 @@ from server.db.models import (
     Submission,
 )
 from server.services import submissions as submission_service
+from server.services import upload_target
 from server.services.audit import Actor
 from server.services.quota import QuotaState
+from server.services.tokens import hash_token
 from server.settings import Settings
 
 _SKIP = {"id", "submission_id", "created_at", "queued_at", "deadline_at", "at", "subject"}
@@ -171,3 +177,75 @@ def _phase(ctx: ServiceContext, phase_id: int) -> Any:
         from server.services.phases import get_phase
 
         return get_phase(session, phase_id)
+
+
+def _fields(target: upload_target.UploadTarget | None) -> Any:
+    """Everything an upload reads of its target, as plain values."""
+    if target is None:
+        return None
+    phase = target.phase
+    return (
+        target.identity,
+        target.quota,
+        None
+        if phase is None
+        else (
+            {key: getattr(phase, key) for key in upload_target._PHASE_KEYS},
+            phase.track.id,
+            phase.track.name,
+            {key: getattr(phase.track.competition, key) for key in upload_target._COMPETITION_KEYS},
+        ),
+    )
+
+
+def test_the_target_read_on_the_event_loop_is_the_thread_pools(
+    client: TestClient,
+    db: Database,
+    competition: dict[tuple[str, str], int],
+    organizer: str,
+    make_user: Callable[..., str],
+    chem_files: ChemFiles,
+) -> None:
+    """PostgreSQL reads an upload's target on the event loop (no thread hop): the same values
+    as the statement in the pool, for a counter, no counter, no such phase, a revoked token."""
+    if db.dialect != "postgresql":
+        pytest.skip("SQLite reads the target in the thread pool only")
+    ctx: ServiceContext = client.app.state.ctx  # type: ignore[attr-defined]
+    reads = ctx.upload_targets
+    assert reads is not None
+    phase_id = competition[("chem", "validation")]
+    r = client.patch(
+        f"/api/v1/phases/{phase_id}",
+        json={"quota": 7, "closes_at": "2031-01-02T03:04:05+00:00"},
+        headers=auth(organizer),
+    )
+    assert r.status_code == 200, r.text
+    token = make_user("carol", team="team-c")
+    accepted(client, token, phase_id, chem_files.ajoo)
+    loner = make_user("dave", team="team-d")  # no upload yet: no counter row
+
+    async def both(token: str, phase: int) -> tuple[Any, Any]:
+        return _fields(await reads.read(token, phase)), _fields(
+            upload_target.read(db, token, phase)
+        )
+
+    for who, phase in (
+        (token, phase_id),
+        (loner, phase_id),
+        (token, 2**31 - 1),
+        ("nope", phase_id),
+    ):
+        on_loop, in_pool = asyncio.run(both(who, phase))
+        assert on_loop == in_pool
+    on_loop, _ = asyncio.run(both(token, phase_id))
+    assert on_loop[1] == QuotaState(quota=7, used=1, granted=0)
+    assert on_loop[2][0]["closes_at"] == datetime(2031, 1, 2, 3, 4, 5, tzinfo=UTC)
+    assert asyncio.run(both("nope", phase_id)) == (None, None)
+    with db.write() as session:
+        session.execute(
+            update(ApiToken)
+            .where(ApiToken.token_hash == hash_token(token))
+            .values(revoked_at=utcnow())
+        )
+    assert asyncio.run(both(token, phase_id)) == (None, None)
+    reads.close()

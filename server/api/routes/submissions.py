@@ -56,7 +56,13 @@ async def _uploader(
     the team's quota counter, in one statement (:mod:`server.services.upload_target`)."""
     if credentials is None:
         raise ApiProblemError(401, "unauthenticated", "this endpoint needs an API token")
-    target = await run_in_threadpool(upload_target.read, ctx.db, credentials.credentials, phase_id)
+    reads = ctx.upload_targets
+    if reads is not None:  # PostgreSQL: on the event loop's own connections, no thread hop
+        target = await reads.read(credentials.credentials, phase_id)
+    else:
+        target = await run_in_threadpool(
+            upload_target.read, ctx.db, credentials.credentials, phase_id
+        )
     if target is None:
         raise ApiProblemError(401, "invalid_token", "the token is unknown or revoked")
     return target
