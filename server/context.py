@@ -10,16 +10,21 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from server.db.engine import Database
+from server.db.loop_connections import LoopConnections
 from server.evaluation.bundles import cached_bundle, local_bundle_path
 from server.queue.dispatch import Dispatcher, NullDispatcher
 from server.services.board_cache import BoardCache
 from server.services.generation_reads import GenerationReads
-from server.services.upload_target import AsyncTargetReads
 from server.settings import Settings
 from server.storage.blobs import BlobStore
 from simulators.bundle import Bundle
+
+if TYPE_CHECKING:  # the services import this module
+    from server.services.submissions import AsyncAccepts
+    from server.services.upload_target import AsyncTargetReads
 
 
 @dataclass
@@ -50,12 +55,32 @@ class ServiceContext:
         return GenerationReads(self.db.engine, self.db.url)
 
     @functools.cached_property
-    def upload_targets(self) -> AsyncTargetReads | None:
-        """An upload's target read on the event loop's own connections (PostgreSQL; None:
-        :func:`server.services.upload_target.read` in the thread pool)."""
+    def loop_connections(self) -> LoopConnections | None:
+        """The event loop's own connections for an upload's two statements (PostgreSQL; None:
+        they run in the thread pool)."""
         if self.db.dialect != "postgresql":
             return None
-        return AsyncTargetReads(self.db.url, self.db.engine.dialect, self.settings.api_threads)
+        return LoopConnections(self.db.url, self.settings.api_threads)
+
+    @functools.cached_property
+    def upload_targets(self) -> AsyncTargetReads | None:
+        """An upload's target read on :attr:`loop_connections` (None: in the thread pool)."""
+        from server.services.upload_target import AsyncTargetReads
+
+        connections = self.loop_connections
+        if connections is None:
+            return None
+        return AsyncTargetReads(connections, self.db.engine.dialect)
+
+    @functools.cached_property
+    def upload_accepts(self) -> AsyncAccepts | None:
+        """A CHEM upload's one-statement accept on :attr:`loop_connections` (None: in the pool)."""
+        from server.services.submissions import AsyncAccepts
+
+        connections = self.loop_connections
+        if connections is None:
+            return None
+        return AsyncAccepts(connections, self.db.engine.dialect)
 
     def bundle(self, path: str, checksum: str | None = None) -> Bundle:
         """The competition's bundle: at its recorded path, or (same checksum) at ours.

@@ -22,17 +22,10 @@ import asyncio
 import contextlib
 from typing import Any
 
-from sqlalchemy.engine import make_url
-
+from server.db.loop_connections import conninfo
 from server.services.board_cache import GenerationReader
 
 _SQL = GenerationReader.SQL.format(mark="%s")  # psycopg's placeholder
-
-
-def conninfo(sqlalchemy_url: str) -> str:
-    """A libpq URL for psycopg from a SQLAlchemy ``postgresql+psycopg://`` URL."""
-    url = make_url(sqlalchemy_url).set(drivername="postgresql")
-    return url.render_as_string(hide_password=False)
 
 
 class CoalescedGenerationReader:

@@ -19,12 +19,14 @@ back everything, bytes included.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import dataclasses
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime, timedelta
 from typing import Any, BinaryIO
 
 from sqlalchemy import JSON, bindparam, insert, select, text, update
+from sqlalchemy.engine import Dialect
 from sqlalchemy.orm import Session
 
 from server import filenames
@@ -32,6 +34,7 @@ from server.context import ServiceContext
 from server.db.base import UTCDateTime, utcnow
 from server.db.engine import rowcount
 from server.db.hooks import after_commit
+from server.db.loop_connections import LoopConnections, LoopStatement
 from server.db.models import (
     ACTIVE_STATES,
     Evaluation,
@@ -390,16 +393,10 @@ SELECT s.id, e.id, ph.rs_id, ph.rs_name, ph.rs_published, q.used FROM s, e, ph, 
              bindparam("deadline", type_=UTCDateTime()))  # fmt: skip
 
 
-def accept_in_one_statement(
-    ctx: ServiceContext, upload: PreparedUpload, actor: Actor, *, rerun_generation: int
-) -> Accepted | None:
-    """:func:`accept` in one round trip on PostgreSQL, committed, and dispatched; None (nothing
-    written) when the upload is not the common case, the quota is spent, or the phase's
-    ``rerun_generation`` is no longer the one read with the upload's target (a rerun or a
-    promotion since): the caller then runs :func:`accept`, which raises the rule's error or
-    takes the path with reruns."""
-    if ctx.db.dialect != "postgresql":
-        return None
+def _one_statement_params(
+    ctx: ServiceContext, upload: PreparedUpload, actor: Actor, rerun_generation: int
+) -> tuple[dict[str, Any], Accepted]:
+    """The accept statement's parameters, and the answer with placeholders for what it returns."""
     now = utcnow()
     version = evaluator_version(upload.track)
     deadline = dispatch_deadline(ctx.settings, now)
@@ -420,23 +417,72 @@ def accept_in_one_statement(
         "actor_user_id": actor.user_id,
         "rerun_generation": rerun_generation,
     }
-    with ctx.db.statements() as conn:
-        row = conn.execute(_ACCEPT_POSTGRES, params).first()
-    if row is None:
-        return None
+    template = Accepted(
+        submission_id=0,
+        evaluation_id=0,
+        result_set_id=0,
+        result_set_name="",
+        result_set_published=False,
+        evaluator_version=version,
+        created_at=now,
+        deadline_at=deadline,
+        quota_used=0,
+    )
+    return params, template
+
+
+def _one_statement_accepted(
+    ctx: ServiceContext, upload: PreparedUpload, template: Accepted, row: Sequence[Any]
+) -> Accepted:
     submission_id, evaluation_id, result_set_id, name, published, used = row
     ctx.dispatcher.dispatch([evaluation_id], upload.track)  # committed: the statement was all
-    return Accepted(
+    return dataclasses.replace(
+        template,
         submission_id=submission_id,
         evaluation_id=evaluation_id,
         result_set_id=result_set_id,
         result_set_name=name,
         result_set_published=bool(published),
-        evaluator_version=version,
-        created_at=now,
-        deadline_at=deadline,
         quota_used=used,
     )
+
+
+def accept_in_one_statement(
+    ctx: ServiceContext, upload: PreparedUpload, actor: Actor, *, rerun_generation: int
+) -> Accepted | None:
+    """:func:`accept` in one round trip on PostgreSQL, committed, and dispatched; None (nothing
+    written) when the upload is not the common case, the quota is spent, or the phase's
+    ``rerun_generation`` is no longer the one read with the upload's target (a rerun or a
+    promotion since): the caller then runs :func:`accept`, which raises the rule's error or
+    takes the path with reruns."""
+    if ctx.db.dialect != "postgresql":
+        return None
+    params, template = _one_statement_params(ctx, upload, actor, rerun_generation)
+    with ctx.db.statements() as conn:
+        row = conn.execute(_ACCEPT_POSTGRES, params).first()
+    if row is None:
+        return None
+    return _one_statement_accepted(ctx, upload, template, row)
+
+
+class AsyncAccepts:
+    """:func:`accept_in_one_statement` awaited on the event loop's own connections
+    (:mod:`server.db.loop_connections`): the same statement with the same bound values, without
+    a hop to the thread pool or SQLAlchemy's execution; a statement waiting on a lock (the
+    quota counter, the phase row during a rerun's creation) waits without blocking the loop."""
+
+    def __init__(self, connections: LoopConnections, dialect: Dialect) -> None:
+        self.connections = connections
+        self.statement = LoopStatement(_ACCEPT_POSTGRES, dialect)
+
+    async def accept(
+        self, ctx: ServiceContext, upload: PreparedUpload, actor: Actor, *, rerun_generation: int
+    ) -> Accepted | None:
+        params, template = _one_statement_params(ctx, upload, actor, rerun_generation)
+        row = await self.connections.first(self.statement, params)
+        if row is None:
+            return None
+        return _one_statement_accepted(ctx, upload, template, row)
 
 
 @dataclass(frozen=True)
@@ -499,11 +545,33 @@ def upload_to(
     """:func:`upload` of a CHEM file whose phase and quota counter were read with the token
     (:mod:`server.services.upload_target`): the same checks, then the accept in one statement
     on PostgreSQL (:func:`accept_in_one_statement`), else in one write transaction."""
+    prepared = prepare_to(
+        ctx, phase, counter, data, client_filename, user_id=user_id, team_id=team_id
+    )
+    accepted = accept_in_one_statement(
+        ctx, prepared, actor, rerun_generation=phase.rerun_generation
+    )
+    if accepted is None:
+        accepted = accept_in_transaction(ctx, prepared, actor)
+    return Uploaded(phase=phase, prepared=prepared, accepted=accepted)
+
+
+def prepare_to(
+    ctx: ServiceContext,
+    phase: Phase,
+    counter: quota.QuotaState,
+    data: bytes,
+    client_filename: str | None,
+    *,
+    user_id: int,
+    team_id: int | None,
+) -> PreparedUpload:
+    """:func:`prepare` of :func:`upload_to` (no database: the target came with the token)."""
     assert phase.track.name != "robo"  # its notices need a read of the workers: upload()
     cap = upload_limit(ctx, phase)
     if len(data) > cap:
         raise PayloadTooLargeError(f"the upload exceeds {cap} bytes", max_bytes=cap)
-    prepared = prepare(
+    return prepare(
         None,
         ctx,
         phase,
@@ -514,13 +582,12 @@ def upload_to(
         now=utcnow(),
         counter=counter,
     )
-    accepted = accept_in_one_statement(
-        ctx, prepared, actor, rerun_generation=phase.rerun_generation
-    )
-    if accepted is None:
-        with ctx.db.write() as session:  # quota, bytes, rows and audit: one transaction
-            accepted = accept(session, ctx, prepared, actor)
-    return Uploaded(phase=phase, prepared=prepared, accepted=accepted)
+
+
+def accept_in_transaction(ctx: ServiceContext, prepared: PreparedUpload, actor: Actor) -> Accepted:
+    """:func:`accept` in one write transaction (it raises the rule's error or joins reruns)."""
+    with ctx.db.write() as session:  # quota, bytes, rows and audit: one transaction
+        return accept(session, ctx, prepared, actor)
 
 
 def get_submission(session: Session, submission_id: int) -> Submission:

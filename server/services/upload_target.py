@@ -16,9 +16,7 @@ token, a closed phase or a changed quota takes effect at the next upload as befo
 
 from __future__ import annotations
 
-import asyncio
-import contextlib
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -26,6 +24,7 @@ from sqlalchemy import bindparam, select
 from sqlalchemy.engine import Dialect
 
 from server.db.engine import Database
+from server.db.loop_connections import LoopConnections, LoopStatement
 from server.db.models import ApiToken, Competition, Phase, QuotaCounter, Team, Track, User
 from server.services.accounts import Identity
 from server.services.quota import QuotaState
@@ -135,100 +134,14 @@ def _target(row: Sequence[Any] | None) -> UploadTarget | None:
 
 
 class AsyncTargetReads:
-    """:func:`read` on the event loop (PostgreSQL): the same statement on asyncio psycopg
-    connections in autocommit, so that an upload's read before its body costs no hop to the
-    thread pool and no SQLAlchemy execution (about a fifth of the API's CPU per upload went to
-    the two hops and the two statements' SQLAlchemy layers). The statement is :data:`_TARGET`
-    compiled once for the engine's dialect, and the row goes through the columns' own result
-    processors (enums, UTC datetimes), so the target is the one :func:`read` returns.
+    """:func:`read` awaited on the event loop's own connections (PostgreSQL,
+    :mod:`server.db.loop_connections`): no hop to the thread pool, no SQLAlchemy execution; the
+    same statement and the columns' result processors, so the same target as :func:`read`."""
 
-    Up to ``size`` connections (requests beyond wait for one); bound to the event loop it first
-    runs on, and reconnecting on another (a new TestClient). A failed read closes its
-    connection and raises, as :func:`read` would.
-    """
-
-    def __init__(self, url: str, dialect: Dialect, size: int) -> None:
-        from server.services.generation_reads import conninfo
-
-        self.conninfo = conninfo(url)
-        self.size = max(1, size)
-        self.sql = _TARGET.compile(dialect=dialect).string  # psycopg's %(name)s placeholders
-        processors: list[Callable[[Any], Any] | None] = [
-            column.type.dialect_impl(dialect).result_processor(dialect, None)
-            for column in _TARGET.selected_columns
-        ]
-        self._processors = processors
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._idle: list[Any] = []
-        self._open = 0
-        self._freed: asyncio.Condition | None = None
-
-    def _bind(self) -> asyncio.Condition:
-        loop = asyncio.get_running_loop()
-        if loop is not self._loop or self._freed is None:
-            self.close()
-            self._loop = loop
-            self._freed = asyncio.Condition()
-        return self._freed
-
-    async def _acquire(self) -> Any:
-        import psycopg
-
-        freed = self._bind()
-        async with freed:
-            while not self._idle and self._open >= self.size:
-                await freed.wait()
-            if self._idle:
-                return self._idle.pop()
-            self._open += 1
-        try:
-            return await psycopg.AsyncConnection.connect(self.conninfo, autocommit=True)
-        except BaseException:
-            await self._release(None)
-            raise
-
-    async def _release(self, conn: Any) -> None:
-        freed = self._freed
-        if freed is None or asyncio.get_running_loop() is not self._loop:
-            _finish(conn)  # closed, or rebound to another loop, meanwhile
-            return
-        async with freed:
-            if conn is None:
-                self._open -= 1
-            else:
-                self._idle.append(conn)
-            freed.notify()
+    def __init__(self, connections: LoopConnections, dialect: Dialect) -> None:
+        self.connections = connections
+        self.statement = LoopStatement(_TARGET, dialect)
 
     async def read(self, token: str, phase_id: int) -> UploadTarget | None:
-        """:func:`read`, awaited on the event loop."""
         params = {"token_hash": hash_token(token), "phase_id": phase_id}
-        conn = await self._acquire()
-        try:
-            cursor = await conn.execute(self.sql, params, prepare=True)
-            raw = await cursor.fetchone()
-        except BaseException:
-            _finish(conn)
-            await self._release(None)
-            raise
-        await self._release(conn)
-        if raw is None:
-            return None
-        row = [
-            value if process is None else process(value)
-            for value, process in zip(raw, self._processors, strict=True)
-        ]
-        return _target(row)
-
-    def close(self) -> None:
-        """Close every idle connection (at the libpq level: no await, any loop)."""
-        for conn in self._idle:
-            _finish(conn)
-        self._idle = []
-        self._open = 0
-        self._freed = None
-
-
-def _finish(conn: Any) -> None:
-    if conn is not None:
-        with contextlib.suppress(Exception):
-            conn.pgconn.finish()
+        return _target(await self.connections.first(self.statement, params))

@@ -79,7 +79,9 @@ def _prepared(
         )  # fmt: skip
 
 
+@pytest.mark.parametrize("where", ["thread", "event_loop"])
 def test_one_statement_writes_what_the_transaction_writes(
+    where: str,
     client: TestClient,
     db: Database,
     settings: Settings,
@@ -102,7 +104,17 @@ def test_one_statement_writes_what_the_transaction_writes(
 
     with db.write() as session:
         by_transaction = submission_service.accept(session, ctx, first, actor)
-    one = submission_service.accept_in_one_statement(ctx, second, actor, rerun_generation=0)
+    if where == "event_loop":  # the API's CHEM path on PostgreSQL (AsyncAccepts)
+        accepts = ctx.upload_accepts
+        if db.dialect != "postgresql":
+            assert accepts is None  # SQLite: the transaction path only
+            return
+        assert accepts is not None
+        one = asyncio.run(accepts.accept(ctx, second, actor, rerun_generation=0))
+        assert ctx.loop_connections is not None
+        ctx.loop_connections.close()
+    else:
+        one = submission_service.accept_in_one_statement(ctx, second, actor, rerun_generation=0)
     if db.dialect != "postgresql":
         assert one is None  # SQLite: the transaction path only
         return
@@ -248,4 +260,4 @@ def test_the_target_read_on_the_event_loop_is_the_thread_pools(
             .values(revoked_at=utcnow())
         )
     assert asyncio.run(both(token, phase_id)) == (None, None)
-    reads.close()
+    reads.connections.close()

@@ -96,7 +96,36 @@ async def upload(
     )  # fmt: skip
     async with upload_slot(user.user_id, ctx.settings.max_concurrent_uploads):
         form = await read_upload(request, max_bytes=ctx.settings.max_upload_bytes)
-        return await run_in_threadpool(_accept_upload, ctx, phase_id, target, form, user)
+        accepts = ctx.upload_accepts
+        phase, counter = target.phase, target.quota
+        if (
+            accepts is None
+            or phase is None
+            or counter is None
+            or phase.track.name == "robo"
+            or len(form.data) > ON_LOOP_BYTES
+        ):
+            return await run_in_threadpool(_accept_upload, ctx, phase_id, target, form, user)
+        # PostgreSQL, a CHEM file of ordinary size: checked here (about a millisecond of CPU,
+        # which a worker thread would hold the interpreter lock for anyway) and accepted by
+        # the one statement awaited on the event loop: no hop to the thread pool
+        prepared = submission_service.prepare_to(
+            ctx, phase, counter, form.data, form.filename,
+            user_id=user.user_id, team_id=user.team_id,
+        )  # fmt: skip
+        accepted = await accepts.accept(
+            ctx, prepared, user.actor, rerun_generation=phase.rerun_generation
+        )
+        if accepted is None:  # not the common case (a rerun, a spent quota): the transaction
+            accepted = await run_in_threadpool(
+                submission_service.accept_in_transaction, ctx, prepared, user.actor
+            )
+        return _answer(submission_service.Uploaded(phase, prepared, accepted), user)
+
+
+#: the largest CHEM upload checked on the event loop (larger ones: in the thread pool, so that
+#: one big file does not hold up every other request of the process for its whole check)
+ON_LOOP_BYTES = 1 << 20
 
 
 def _accept_upload(
@@ -127,6 +156,10 @@ def _accept_upload(
             team_id=user.team_id,
             actor=user.actor,
         )
+    return _answer(uploaded, user)
+
+
+def _answer(uploaded: submission_service.Uploaded, user: Principal) -> Response:
     # a SubmissionOut, built and checked from what was created (no re-reading)
     out = accepted_out(uploaded.phase, uploaded.prepared, uploaded.accepted, user)
     return Response(out.model_dump_json(), status_code=201, media_type="application/json")
