@@ -178,7 +178,8 @@ class Settings(BaseSettings):
         ge=1,
         description="threads per API process for blocking work (database, validation); the "
         "work is mostly CPU under one interpreter lock, so more threads only add contention "
-        "(measured: 8 beat 40 by 15-40% in uploads per second)",
+        "(measured: 8 beat 40 by 15-40% in uploads per second); on PostgreSQL also the most "
+        "connections an API process's event loop opens for uploads' statements",
     )
     leaderboard_cache: bool = Field(
         default=True,
