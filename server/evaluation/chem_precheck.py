@@ -207,11 +207,11 @@ def _plain_decimals(
     # is among them): a plain decimal has none before its end but a leading sign and "e-"
     other = np.flatnonzero(((raw - np.uint8(48)) > 9) & (raw != _DOT))
     last = len(other) - 1  # the final line feed
-    first = other[np.searchsorted(other, cell_from)]
+    k = np.searchsorted(other, cell_from)
     lead = raw[cell_from]
-    signed = (first == cell_from) & ((lead == _PLUS) | (lead == _MINUS))
+    signed = (other[k] == cell_from) & ((lead == _PLUS) | (lead == _MINUS))
     body_from = cell_from + signed
-    k = np.searchsorted(other, body_from)
+    k = k + signed  # a sign is itself in ``other``: the body's first such byte is the next one
     at = other[k]  # the first such byte of the number: its end, or an exponent's "e"
     exponent = at != cell_to
     if bool(exponent.any()):
