@@ -13,54 +13,30 @@ from __future__ import annotations
 
 import itertools
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from typing import Any
 
 import pytest
 from conftest import CHEM_ONLY, ChemFiles, accepted
 from fastapi.testclient import TestClient
+from plot_hold import HOLD_SECONDS, failing_render, hold_the_interpreter_lock, slow_render
 from sqlalchemy import func, select
 
 from sandbox.verdicts import Verdict
 from server.db.engine import Database
 from server.db.models import Evaluation, PlotImage
 from server.evaluation.job import EvaluationJob
-from server.evaluation.outcome import Outcome, RenderedPlot, SystemOutcome
-from server.plots.data import ItemLike
-from server.plots.stored import render_page_set
+from server.evaluation.outcome import Outcome, SystemOutcome
 from server.queue import leases
 from server.queue.plot_process import PlotProcess
 from server.queue.recording import Recorded
 from server.queue.worker import Worker
 from server.settings import Settings
 
-#: how long the lock is held: well past the test's lease
-HOLD_SECONDS = 5.0
-
-
-def hold_the_interpreter_lock(seconds: float) -> None:
-    """Products of big integers, each one C call of one to three seconds that keeps the lock."""
-    x = 7**400_000
-    while True:  # grow the operand until one product takes over a second
-        started = time.perf_counter()
-        x * x
-        if time.perf_counter() - started >= 1.2 or x.bit_length() > 2**28:
-            break
-        x = x * x
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        x * x
-
-
-def slow_render(job: EvaluationJob, items: Sequence[ItemLike]) -> tuple[RenderedPlot, ...]:
-    """The page's plots, after holding the lock as a very slow figure would (runs in the child)."""
-    hold_the_interpreter_lock(HOLD_SECONDS)
-    return render_page_set(job, items)
-
 
 @pytest.fixture
 def short(settings: Settings) -> Settings:
-    return settings.model_copy(update={"lease_seconds": 2.0, "heartbeat_seconds": 0.5})
+    return settings.model_copy(update={"lease_seconds": 3.0, "heartbeat_seconds": 0.5})
 
 
 @pytest.fixture
@@ -177,7 +153,3 @@ def test_a_draw_that_fails_in_the_child_loses_the_plots_not_the_result(
         assert plots._proc.is_alive()
     finally:
         plots.close()
-
-
-def failing_render(job: EvaluationJob, items: Sequence[ItemLike]) -> tuple[RenderedPlot, ...]:
-    raise ValueError("a figure that cannot be drawn")

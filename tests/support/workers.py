@@ -57,6 +57,7 @@ SHARED_GROUPS: Final[dict[str, str]] = {
     "tests/server/test_celery_chaos.py": ROBO_EPISODES,
     "tests/server/test_robo_limits_allowlist.py": ROBO_EPISODES,
     "tests/server/test_embedded_worker_kill.py": ROBO_EPISODES,
+    "tests/server/test_plot_heartbeat.py": ROBO_EPISODES,  # holds a core for seconds at a time
     "tests/web/test_web_browser.py": ROBO_EPISODES,
 }
 
