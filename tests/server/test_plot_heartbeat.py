@@ -28,7 +28,7 @@ from server.db.models import Evaluation, PlotImage
 from server.evaluation.job import EvaluationJob
 from server.evaluation.outcome import Outcome, SystemOutcome
 from server.queue import leases
-from server.queue.plot_process import PlotProcess
+from server.queue.plot_process import PlotProcess, PlotProcessError
 from server.queue.recording import Recorded
 from server.queue.worker import Worker
 from server.settings import Settings
@@ -153,3 +153,35 @@ def test_a_draw_that_fails_in_the_child_loses_the_plots_not_the_result(
         assert plots._proc.is_alive()
     finally:
         plots.close()
+
+
+def test_a_draw_is_abandoned_when_the_evaluation_must_stop() -> None:
+    """The lease was lost (or the worker stops) during a long draw: the wait ends within a
+    poll, the child is killed, and the next draw gets a new one."""
+    plots = PlotProcess(render=slow_render)
+    try:
+        plots.start()
+        first = plots._proc
+        assert first is not None
+        asked_from = time.monotonic() + 0.5
+        started = time.monotonic()
+        with pytest.raises(PlotProcessError, match="abandoned"):
+            plots.render(_job(), (), should_stop=lambda: time.monotonic() > asked_from)
+        assert time.monotonic() - started < HOLD_SECONDS  # it did not wait for the draw
+        assert not first.is_alive()
+        plots.start()
+        assert plots._proc is not None
+        assert plots._proc.is_alive()
+        assert plots._proc is not first
+    finally:
+        plots.close()
+
+
+def _job() -> EvaluationJob:
+    from pathlib import Path
+
+    return EvaluationJob(
+        evaluation_id=1, submission_id=1, track="chem", phase="validation", filename="s.csv",
+        sha256="0" * 64, blob_path=Path("/nonexistent"), bundle_path=Path("/nonexistent"),
+        bundle_checksum="", evaluator_version="test",
+    )  # fmt: skip
