@@ -16,12 +16,15 @@ token, a closed phase or a changed quota takes effect at the next upload as befo
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 from sqlalchemy import bindparam, select
+from sqlalchemy.engine import Dialect
 
 from server.db.engine import Database
+from server.db.loop_connections import LoopConnections, LoopStatement
 from server.db.models import ApiToken, Competition, Phase, QuotaCounter, Team, Track, User
 from server.services.accounts import Identity
 from server.services.quota import QuotaState
@@ -31,7 +34,7 @@ from server.services.tokens import hash_token
 #: track and competition (the bundle); the transient objects have only these set
 _PHASE_COLUMNS = (
     Phase.id, Phase.name, Phase.opens_at, Phase.closes_at, Phase.visibility, Phase.quota,
-    Phase.limits,
+    Phase.limits, Phase.rerun_generation,
 )  # fmt: skip
 _TRACK_COLUMNS = (Track.id, Track.name)
 _COMPETITION_COLUMNS = (
@@ -112,6 +115,10 @@ def read(db: Database, token: str, phase_id: int) -> UploadTarget | None:
     """The upload's target, or None when the token is unknown, revoked or its user inactive."""
     with db.statements() as conn:
         row = conn.execute(_TARGET, {"token_hash": hash_token(token), "phase_id": phase_id}).first()
+    return _target(row)
+
+
+def _target(row: Sequence[Any] | None) -> UploadTarget | None:
     if row is None:
         return None
     identity = Identity(user_id=row[0], name=row[1], role=row[2], team_id=row[3], team=row[4])
@@ -124,3 +131,17 @@ def read(db: Database, token: str, phase_id: int) -> UploadTarget | None:
         phase=phase,
         quota=QuotaState(quota=phase.quota, used=used, granted=granted),
     )
+
+
+class AsyncTargetReads:
+    """:func:`read` awaited on the event loop's own connections (PostgreSQL,
+    :mod:`server.db.loop_connections`): no hop to the thread pool, no SQLAlchemy execution; the
+    same statement and the columns' result processors, so the same target as :func:`read`."""
+
+    def __init__(self, connections: LoopConnections, dialect: Dialect) -> None:
+        self.connections = connections
+        self.statement = LoopStatement(_TARGET, dialect)
+
+    async def read(self, token: str, phase_id: int) -> UploadTarget | None:
+        params = {"token_hash": hash_token(token), "phase_id": phase_id}
+        return _target(await self.connections.first(self.statement, params))
