@@ -274,7 +274,7 @@ def _time_route(
     from server.services import board_reference, leaderboards
 
     def get() -> None:
-        response = client.get("/tracks/chem/phases/validation")
+        response = client.get("/c/lbd2021/tracks/chem/phases/validation")
         assert response.status_code == 200
         assert response.content.count(b"<tr>") - 1 == teams  # (no decoding: not the server's)
 

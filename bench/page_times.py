@@ -257,16 +257,16 @@ def worker_render(site: Site, submission_id: int, repeat: int) -> tuple[float, f
 def pages_of(ids: dict[str, Any]) -> dict[str, tuple[str | None, str]]:
     return {
         "overview": (None, "/"),
-        "board CHEM": ("ana", "/tracks/chem/phases/validation"),
-        "board ROBO": ("ana", "/tracks/robo/phases/validation"),
-        "board hidden": ("ana", "/tracks/chem/phases/final"),
+        "board CHEM": ("ana", "/c/lbd2021/tracks/chem/phases/validation"),
+        "board ROBO": ("ana", "/c/lbd2021/tracks/robo/phases/validation"),
+        "board hidden": ("ana", "/c/lbd2021/tracks/chem/phases/final"),
         "submission CHEM": ("ana", f"/submissions/{ids['chem']}"),
         "submission ROBO": ("ana", f"/submissions/{ids['robo']}"),
         "submission failed": ("di", f"/submissions/{ids['failed']}"),
         "me": ("ana", "/me"),
         "sign-in": (None, "/sign-in"),
         "organizer": ("olga", "/organizer"),
-        "result sets": ("olga", "/organizer/tracks/chem/phases/final/result-sets"),
+        "result sets": ("olga", "/c/lbd2021/organizer/tracks/chem/phases/final/result-sets"),
     }
 
 

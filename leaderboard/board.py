@@ -43,6 +43,7 @@ class PhaseTab:
     phase: str
     label: str
     hidden: bool = False
+    competition: str = ""  # its competition's slug
 
 
 @dataclass(frozen=True)
@@ -72,6 +73,7 @@ class Board:
     query: str = ""
     tabs: tuple[PhaseTab, ...] = field(default_factory=tuple)
     total_rows: int | None = None
+    slug: str = ""  # the competition's, for its URLs (``competition`` is its title)
 
     def hide(self, message: str) -> Board:
         """The same board with every score removed and ``message`` saying why."""

@@ -30,6 +30,7 @@ class Frame:
 
     site: str = "lbd-eval"
     competition: str = ""
+    competition_url: str = ""  # its overview; the boards menu holds its phases
     viewer: Viewer | None = None
     boards: tuple[PhaseTab, ...] = field(default_factory=tuple)
     csrf: str = ""

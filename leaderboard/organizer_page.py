@@ -70,6 +70,8 @@ class PhaseLink:
     visibility: str  # the code: "public" | "on_publish"
     published: bool
     visibility_text: str = ""  # the same in words
+    slug: str = ""  # its competition's
+    competition: str = ""  # its competition's title
 
 
 @dataclass(frozen=True)
@@ -85,6 +87,8 @@ class StatusPage:
     failures: tuple[FailureLine, ...]
     phases: tuple[PhaseLink, ...]
     version: str = ""
+    competition: str = ""  # the competition this page is about (its title); "" for the server's
+    slug: str = ""
 
     @property
     def active(self) -> int:
@@ -134,3 +138,5 @@ class ResultSetsPage:
     diff_to: int | None = None
     diff: tuple[DiffLine, ...] | None = None
     diff_error: str = ""
+    slug: str = ""  # the phase's competition
+    competition: str = ""  # its title

@@ -65,3 +65,51 @@ class OverviewPage:
     tracks: tuple[TrackOverview, ...]
     site_url: str  # what the command-line examples point at
     signed_in: bool = False
+    slug: str = ""  # the competition's, for its URLs and the API's
+
+
+@dataclass(frozen=True)
+class ListedPhase:
+    """A phase as the list of competitions shows it (dates and openness, never scores)."""
+
+    label: str
+    title: str
+    is_open: bool
+    opens_at: datetime | None
+    closes_at: datetime | None
+    scores_public: bool
+    track: str = ""
+    phase: str = ""
+
+
+@dataclass(frozen=True)
+class ListedCompetition:
+    """One line of the server's front page when it hosts several competitions."""
+
+    slug: str
+    title: str
+    tracks: tuple[str, ...]  # the tracks' titles
+    phases: tuple[ListedPhase, ...]
+    now: datetime
+
+    @property
+    def open_phases(self) -> tuple[ListedPhase, ...]:
+        return tuple(p for p in self.phases if p.is_open)
+
+    @property
+    def next_deadline(self) -> ListedPhase | None:
+        """The open phase that closes first (None: none open closes)."""
+        closing = [p for p in self.open_phases if p.closes_at is not None]
+        return min(closing, key=lambda p: p.closes_at or self.now, default=None)
+
+    @property
+    def next_opening(self) -> ListedPhase | None:
+        """The phase that opens next (None: none is still to open)."""
+        later = [p for p in self.phases if p.opens_at is not None and p.opens_at > self.now]
+        return min(later, key=lambda p: p.opens_at or self.now, default=None)
+
+
+@dataclass(frozen=True)
+class CompetitionList:
+    now: datetime
+    competitions: tuple[ListedCompetition, ...]

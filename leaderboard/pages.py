@@ -20,7 +20,7 @@ from leaderboard import formatting, urls
 from leaderboard.board import Board, BoardRow
 from leaderboard.frame import Frame
 from leaderboard.organizer_page import ResultSetsPage, StatusPage
-from leaderboard.overview_page import OverviewPage
+from leaderboard.overview_page import CompetitionList, OverviewPage
 from leaderboard.participant_page import MePage
 from leaderboard.static_files import version
 from leaderboard.submission_page import SubmissionPage
@@ -204,13 +204,15 @@ def render_board(
         my_row_id=MY_ROW_ID,
         ranked=ranked_count(board) if mine is not None else 0,
         rule_text=RULE_TEXT.get(board.counting_rule, board.counting_rule),
-        current_board=(board.track, board.phase),
+        current_board=(board.slug, board.track, board.phase),
     )
 
 
 def render_submission(page: SubmissionPage, frame: Frame) -> str:
     """A submission's page: status and progress, verdict, per-system table, plots, log, provenance."""
-    return render("submission.html.j2", frame, page=page, current_board=(page.track, page.phase))
+    return render(
+        "submission.html.j2", frame, page=page, current_board=(page.slug, page.track, page.phase)
+    )
 
 
 def render_status(page: StatusPage, frame: Frame) -> str:
@@ -264,6 +266,12 @@ def render_message(
 def render_overview(page: OverviewPage, frame: Frame) -> str:
     """The competition's front page: tasks, scoring, timeline, rules, data, how to take part."""
     return render("overview.html.j2", frame, page=page)
+
+
+def render_competitions(listed: CompetitionList, frame: Frame) -> str:
+    """The server's front page when it hosts several competitions: each with its tracks, the
+    phases open now and the next deadline."""
+    return render("competitions.html.j2", frame, listed=listed)
 
 
 def render_home(frame: Frame) -> str:

@@ -29,6 +29,7 @@ class MySubmission:
     rank: int | None = None
     ranked: int | None = None
     can_cancel: bool = False
+    competition: str = ""  # the title of the competition it was uploaded to
 
     @property
     def active(self) -> bool:
@@ -56,6 +57,10 @@ class PhaseSlot:
     accept: str  # the file input's accept= (".csv" / ".zip")
     hint: str
     next_slot: str  # human text: "now", "when the phase opens …", "none left …"
+    phase_id: int = (
+        0  # what the upload form sends (``track/phase`` is ambiguous across competitions)
+    )
+    competition: str = ""  # its competition's title
 
     @property
     def remaining(self) -> int | None:
@@ -75,6 +80,7 @@ class Download:
     label: str
     url: str
     size: int | None = None
+    competition: str = ""  # its competition's title
 
 
 @dataclass(frozen=True)
@@ -103,7 +109,8 @@ class MePage:
     problem: Problem | None = None
     accepted: int | None = None  # id of a submission just accepted
     warnings: tuple[str, ...] = ()
-    chosen: str = ""  # the upload form's pre-selected "track/phase"
+    chosen: str = ""  # the upload form's pre-selected phase id
+    several: bool = False  # more than one competition is hosted: labels name the competition
 
     @property
     def open_slots(self) -> tuple[PhaseSlot, ...]:

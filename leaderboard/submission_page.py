@@ -123,6 +123,8 @@ class SubmissionPage:
     picker: Picker | None = None
     private: bool = False
     queue_position: int | None = None
+    competition: str = ""  # the title of the competition it was uploaded to
+    slug: str = ""  # and its slug, for the links back to its pages
     version: str = ""
     notes: tuple[str, ...] = field(default_factory=tuple)
     actions: Actions = field(default_factory=Actions)

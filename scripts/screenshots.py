@@ -236,7 +236,7 @@ def populate(serve: Serve) -> Demo:
     for who, sid in sids:
         wait_done(clients[who], sid)
     organizer = browser_session(serve, serve.organizer)
-    sets = "/organizer/tracks/chem/phases/final/result-sets"
+    sets = "/c/lbd2021/organizer/tracks/chem/phases/final/result-sets"
     organizer.post(f"{sets}/rerun", data={"csrf": csrf(organizer, sets)})
     for who, sid in sids:
         wait_done(clients[who], sid)
@@ -261,8 +261,8 @@ def photograph(serve: Serve, demo: Demo, out: Path) -> list[Path]:
 
     pages = {
         "overview": "/",
-        "board-chem": "/tracks/chem/phases/validation",
-        "board-robo": "/tracks/robo/phases/validation",
+        "board-chem": "/c/lbd2021/tracks/chem/phases/validation",
+        "board-robo": "/c/lbd2021/tracks/robo/phases/validation",
         "submission-chem": f"/submissions/{demo.chem_sid}",
         "submission-robo": f"/submissions/{demo.robo_sid}",
         "submission-robo-failed": f"/submissions/{demo.robo_failed_sid}",
@@ -270,8 +270,8 @@ def photograph(serve: Serve, demo: Demo, out: Path) -> list[Path]:
     }
     organizer_pages = {
         "organizer": "/organizer",
-        "result-sets": "/organizer/tracks/chem/phases/final/result-sets",
-        "publish-confirmation": "/organizer/tracks/chem/phases/final/result-sets/publish",
+        "result-sets": "/c/lbd2021/organizer/tracks/chem/phases/final/result-sets",
+        "publish-confirmation": "/c/lbd2021/organizer/tracks/chem/phases/final/result-sets/publish",
     }
     anonymous = {"sign-in": "/sign-in", "not-found": "/no/such/page"}
     out.mkdir(parents=True, exist_ok=True)

@@ -18,7 +18,7 @@ from leaderboard.board import (
 )
 from leaderboard.formatting import precision_for
 from server.context import ServiceContext
-from server.db.models import Phase, ResultSet, Visibility
+from server.db.models import Competition, Phase, ResultSet, Visibility
 from server.services import leaderboards
 from server.services.visibility import scores_visible
 from server.web import queries
@@ -44,8 +44,8 @@ def label(track: str, phase: str) -> str:
     return f"{track.upper()} · {phase}"
 
 
-def phase_infos(session: Session) -> list[PhaseInfo]:
-    comp = queries.competition(session)
+def phase_infos(session: Session, comp: Competition | None) -> list[PhaseInfo]:
+    """The phases of ``comp`` (none without one) with their visibility to the public."""
     if comp is None:
         return []
     out = []
@@ -58,7 +58,14 @@ def phase_infos(session: Session) -> list[PhaseInfo]:
 
 def tabs(infos: list[PhaseInfo]) -> tuple[PhaseTab, ...]:
     return tuple(
-        PhaseTab(i.track, i.phase.name, i.label, hidden=i.hidden_from_participants) for i in infos
+        PhaseTab(
+            i.track,
+            i.phase.name,
+            i.label,
+            hidden=i.hidden_from_participants,
+            competition=i.phase.track.competition.slug,
+        )
+        for i in infos
     )
 
 
@@ -125,6 +132,7 @@ def build(
         active=active,
         version=version,
         tabs=tabs_,
+        slug=phase.track.competition.slug,
     )
     if rs is None:
         return board

@@ -21,7 +21,7 @@ from leaderboard.organizer_page import (
     WorkerLine,
 )
 from server.context import ServiceContext
-from server.db.models import Phase
+from server.db.models import Competition, Phase
 from server.services import queue_status, reruns
 from server.services.errors import ServiceError
 from server.web import queries
@@ -35,13 +35,18 @@ VISIBILITY_WORDS = {
 }
 
 
-def status(ctx: ServiceContext, session: Session, now: datetime) -> StatusPage:
+def status(
+    ctx: ServiceContext, session: Session, now: datetime, comp: Competition | None = None
+) -> StatusPage:
+    """The server's queue, workers and failures, and every competition's phases; with ``comp``,
+    the evaluations and phases of that competition only (the workers and counts stay the
+    server's: they are shared)."""
     counts = queue_status.by_state(session)
     since = queries.since(now, FAILURE_WINDOW_DAYS)
-    comp = queries.competition(session)
-    phases = queries.phases(session, comp.id) if comp is not None else []
+    comps = [comp] if comp is not None else queries.competitions(session)
+    only = comp.id if comp is not None else None
     links = []
-    for phase in phases:
+    for phase in (p for c in comps for p in queries.phases(session, c.id)):
         rs = queries.official(session, phase.id)
         links.append(
             PhaseLink(
@@ -51,6 +56,8 @@ def status(ctx: ServiceContext, session: Session, now: datetime) -> StatusPage:
                 phase.visibility.value,
                 bool(rs and rs.published),
                 VISIBILITY_WORDS.get(phase.visibility.value, phase.visibility.value),
+                slug=phase.track.competition.slug,
+                competition=phase.track.competition.title,
             )
         )
     return StatusPage(
@@ -72,7 +79,7 @@ def status(ctx: ServiceContext, session: Session, now: datetime) -> StatusPage:
                 total=r.evaluation.progress_total,
                 attempts=r.evaluation.attempts,
             )
-            for r in queries.running(session)
+            for r in queries.running(session, competition_id=only)
         ),
         waiting=tuple(
             WaitingLine(
@@ -84,7 +91,7 @@ def status(ctx: ServiceContext, session: Session, now: datetime) -> StatusPage:
                 r.evaluation.queued_at,
                 r.evaluation.attempts,
             )
-            for r in queries.waiting(session)
+            for r in queries.waiting(session, competition_id=only)
         ),
         workers=tuple(
             WorkerLine(
@@ -111,10 +118,12 @@ def status(ctx: ServiceContext, session: Session, now: datetime) -> StatusPage:
                 r.evaluation.message or "",
                 r.evaluation.finished_at,
             )
-            for r in queries.recent_failures(session, since)
+            for r in queries.recent_failures(session, since, competition_id=only)
         ),
         phases=tuple(links),
         version=queries.status_version(session),
+        competition=comp.title if comp is not None else "",
+        slug=comp.slug if comp is not None else "",
     )
 
 
@@ -185,4 +194,6 @@ def result_sets(
         diff_to=diff_to,
         diff=diff,
         diff_error=error,
+        slug=phase.track.competition.slug,
+        competition=phase.track.competition.title,
     )

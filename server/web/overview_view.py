@@ -12,14 +12,24 @@ from sqlalchemy.orm import Session
 
 from leaderboard.board import Board, BoardRow
 from leaderboard.formatting import duration, precision_for
-from leaderboard.overview_page import OverviewPage, PhaseSummary, Rule, TrackOverview
+from leaderboard.overview_page import (
+    CompetitionList,
+    ListedCompetition,
+    ListedPhase,
+    OverviewPage,
+    PhaseSummary,
+    Rule,
+    TrackOverview,
+)
 from leaderboard.pages import RULE_TEXT
 from sandbox.budgets import Budgets
 from sandbox.images import ImagePolicy
 from server.context import ServiceContext
-from server.db.models import Phase, Visibility
+from server.db.models import Competition, Phase, Visibility
 from server.services.phases import is_open
+from server.services.visibility import scores_visible
 from server.web import queries
+from server.web.board_view import label
 from server.web.participant_view import UPLOAD_KIND, download_list, runtime_words, runtimes
 from simulators.bundle import KIND_NICKNAMES, Bundle
 
@@ -170,19 +180,17 @@ def _leaders(board: Board | None) -> tuple[tuple[BoardRow, ...], int]:
 def build(
     ctx: ServiceContext,
     session: Session,
+    comp: Competition,
     now: datetime,
     *,
     site_url: str,
     board_of: BoardOf,
     signed_in: bool,
-) -> OverviewPage | None:
-    """The front page, or None when no competition is loaded."""
-    comp = queries.competition(session)
-    if comp is None:
-        return None
+) -> OverviewPage:
+    """The overview of ``comp``."""
     bundle = ctx.bundle(comp.bundle_path, comp.bundle_checksum)
     all_phases = queries.phases(session, comp.id)
-    downloads = download_list(ctx, session)
+    downloads = download_list(ctx, session, comp)
     tracks = []
     for track in comp.tracks:
         phases = [p for p in all_phases if p.track_id == track.id]
@@ -228,4 +236,37 @@ def build(
         tracks=tuple(tracks),
         site_url=site_url.rstrip("/"),
         signed_in=signed_in,
+        slug=comp.slug,
     )
+
+
+def listing(session: Session, now: datetime) -> CompetitionList:
+    """The server's front page when it hosts several competitions: each one's tracks and phases
+    with their dates (never a score, so a hidden phase shows no more than its dates)."""
+    out = []
+    for comp in queries.competitions(session):
+        phases = []
+        for p in queries.phases(session, comp.id):
+            rs = queries.official(session, p.id)
+            phases.append(
+                ListedPhase(
+                    label=label(p.track.name, p.name),
+                    title=p.title,
+                    is_open=is_open(p, now),
+                    opens_at=p.opens_at,
+                    closes_at=p.closes_at,
+                    scores_public=scores_visible(p, rs, organizer=False),
+                    track=p.track.name,
+                    phase=p.name,
+                )
+            )
+        out.append(
+            ListedCompetition(
+                slug=comp.slug,
+                title=comp.title,
+                tracks=tuple(t.title for t in comp.tracks),
+                phases=tuple(phases),
+                now=now,
+            )
+        )
+    return CompetitionList(now=now, competitions=tuple(out))

@@ -18,7 +18,7 @@ from sandbox.verdicts import Verdict
 from server import filenames
 from server.api.deps import Principal
 from server.context import ServiceContext
-from server.db.models import Phase
+from server.db.models import Competition, Phase
 from server.services import downloads, quota
 from server.services.errors import ServiceError
 from server.services.phases import is_open
@@ -56,11 +56,12 @@ def next_slot(phase: Phase, used: int, limit: int | None, now: datetime) -> str:
 
 
 def slots(session: Session, team_id: int | None, now: datetime) -> tuple[PhaseSlot, ...]:
-    comp = queries.competition(session)
-    if comp is None:
-        return ()
+    """Every phase of every hosted competition (a team may upload to any of them), competitions
+    in the order they were added."""
+    comps = queries.competitions(session)
+    several = len(comps) > 1
     out = []
-    for phase in queries.phases(session, comp.id):
+    for comp, phase in ((c, p) for c in comps for p in queries.phases(session, c.id)):
         track = phase.track.name
         state = quota.state(session, phase, team_id) if team_id is not None else None
         used = state.used if state else 0
@@ -70,7 +71,9 @@ def slots(session: Session, team_id: int | None, now: datetime) -> tuple[PhaseSl
             PhaseSlot(
                 track=track,
                 phase=phase.name,
-                label=label(track, phase.name),
+                label=f"{comp.title} · {label(track, phase.name)}"
+                if several
+                else label(track, phase.name),
                 is_open=is_open(phase, now) and team_id is not None,
                 opens_at=phase.opens_at,
                 closes_at=phase.closes_at,
@@ -81,6 +84,8 @@ def slots(session: Session, team_id: int | None, now: datetime) -> tuple[PhaseSl
                 next_slot=next_slot(phase, used, limit, now)
                 if team_id is not None
                 else "only team members can upload",
+                phase_id=phase.id,
+                competition=comp.title,
             )
         )
     return tuple(out)
@@ -166,13 +171,16 @@ def my_submissions(
                 rank=standing.rank if counted and standing is not None else None,
                 ranked=standing.ranked if counted and standing is not None else None,
                 can_cancel=state in ("queued", "running"),
+                competition=s.phase.track.competition.title,
             )
         )
     return tuple(out)
 
 
-def download_list(ctx: ServiceContext, session: Session) -> tuple[Download, ...]:
-    comp = queries.competition(session)
+def download_list(
+    ctx: ServiceContext, session: Session, comp: Competition | None
+) -> tuple[Download, ...]:
+    """The participant data of ``comp``'s tracks (the API's public downloads)."""
     if comp is None:
         return ()
     root = ctx.bundle(comp.bundle_path, comp.bundle_checksum).root
@@ -186,6 +194,7 @@ def download_list(ctx: ServiceContext, session: Session) -> tuple[Download, ...]
                     label=d.description,
                     url=f"/api/v1/competitions/{comp.slug}/tracks/{track.name}/downloads/{d.name}",
                     size=downloads.size_of(root, comp.bundle_checksum, d, ctx.downloads_dir),
+                    competition=comp.title,
                 )
             )
     return tuple(out)
@@ -205,10 +214,10 @@ PROBLEM_TITLES: dict[int, str] = {
 }
 
 
-def image_policy(ctx: ServiceContext, session: Session) -> ImagePolicy:
-    """The names a ROBO ``metadata`` may give, as uploads are checked against them: the
-    organizer's allowlist, then the competition's ``robo/images.json``, then our built-in ones."""
-    comp = queries.competition(session)
+def image_policy(ctx: ServiceContext, comp: Competition | None) -> ImagePolicy:
+    """The names a ROBO ``metadata`` may give, as uploads to ``comp`` are checked against them:
+    the organizer's allowlist, then the competition's ``robo/images.json``, then our built-in
+    ones."""
     bundle = ctx.bundle(comp.bundle_path, comp.bundle_checksum) if comp is not None else None
     return ImagePolicy.combine(
         bundle.image_policy if bundle is not None else None, ctx.settings.image_allowlist()
@@ -291,6 +300,7 @@ def build(
     board_of: BoardOf | None = None,
     chosen: str = "",
 ) -> MePage:
+    comps = queries.competitions(session)
     return MePage(
         name=principal.name,
         team=principal.team,
@@ -299,10 +309,11 @@ def build(
         submissions=my_submissions(
             session, principal.team_id, team=principal.team, board_of=board_of
         ),
-        downloads=download_list(ctx, session),
+        downloads=tuple(d for c in comps for d in download_list(ctx, session, c)),
         problem=problem,
         accepted=accepted,
         chosen=chosen,
+        several=len(comps) > 1,
     )
 
 

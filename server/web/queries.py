@@ -31,14 +31,28 @@ from server.db.models import (
 SCORED = "scored"
 
 
-def competition(session: Session) -> Competition | None:
-    """The competition the pages show: the first one loaded (``lbd serve`` loads one)."""
-    return session.scalar(
-        select(Competition)
-        .options(joinedload(Competition.tracks).joinedload(Track.phases))
-        .order_by(Competition.id)
-        .limit(1)
+def competitions(session: Session) -> list[Competition]:
+    """Every hosted competition, in the order they were added (lbd2021, loaded first, first)."""
+    return list(
+        session.scalars(
+            select(Competition)
+            .options(joinedload(Competition.tracks).joinedload(Track.phases))
+            .order_by(Competition.id)
+        ).unique()
     )
+
+
+def competition(session: Session, slug: str | None = None) -> Competition | None:
+    """The competition named ``slug``; without one, the first loaded (the one the URLs of one
+    competition per server meant)."""
+    query = select(Competition).options(joinedload(Competition.tracks).joinedload(Track.phases))
+    if slug is not None:
+        query = query.where(Competition.slug == slug)
+    return session.scalar(query.order_by(Competition.id).limit(1))
+
+
+def competition_count(session: Session) -> int:
+    return int(session.scalar(select(func.count(Competition.id))) or 0)
 
 
 def phases(session: Session, competition_id: int) -> list[Phase]:
@@ -163,8 +177,10 @@ class EvaluationRow:
 
 
 def _evaluation_rows(
-    session: Session, *where: object, order: object, limit: int
+    session: Session, *where: object, order: object, limit: int, competition_id: int | None
 ) -> list[EvaluationRow]:
+    if competition_id is not None:
+        where = (*where, Track.competition_id == competition_id)
     rows = session.execute(
         select(Evaluation, Team.name, Track.name, Phase.name)
         .join(Submission, Evaluation.submission_id == Submission.id)
@@ -178,22 +194,33 @@ def _evaluation_rows(
     return [EvaluationRow(e, team, track, phase) for e, team, track, phase in rows]
 
 
-def waiting(session: Session, limit: int = 50) -> list[EvaluationRow]:
+def waiting(
+    session: Session, limit: int = 50, *, competition_id: int | None = None
+) -> list[EvaluationRow]:
     return _evaluation_rows(
-        session, Evaluation.state == EvaluationState.QUEUED, order=Evaluation.queued_at, limit=limit
+        session,
+        Evaluation.state == EvaluationState.QUEUED,
+        order=Evaluation.queued_at,
+        limit=limit,
+        competition_id=competition_id,
     )
 
 
-def running(session: Session, limit: int = 200) -> list[EvaluationRow]:
+def running(
+    session: Session, limit: int = 200, *, competition_id: int | None = None
+) -> list[EvaluationRow]:
     return _evaluation_rows(
         session,
         Evaluation.state == EvaluationState.RUNNING,
         order=Evaluation.started_at,
         limit=limit,
+        competition_id=competition_id,
     )
 
 
-def recent_failures(session: Session, since: datetime, limit: int = 25) -> list[EvaluationRow]:
+def recent_failures(
+    session: Session, since: datetime, limit: int = 25, *, competition_id: int | None = None
+) -> list[EvaluationRow]:
     return _evaluation_rows(
         session,
         Evaluation.state == EvaluationState.DONE,
@@ -201,6 +228,7 @@ def recent_failures(session: Session, since: datetime, limit: int = 25) -> list[
         Evaluation.finished_at >= since,
         order=Evaluation.finished_at.desc(),
         limit=limit,
+        competition_id=competition_id,
     )
 
 
@@ -246,7 +274,7 @@ def team_submissions(session: Session, team_id: int, limit: int = 200) -> list[T
     submissions = session.scalars(
         select(Submission)
         .options(
-            joinedload(Submission.phase).joinedload(Phase.track),
+            joinedload(Submission.phase).joinedload(Phase.track).joinedload(Track.competition),
             joinedload(Submission.evaluations),
         )
         .where(Submission.team_id == team_id)

@@ -28,7 +28,7 @@ from server.api.problems import ApiProblemError
 from server.api.uploads import UPLOAD_BODY, UploadForm, read_upload, upload_slot
 from server.context import ServiceContext
 from server.db.base import utcnow
-from server.db.models import EvaluationState, Phase
+from server.db.models import Competition, EvaluationState, Phase
 from server.plots import data as plot_data
 from server.plots import stored as stored_plots
 from server.services import board_cache, reruns
@@ -73,16 +73,26 @@ def _ctx(request: Request) -> ServiceContext:
 
 
 def _frame(
-    session: Session, web: WebSession, notice: str = "", *, request: Request | None = None
+    session: Session,
+    web: WebSession,
+    notice: str = "",
+    *,
+    request: Request | None = None,
+    comp: Competition | None = None,
 ) -> Frame:
-    """The page chrome; with ``request``, the outcome of the viewer's last action is shown (and
-    the response made by :func:`_html` with the same ``request`` clears it)."""
-    comp = queries.competition(session)
-    infos = board_view.phase_infos(session)
+    """The page chrome: the boards menu of ``comp``, or, on a page of no one competition (``/me``,
+    sign-in), of the server's competition if it hosts only one. With ``request``, the outcome of
+    the viewer's last action is shown (and the response made by :func:`_html` with the same
+    ``request`` clears it)."""
+    if comp is None:
+        hosted = queries.competitions(session)
+        comp = hosted[0] if len(hosted) == 1 else None
+    infos = board_view.phase_infos(session, comp)
     p = web.principal
     shown = flash.take(request) if request is not None else None
     return Frame(
         competition=comp.title if comp is not None else "",
+        competition_url=urls.competition(comp.slug) if comp is not None else "",
         viewer=Viewer(p.name, p.team, p.role.value) if p is not None else None,
         boards=board_view.tabs(infos),
         csrf=web.csrf,
@@ -144,14 +154,40 @@ def _safe_next(next_url: str) -> str:
     return urls.me()
 
 
-def _phase(session: Session, track: str, phase: str) -> Phase | None:
-    comp = queries.competition(session)
+def _phase(session: Session, slug: str | None, track: str, phase: str) -> Phase | None:
+    """The phase ``track``/``phase`` of the competition ``slug`` (None: the first one)."""
+    comp = queries.competition(session, slug)
     if comp is None:
         return None
     try:
         return phase_service.find_phase(session, comp.slug, track, phase)
     except ServiceError:
         return None
+
+
+#: A phase as an upload names it: its id, or (the URLs and form values of one competition per
+#: server) ``(track, phase)`` of the first competition.
+PhaseRef = int | tuple[str, str] | None
+
+
+def _phase_of(session: Session, ref: PhaseRef) -> Phase | None:
+    if isinstance(ref, int):
+        try:
+            return phase_service.get_phase(session, ref)
+        except ServiceError:
+            return None
+    if ref is None:
+        return None
+    return _phase(session, None, *ref)
+
+
+def _picked(value: str) -> PhaseRef:
+    """The upload form's ``phase`` field: a phase id (or ``track/phase`` from a page served
+    before competitions had their own URLs)."""
+    if value.isascii() and value.isdigit() and len(value) < 19:
+        return int(value)
+    track, slash, phase = value.partition("/")
+    return (track, phase) if slash else None
 
 
 def _csrf_refused(request: Request, web: WebSession, submitted: str) -> bool:
@@ -203,7 +239,8 @@ def _board_page(request: Request, phase: Phase | None, q: str, session: Session)
         return _not_found(session, web, "such leaderboard")
     organizer = web.organizer
     cached = _cached_board(request, session, phase, organizer=organizer)
-    frame = _frame(session, web, board_view.organizer_notice(phase, organizer))
+    notice = board_view.organizer_notice(phase, organizer)
+    frame = _frame(session, web, notice, comp=phase.track.competition)
     team = web.principal.team if web.principal is not None else None
     if q.strip():
         board = cached.board.search(q)
@@ -214,51 +251,101 @@ def _board_page(request: Request, phase: Phase | None, q: str, session: Session)
     return _html(body, private=web.principal is not None)
 
 
+def _overview(
+    request: Request, session: Session, web: WebSession, comp: Competition
+) -> HTMLResponse:
+    page = overview_view.build(
+        _ctx(request),
+        session,
+        comp,
+        utcnow(),
+        site_url=str(request.base_url),
+        board_of=lambda phase: _cached_board(request, session, phase, organizer=False).board,
+        signed_in=web.principal is not None,
+    )
+    frame = _frame(session, web, request=request, comp=comp)
+    return _html(
+        pages.render_overview(page, frame), private=web.principal is not None, request=request
+    )
+
+
 @router.get("/", response_class=HTMLResponse)
 def home(request: Request) -> HTMLResponse:
-    """The competition's overview: each track's task, scoring, timeline, rules, data and how to
+    """The server's front page: the list of its competitions. A server hosting one shows that
+    one's overview here (the page its participants have always had at ``/``)."""
+    ctx = _ctx(request)
+    web = web_session.current(ctx, request)
+    with ctx.db.read() as session:
+        hosted = queries.competitions(session)
+        if len(hosted) == 1:
+            return _overview(request, session, web, hosted[0])
+        frame = _frame(session, web, request=request)
+        if not hosted:
+            return _html(pages.render_home(frame), request=request)
+        listed = overview_view.listing(session, utcnow())
+        return _html(
+            pages.render_competitions(listed, frame),
+            private=web.principal is not None,
+            request=request,
+        )
+
+
+@router.get("/c/{slug}/", response_class=HTMLResponse)
+def overview(request: Request, slug: str) -> HTMLResponse:
+    """A competition's overview: each track's task, scoring, timeline, rules, data and how to
     take part (the boards are one click away)."""
     ctx = _ctx(request)
     web = web_session.current(ctx, request)
     with ctx.db.read() as session:
-        page = overview_view.build(
-            ctx,
-            session,
-            utcnow(),
-            site_url=str(request.base_url),
-            board_of=lambda phase: _cached_board(request, session, phase, organizer=False).board,
-            signed_in=web.principal is not None,
-        )
-        frame = _frame(session, web, request=request)
-        if page is None:
-            return _html(pages.render_home(frame), request=request)
-        return _html(
-            pages.render_overview(page, frame), private=web.principal is not None, request=request
-        )
+        comp = queries.competition(session, slug)
+        if comp is None:
+            return _not_found(session, web, f"competition {slug}")
+        return _overview(request, session, web, comp)
 
 
-@router.get("/tracks/{track}/phases/{phase}", response_class=HTMLResponse)
+@router.get("/c/{slug}/tracks/{track}/phases/{phase}", response_class=HTMLResponse)
 def board(
-    request: Request, track: str, phase: str, q: Annotated[str, Query(max_length=200)] = ""
+    request: Request,
+    slug: str,
+    track: str,
+    phase: str,
+    q: Annotated[str, Query(max_length=200)] = "",
 ) -> HTMLResponse:
     with _ctx(request).db.read() as session:
-        return _board_page(request, _phase(session, track, phase), q, session)
+        return _board_page(request, _phase(session, slug, track, phase), q, session)
 
 
-@router.get("/tracks/{track}/phases/{phase}/status.json")
-def board_status(request: Request, track: str, phase: str) -> JSONResponse:
+@router.get("/c/{slug}/tracks/{track}/phases/{phase}/status.json")
+def board_status(request: Request, slug: str, track: str, phase: str) -> JSONResponse:
     """Polled by the page while evaluations run: how many are active and a results version
     (for a board whose scores the viewer cannot see: none active, a version that only changes
     with promotion or publication)."""
     ctx = _ctx(request)
     organizer = web_session.current(ctx, request).organizer
     with ctx.db.read() as session:
-        found = _phase(session, track, phase)
+        found = _phase(session, slug, track, phase)
         if found is None:
             return JSONResponse({"detail": "no such phase"}, status_code=404)
         rs = queries.official(session, found.id)
         active, version = board_view.activity(session, found, rs, organizer=organizer)
         return _json({"active": active, "version": version})
+
+
+def _legacy(request: Request) -> Response:
+    """A page URL of one competition per server: the same page of the first competition (308, so
+    a form's POST is repeated there with its body; links already shared keep working)."""
+    ctx = _ctx(request)
+    with ctx.db.read() as session:
+        comp = queries.competition(session)
+        if comp is None:
+            return _not_found(session, web_session.current(ctx, request), "such page")
+        target = urls.legacy_target(comp.slug, request.url.path)
+    query = f"?{request.url.query}" if request.url.query else ""
+    return RedirectResponse(target + query, status_code=308)
+
+
+for _pattern in urls.LEGACY_PATTERNS:
+    router.add_api_route(_pattern, _legacy, methods=["GET", "POST"], include_in_schema=False)
 
 
 # ------------------------------------------------------------------------------------ submissions
@@ -281,7 +368,7 @@ def submission_page(
         page = submission_view.build(
             ctx, session, submission, web, seen, chosen=trajectory or instance
         )
-        frame = _frame(session, web, request=request)
+        frame = _frame(session, web, request=request, comp=submission.phase.track.competition)
         return _html(pages.render_submission(page, frame), request=request)
 
 
@@ -465,11 +552,11 @@ def me_status(request: Request) -> JSONResponse:
     return _json({"active": active, "version": participant_view.version(subs)})
 
 
-async def _upload(request: Request, track: str, phase: str, *, picked: bool) -> Response:
+async def _upload(request: Request, ref: PhaseRef, *, picked: bool) -> Response:
     """An upload from a page: the same service calls (and so the same errors) as the API's.
 
     The session is checked before the body is read (:mod:`server.api.uploads`); with ``picked``
-    the track and phase come from the form's ``phase`` field (``track/phase``)."""
+    the phase comes from the form's ``phase`` field (its id)."""
     ctx = _ctx(request)
     web = await run_in_threadpool(web_session.current, ctx, request)
     if web.principal is None:
@@ -479,21 +566,33 @@ async def _upload(request: Request, track: str, phase: str, *, picked: bool) -> 
         async with upload_slot(user.user_id, ctx.settings.max_concurrent_uploads):
             form = await read_upload(request, max_bytes=ctx.settings.max_upload_bytes)
             if picked:
-                track, _, phase = form.fields.get("phase", "")[:200].partition("/")
-            return await run_in_threadpool(_accept_form, request, web, track, phase, form)
+                ref = _picked(form.fields.get("phase", "")[:200])
+            return await run_in_threadpool(_accept_form, request, web, ref, form)
     except ApiProblemError as error:
         refused = ServiceError(error.detail, code=error.code)
         refused.status = error.status
-        problem = participant_view.problem_of(refused, track, phase)
-        chosen = f"{track}/{phase}" if track else ""
-        return await run_in_threadpool(
-            _me_response, request, web, status=error.status, problem=problem, chosen=chosen
+        return await run_in_threadpool(_refused, request, web, ref, refused, with_policy=False)
+
+
+def _refused(
+    request: Request, web: WebSession, ref: PhaseRef, error: ServiceError, *, with_policy: bool
+) -> HTMLResponse:
+    """/me again, with the refused upload's problem and the phase it was for still picked."""
+    ctx = _ctx(request)
+    with ctx.db.read() as session:
+        found = _phase_of(session, ref)
+        track, phase = (found.track.name, found.name) if found is not None else ("", "")
+        policy = (
+            participant_view.image_policy(ctx, found.track.competition)
+            if with_policy and found is not None
+            else None
         )
+    problem = participant_view.problem_of(error, track, phase, policy)
+    chosen = str(found.id) if found is not None else ""
+    return _me_response(request, web, status=error.status, problem=problem, chosen=chosen)
 
 
-def _accept_form(
-    request: Request, web: WebSession, track: str, phase: str, form: UploadForm
-) -> Response:
+def _accept_form(request: Request, web: WebSession, ref: PhaseRef, form: UploadForm) -> Response:
     ctx = _ctx(request)
     if _csrf_refused(request, web, form.fields.get("csrf", "")[:200]):
         with ctx.db.read() as session:
@@ -503,7 +602,7 @@ def _accept_form(
     try:
         uploaded = submission_service.upload(
             ctx,
-            lambda session: _phase(session, track, phase),
+            lambda session: _phase_of(session, ref),
             io.BytesIO(form.data),
             form.filename,
             user_id=user.user_id,
@@ -511,12 +610,7 @@ def _accept_form(
             actor=user.actor,
         )
     except ServiceError as error:
-        with ctx.db.read() as session:
-            policy = participant_view.image_policy(ctx, session)
-        problem = participant_view.problem_of(error, track, phase, policy)
-        return _me_response(
-            request, web, status=error.status, problem=problem, chosen=f"{track}/{phase}"
-        )
+        return _refused(request, web, ref, error, with_policy=True)
     if uploaded is None:
         with ctx.db.read() as session:
             return _not_found(session, web, "such phase")
@@ -525,8 +619,16 @@ def _accept_form(
 
 @router.post("/me/submissions", response_class=HTMLResponse, openapi_extra=UPLOAD_BODY)
 async def upload_chosen(request: Request) -> Response:
-    """The upload form of /me: one file, and the track and phase picked beside it."""
-    return await _upload(request, "", "", picked=True)
+    """The upload form of /me: one file, and the phase picked beside it (by id)."""
+    return await _upload(request, None, picked=True)
+
+
+@router.post(
+    "/me/phases/{phase_id}/submissions", response_class=HTMLResponse, openapi_extra=UPLOAD_BODY
+)
+async def upload(request: Request, phase_id: DbId) -> Response:
+    """An upload to one phase, by its id (for scripts; the page's form picks the phase)."""
+    return await _upload(request, phase_id, picked=False)
 
 
 @router.post(
@@ -534,9 +636,10 @@ async def upload_chosen(request: Request) -> Response:
     response_class=HTMLResponse,
     openapi_extra=UPLOAD_BODY,
 )
-async def upload(request: Request, track: str, phase: str) -> Response:
-    """An upload to one phase (the form's target before the picker; kept for scripts)."""
-    return await _upload(request, track, phase, picked=False)
+async def upload_legacy(request: Request, track: str, phase: str) -> Response:
+    """An upload to a phase of the first competition by its names (the scripts of one
+    competition per server; served here rather than redirected, so the file is sent once)."""
+    return await _upload(request, (track, phase), picked=False)
 
 
 @router.post("/me/submissions/{submission_id}/cancel")
@@ -602,6 +705,23 @@ def organizer(request: Request) -> Response:
         return _html(pages.render_status(page, frame), request=request)
 
 
+@router.get("/c/{slug}/organizer", response_class=HTMLResponse)
+def competition_organizer(request: Request, slug: str) -> Response:
+    """The organizer page of one competition: its evaluations and its phases' result sets."""
+    ctx = _ctx(request)
+    web = web_session.current(ctx, request)
+    refused = _organizer_gate(request, web)
+    if refused is not None:
+        return refused
+    with ctx.db.read() as session:
+        comp = queries.competition(session, slug)
+        if comp is None:
+            return _not_found(session, web, f"competition {slug}")
+        page = organizer_view.status(ctx, session, utcnow(), comp)
+        frame = _frame(session, web, request=request, comp=comp)
+        return _html(pages.render_status(page, frame), request=request)
+
+
 @router.get("/organizer/status.json")
 def organizer_status(request: Request) -> JSONResponse:
     ctx = _ctx(request)
@@ -612,9 +732,12 @@ def organizer_status(request: Request) -> JSONResponse:
         return _json({"active": 1, "version": queries.status_version(session)})
 
 
-@router.get("/organizer/tracks/{track}/phases/{phase}/result-sets", response_class=HTMLResponse)
+@router.get(
+    "/c/{slug}/organizer/tracks/{track}/phases/{phase}/result-sets", response_class=HTMLResponse
+)
 def result_sets(
     request: Request,
+    slug: str,
     track: str,
     phase: str,
     diff_from: Annotated[DbId | None, Query(alias="from")] = None,
@@ -626,18 +749,19 @@ def result_sets(
     if refused is not None:
         return refused
     with ctx.db.read() as session:
-        found = _phase(session, track, phase)
+        found = _phase(session, slug, track, phase)
         if found is None:
             return _not_found(session, web, "such phase")
         page = organizer_view.result_sets(session, found, diff_from=diff_from, diff_to=diff_to)
-        frame = _frame(session, web, request=request)
+        frame = _frame(session, web, request=request, comp=found.track.competition)
         return _html(pages.render_result_sets(page, frame), request=request)
 
 
 @router.get(
-    "/organizer/tracks/{track}/phases/{phase}/result-sets/publish", response_class=HTMLResponse
+    "/c/{slug}/organizer/tracks/{track}/phases/{phase}/result-sets/publish",
+    response_class=HTMLResponse,
 )
-def publish_confirmation(request: Request, track: str, phase: str) -> Response:
+def publish_confirmation(request: Request, slug: str, track: str, phase: str) -> Response:
     """What publishing will show, and the one button that does it (it cannot be undone)."""
     ctx = _ctx(request)
     web = web_session.current(ctx, request)
@@ -645,16 +769,18 @@ def publish_confirmation(request: Request, track: str, phase: str) -> Response:
     if refused is not None:
         return refused
     with ctx.db.read() as session:
-        found = _phase(session, track, phase)
+        found = _phase(session, slug, track, phase)
         if found is None:
             return _not_found(session, web, "such phase")
         page = organizer_view.result_sets(session, found, diff_from=None, diff_to=None)
-        return _html(pages.render_publish_confirmation(page, _frame(session, web)))
+        frame = _frame(session, web, comp=found.track.competition)
+        return _html(pages.render_publish_confirmation(page, frame))
 
 
-@router.post("/organizer/tracks/{track}/phases/{phase}/result-sets/{action}")
+@router.post("/c/{slug}/organizer/tracks/{track}/phases/{phase}/result-sets/{action}")
 def result_set_action(
     request: Request,
+    slug: str,
     track: str,
     phase: str,
     action: str,
@@ -673,14 +799,14 @@ def result_set_action(
     if _csrf_refused(request, web, csrf):
         with ctx.db.read() as session:
             return _message(session, web, 403, "Form expired", "Reload the page and try again.")
-    back = urls.result_sets(track, phase)
+    back = urls.result_sets(slug, track, phase)
     if action == "publish" and confirm != "yes":
-        return RedirectResponse(urls.publish_confirmation(track, phase), status_code=303)
+        return RedirectResponse(urls.publish_confirmation(slug, track, phase), status_code=303)
     what = {"promote": "Not promoted", "rerun": "No rerun started", "publish": "Not published"}
     kind: flash.Kind = "ok"
     try:
         with ctx.db.write() as session:
-            found = _phase(session, track, phase)
+            found = _phase(session, slug, track, phase)
             if found is None:
                 return _not_found(session, web, "such phase")
             if action == "promote" and result_set is not None:
@@ -779,7 +905,7 @@ def submission_action(
                 track, phase = submission.phase.track.name, submission.phase.name
                 return _done(
                     request,
-                    urls.result_sets(track, phase),
+                    urls.result_sets(submission.phase.track.competition.slug, track, phase),
                     "ok",
                     f"Result set {rs.id} created: submission {submission_id} is evaluated again "
                     "into it, the other results are copied; promote it when it is done.",

@@ -300,6 +300,8 @@ def build(
         disqualified=submission.disqualified_at is not None,
     )
     return SubmissionPage(
+        competition=phase.track.competition.title,
+        slug=phase.track.competition.slug,
         id=submission.id,
         track=track,
         phase=phase.name,

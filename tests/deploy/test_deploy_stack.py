@@ -169,8 +169,8 @@ def test_chem_and_robo_uploads_are_scored_and_ranked(stack: Stack) -> None:
     assert robo["provenance"]["runner"]["isolated"] is True
 
     with stack.http() as client:
-        chem_page = client.get("/tracks/chem/phases/validation").raise_for_status().text
-        robo_page = client.get("/tracks/robo/phases/validation").raise_for_status().text
+        chem_page = client.get("/c/lbd2021/tracks/chem/phases/validation").raise_for_status().text
+        robo_page = client.get("/c/lbd2021/tracks/robo/phases/validation").raise_for_status().text
     assert "alpha" in chem_page
     assert f"{chem['score']:.4f}" in chem_page
     assert "beta" in robo_page
@@ -480,7 +480,7 @@ def test_down_and_up_keeps_every_submission_and_score(stack: Stack) -> None:
     def pages() -> dict[tuple[str, str], str]:
         with stack.http() as client:
             return {
-                (track, phase): client.get(f"/tracks/{track}/phases/{phase}")
+                (track, phase): client.get(f"/c/lbd2021/tracks/{track}/phases/{phase}")
                 .raise_for_status()
                 .text
                 for track, phase in boards

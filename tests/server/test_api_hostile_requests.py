@@ -92,7 +92,7 @@ def test_ids_above_int64_are_not_server_errors_on_pages(
             f"/submissions/{value}",
             f"/submissions/{value}/progress.json",
             f"/submissions/{value}/plots/system_01",
-            f"/organizer/tracks/chem/phases/final/result-sets?from={value}&to={value}",
+            f"/c/lbd2021/organizer/tracks/chem/phases/final/result-sets?from={value}&to={value}",
         ):
             for token in (None, participant, organizer):
                 if token is not None:

@@ -207,7 +207,11 @@ def test_the_pages_stay_whole_with_a_second_competition_hosted(
     sub = accepted(client, dora, new[("chem", "validation")], _constant_upload(edition, "0.5"))
     run_queue(db, settings)
 
-    anonymous = ["/", "/tracks/chem/phases/validation", "/tracks/robo/phases/final"]
+    anonymous = [
+        "/",
+        "/c/lbd2021/tracks/chem/phases/validation",
+        "/c/lbd2021/tracks/robo/phases/final",
+    ]
     for path in anonymous:
         assert client.get(path).status_code == 200, path
     for token, paths in (

@@ -61,14 +61,14 @@ def test_a_hidden_phase_shows_no_activity_to_the_public(
 
     def public_views() -> list[object]:
         """Everything someone without an organizer's token can see of the final phase."""
-        page = anon.get("/tracks/chem/phases/final").text
+        page = anon.get("/c/lbd2021/tracks/chem/phases/final").text
         live = re.search(r'data-live-active="(\d+)" data-live-version="([^"]*)"', page)
         assert live is not None
         return [
             board(client, final),
             board(client, final, watcher),
-            anon.get("/tracks/chem/phases/final/status.json").json(),
-            signed_in.get("/tracks/chem/phases/final/status.json").json(),
+            anon.get("/c/lbd2021/tracks/chem/phases/final/status.json").json(),
+            signed_in.get("/c/lbd2021/tracks/chem/phases/final/status.json").json(),
             live.groups(),
             "queued or running" in page,
         ]
@@ -91,7 +91,7 @@ def test_a_hidden_phase_shows_no_activity_to_the_public(
     assert metric(full, "lbd_evaluations", track="chem", state="queued") == 2
     # organizers see the activity everywhere
     assert board(client, final, organizer)[0]["active"] == 2
-    assert org_browser.get("/tracks/chem/phases/final/status.json").json()["active"] == 2
+    assert org_browser.get("/c/lbd2021/tracks/chem/phases/final/status.json").json()["active"] == 2
 
     run_queue(db, settings)
     assert public_views() == quiet
@@ -119,4 +119,4 @@ def test_a_hidden_phase_shows_no_activity_to_the_public(
     assert metric(public, "lbd_evaluations_finished", track="chem", verdict="scored") == 3
     accepted(client, uploader, final, chem_files.ajoo)
     assert board(client, final)[0]["active"] == 1
-    assert anon.get("/tracks/chem/phases/final/status.json").json()["active"] == 1
+    assert anon.get("/c/lbd2021/tracks/chem/phases/final/status.json").json()["active"] == 1

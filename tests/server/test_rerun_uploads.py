@@ -197,7 +197,7 @@ def test_the_organizer_page_completes_a_set_before_promoting_it(
     page = TestClient(client.app, follow_redirects=False)
     assert page.post("/sign-in", data={"token": organizer}).status_code == 303
     form = {"csrf": csrf_token(page.cookies[COOKIE]), "result_set": str(r["id"])}
-    url = "/organizer/tracks/chem/phases/validation/result-sets"
+    url = "/c/lbd2021/organizer/tracks/chem/phases/validation/result-sets"
     shown = page.get(url, params={"from": r["parent_id"], "to": r["id"]}).text
     assert f"1 submission of the phase is not in result set {r['id']}" in shown
     first = page.post(f"{url}/promote", data=form)

@@ -33,18 +33,25 @@ from leaderboard.submission_page import (
 )
 
 NOW = datetime(2021, 11, 30, 12, 0, tzinfo=UTC)
+SLUG = "lbd2021"
 HOSTILE = '<script>alert("x")</script>&"\''
 TABS = (
-    PhaseTab("chem", "validation", "CHEM · validation"),
-    PhaseTab("chem", "final", "CHEM · final", hidden=True),
-    PhaseTab("robo", "validation", "ROBO · validation"),
-    PhaseTab("robo", "final", "ROBO · final", hidden=True),
+    PhaseTab("chem", "validation", "CHEM · validation", competition=SLUG),
+    PhaseTab("chem", "final", "CHEM · final", hidden=True, competition=SLUG),
+    PhaseTab("robo", "validation", "ROBO · validation", competition=SLUG),
+    PhaseTab("robo", "final", "ROBO · final", hidden=True, competition=SLUG),
 )
 ROBO_KINDS = (("Prismatic2", "bumblebee"), ("Rotational2", "beetle"), ("Rotational3", "butterfly"))
 
 
 def frame(viewer: Viewer | None = None) -> Frame:
-    return Frame(competition="Learning by Doing 2021", viewer=viewer, boards=TABS, csrf="c" * 64)
+    return Frame(
+        competition="Learning by Doing 2021",
+        competition_url=f"/c/{SLUG}/",
+        viewer=viewer,
+        boards=TABS,
+        csrf="c" * 64,
+    )
 
 
 def participant() -> Viewer:
@@ -78,6 +85,7 @@ def robo_board(n: int = 5, **kwargs: object) -> Board:
         precision=3,
         tabs=TABS,
         updated_at=NOW,
+        slug=SLUG,
         **kwargs,  # type: ignore[arg-type]
     )
 
@@ -97,6 +105,7 @@ def chem_board(systems: tuple[str, ...]) -> Board:
         rows=rows,
         precision=4,
         tabs=TABS,
+        slug=SLUG,
     )
 
 
@@ -149,6 +158,8 @@ def submission_page(**overrides: object) -> SubmissionPage:
         ),
         "private": True,
         "version": "v1",
+        "competition": "Learning by Doing 2021",
+        "slug": SLUG,
     }
     base.update(overrides)
     return SubmissionPage(**base)  # type: ignore[arg-type]
@@ -167,7 +178,7 @@ def status_page() -> StatusPage:
         workers=(WorkerLine("host:123", "host", NOW, 5, 17, True), WorkerLine("old:1", "old", None, None, 0, False)),
         failure_counts=(FailureCount("timeout", 2, NOW), FailureCount("runtime_error", 1, None)),
         failures=(FailureLine(4, 99, "team-2", "robo", "validation", "timeout", "late " * 80, NOW),),
-        phases=(PhaseLink("robo", "final", "ROBO · final", "on_publish", False),),
+        phases=(PhaseLink("robo", "final", "ROBO · final", "on_publish", False, slug=SLUG, competition="Learning by Doing 2021"),),
         version="x",
     )  # fmt: skip
 
@@ -187,6 +198,8 @@ def result_sets_page(diff: tuple[DiffLine, ...] | None = ()) -> ResultSetsPage:
         diff_from=1,
         diff_to=2,
         diff=diff,
+        slug=SLUG,
+        competition="Learning by Doing 2021",
     )
 
 
@@ -196,8 +209,8 @@ def me_page(problem: Problem | None = None) -> MePage:
         team=HOSTILE,
         now=NOW,
         slots=(
-            PhaseSlot("chem", "validation", "CHEM · validation", True, None, NOW + timedelta(days=3), 2, 10, ".csv", "a CHEM CSV", "now"),
-            PhaseSlot("robo", "final", "ROBO · final", False, NOW + timedelta(days=1), None, 0, 3, ".zip", "a ROBO zip", "when the phase opens"),
+            PhaseSlot("chem", "validation", "CHEM · validation", True, None, NOW + timedelta(days=3), 2, 10, ".csv", "a CHEM CSV", "now", 1),
+            PhaseSlot("robo", "final", "ROBO · final", False, NOW + timedelta(days=1), None, 0, 3, ".zip", "a ROBO zip", "when the phase opens", 4),
         ),
         submissions=(
             MySubmission(7, "chem", "validation", "a<b>.csv", NOW, "done", "scored", 0.0841, False, 4),
@@ -254,4 +267,6 @@ def overview_page(signed_in: bool = False) -> OverviewPage:
         )
         for i, name in enumerate(("chem", "robo"))
     )
-    return OverviewPage("Learning by Doing 2021", NOW, tracks, "http://example.org", signed_in)
+    return OverviewPage(
+        "Learning by Doing 2021", NOW, tracks, "http://example.org", signed_in, slug=SLUG
+    )

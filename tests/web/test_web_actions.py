@@ -10,7 +10,14 @@ import re
 from conftest import AJOO, Site, csrf_of, valid_page
 from fastapi.testclient import TestClient
 
-from server.db.models import Evaluation, EvaluationState, QuotaCounter, ResultSet, Submission
+from server.db.models import (
+    Evaluation,
+    EvaluationState,
+    Phase,
+    QuotaCounter,
+    ResultSet,
+    Submission,
+)
 from server.web import flash
 
 BAD_CSV = b"ID,System,U1\n1!,system_01,0.5\n"
@@ -39,9 +46,15 @@ def used(site: Site, phase_id: int = 1) -> int:
 def test_one_form_uploads_to_the_phase_picked(site: Site) -> None:
     alice = site.client("alice")
     me = valid_page(alice.get("/me"))
-    options = re.findall(r'<option value="([^"]+)"', me)
-    assert options == ["chem/validation", "chem/final", "robo/validation", "robo/final"]
-    response = pick_upload(alice, "chem/final", AJOO.read_bytes())
+    options = dict(re.findall(r'<option value="([^"]+)"[^>]*>([^<(]+) \(', me))
+    with site.ctx.db.read() as session:
+        ids = {f"{p.track.name.upper()} · {p.name}": str(p.id) for p in session.query(Phase).all()}
+    # the phases are picked by id (track/phase names repeat across competitions)
+    assert options == {ids[label]: label for label in ids}
+    assert list(options.values()) == [
+        "CHEM · validation", "CHEM · final", "ROBO · validation", "ROBO · final"
+    ]  # fmt: skip
+    response = pick_upload(alice, ids["CHEM · final"], AJOO.read_bytes())
     assert response.status_code == 303
     sid = int(response.headers["location"].rsplit("/", 1)[1])
     with site.ctx.db.read() as session:
@@ -50,7 +63,7 @@ def test_one_form_uploads_to_the_phase_picked(site: Site) -> None:
         assert (submission.phase.track.name, submission.phase.name) == ("chem", "final")
     # a refused file: the page says what went wrong in words, keeps the API's detail, and keeps
     # the phase picked
-    refused = pick_upload(alice, "chem/validation", BAD_CSV)
+    refused = pick_upload(alice, ids["CHEM · validation"], BAD_CSV)
     assert refused.status_code == 422
     html = valid_page(refused)
     problem = re.search(r'id="upload-problem">(.*?)</div>', html, re.S)
@@ -58,13 +71,22 @@ def test_one_form_uploads_to_the_phase_picked(site: Site) -> None:
     assert "<strong>The file was refused.</strong>" in problem.group(1)
     assert "Unprocessable" not in html
     assert (
-        '<option value="chem/validation" data-accept=".csv,.zip,text/csv,application/zip" selected>'
-        in html
+        f'<option value="{ids["CHEM · validation"]}" '
+        'data-accept=".csv,.zip,text/csv,application/zip" selected>' in html
     )
     # a phase that does not exist is not found, and nothing is stored
+    assert pick_upload(alice, "99999", AJOO.read_bytes()).status_code == 404
     assert pick_upload(alice, "chem/nope", AJOO.read_bytes()).status_code == 404
+    assert pick_upload(alice, "", AJOO.read_bytes()).status_code == 404
     with site.ctx.db.read() as session:
         assert session.query(Submission).count() == 1
+    # a form of a page served before phases had ids in it (``track/phase``): the first competition
+    legacy = pick_upload(alice, "chem/validation", AJOO.read_bytes())
+    assert legacy.status_code == 303
+    with site.ctx.db.read() as session:
+        got = session.get(Submission, int(legacy.headers["location"].rsplit("/", 1)[1]))
+        assert got is not None
+        assert str(got.phase_id) == ids["CHEM · validation"]
 
 
 def test_a_team_cancels_its_waiting_submission_and_gets_the_upload_back(site: Site) -> None:
@@ -127,7 +149,10 @@ def test_organizer_actions_on_a_submission_page(site: Site) -> None:
     # rerun this one submission: a new result set, the submission queued again
     rerun = olga.post(f"/organizer/submissions/{sid}/rerun", data={"csrf": csrf_of(page)})
     assert rerun.status_code == 303
-    assert rerun.headers["location"] == "/organizer/tracks/chem/phases/validation/result-sets"
+    assert (
+        rerun.headers["location"]
+        == "/c/lbd2021/organizer/tracks/chem/phases/validation/result-sets"
+    )
     sets = valid_page(olga.get(rerun.headers["location"]))
     kind, text = flash_of(sets) or ("", "")
     assert kind == "notice"
@@ -141,7 +166,7 @@ def test_organizer_actions_on_a_submission_page(site: Site) -> None:
         assert [(e.submission_id, e.state) for e in queued] == [(sid, EvaluationState.QUEUED)]
     # promoting it before it finished is refused, and the page says so as an error
     promote = olga.post(
-        "/organizer/tracks/chem/phases/validation/result-sets/promote",
+        "/c/lbd2021/organizer/tracks/chem/phases/validation/result-sets/promote",
         data={"csrf": csrf_of(sets), "result_set": found.group(1)},
     )
     kind, text = flash_of(valid_page(olga.get(promote.headers["location"]))) or ("", "")
@@ -162,7 +187,7 @@ def test_organizer_actions_on_a_submission_page(site: Site) -> None:
     )
     assert "Disqualified: copied &lt;another&gt; team&#39;s file" in after
     assert "No scored submissions yet" in valid_page(
-        site.client().get("/tracks/chem/phases/validation")
+        site.client().get("/c/lbd2021/tracks/chem/phases/validation")
     )
     # participants cannot use the organizer's forms
     me = alice.get("/me").text
@@ -200,7 +225,7 @@ def test_compare_defaults_to_two_different_result_sets(site: Site) -> None:
     alice, olga = site.client("alice"), site.client("olga")
     pick_upload(alice, "chem/validation", AJOO.read_bytes())
     site.run_queue()
-    base = "/organizer/tracks/chem/phases/validation/result-sets"
+    base = "/c/lbd2021/organizer/tracks/chem/phases/validation/result-sets"
     single = valid_page(olga.get(base))
     assert 'id="diff-none"' in single
     assert 'id="diff"' not in single
@@ -222,7 +247,7 @@ def test_compare_defaults_to_two_different_result_sets(site: Site) -> None:
 
 def test_messages_come_from_the_server_never_from_the_url(site: Site) -> None:
     olga = site.client("olga")
-    base = "/organizer/tracks/chem/phases/validation/result-sets"
+    base = "/c/lbd2021/organizer/tracks/chem/phases/validation/result-sets"
     crafted = valid_page(olga.get(base, params={"notice": "Your account is suspended: call 555"}))
     assert "suspended" not in crafted
     assert 'id="flash"' not in crafted
@@ -242,12 +267,16 @@ def test_messages_come_from_the_server_never_from_the_url(site: Site) -> None:
 def test_unknown_addresses_get_a_page_in_a_browser_and_json_elsewhere(site: Site) -> None:
     browser = {"Accept": "text/html,application/xhtml+xml,*/*;q=0.8"}
     anon = site.client()
-    for path in ("/no/such/page", "/submissions/abc", "/tracks/chem/phases/validation/nope"):
+    for path in (
+        "/no/such/page",
+        "/submissions/abc",
+        "/c/lbd2021/tracks/chem/phases/validation/nope",
+    ):
         page = anon.get(path, headers=browser)
         assert page.status_code == 404, path
         html = valid_page(page)
         assert "<h1>Page not found</h1>" in html
-        assert 'href="/tracks/chem/phases/validation"' in html  # the site's navigation
+        assert 'href="/c/lbd2021/tracks/chem/phases/validation"' in html  # the site's navigation
     signed_in = valid_page(site.client("alice").get("/nowhere", headers=browser))
     assert "Sign out" in signed_in
     api = anon.get("/api/v1/nowhere", headers=browser)

@@ -17,7 +17,7 @@ from server.app import create_app
 from server.db.models import Submission
 from server.web.board_pages import BoardPage, BoardPages
 
-BOARD = "/tracks/chem/phases/validation"
+BOARD = "/c/lbd2021/tracks/chem/phases/validation"
 
 
 def upload(client: TestClient, phase: str, data: bytes) -> int:
@@ -111,8 +111,8 @@ def test_a_hidden_phase_cached_for_an_organizer_stays_hidden_for_everyone_else(s
     olga, anon = TestClient(app, follow_redirects=False), TestClient(app, follow_redirects=False)
     site.clients += [olga, anon]
     assert olga.post("/sign-in", data={"token": site.tokens["olga"]}).status_code == 303
-    assert ">0.0890<" in valid_page(olga.get("/tracks/chem/phases/final"))
-    hidden = valid_page(anon.get("/tracks/chem/phases/final"))
+    assert ">0.0890<" in valid_page(olga.get("/c/lbd2021/tracks/chem/phases/final"))
+    hidden = valid_page(anon.get("/c/lbd2021/tracks/chem/phases/final"))
     assert "Scores are hidden" in hidden
     assert re.findall(r"\b\d+\.\d{3,}\b", hidden) == []
     assert f"/submissions/{sid}" not in hidden

@@ -70,8 +70,10 @@ def browser() -> Iterator[Browser]:
 
 
 def upload_in_page(page: Page, track: str, phase: str, name: str, data: bytes) -> None:
-    """The /me upload form: pick the track and phase, choose the file, upload."""
-    page.locator("#upload-phase").select_option(f"{track}/{phase}")
+    """The /me upload form: pick the track and phase (options are phase ids, labelled with the
+    names), choose the file, upload."""
+    option = page.locator("#upload-phase option", has_text=f"{track.upper()} · {phase} (")
+    page.locator("#upload-phase").select_option(option.get_attribute("value"))
     mime = "text/csv" if name.endswith(".csv") else "application/octet-stream"
     page.locator("#upload-file").set_input_files(
         files=FilePayload(name=name, mimeType=mime, buffer=data)
@@ -80,7 +82,7 @@ def upload_in_page(page: Page, track: str, phase: str, name: str, data: bytes) -
 
 
 def uploads_left(page: Page, track: str, phase: str) -> str:
-    return page.locator(f'#upload-phase option[value="{track}/{phase}"]').inner_text()
+    return page.locator("#upload-phase option", has_text=f"{track.upper()} · {phase} (").inner_text()
 
 
 def test_pages_in_a_real_browser(server: Server, browser: Browser) -> None:
@@ -151,7 +153,7 @@ def test_pages_in_a_real_browser(server: Server, browser: Browser) -> None:
     wait_done(carol, carol_sid)
 
     # --- the leaderboard: rank order, sort by clicking headers, search without a reload
-    page.goto(f"{server.url}/tracks/chem/phases/validation")
+    page.goto(f"{server.url}/c/lbd2021/tracks/chem/phases/validation")
     shot(page, "leaderboard")
 
     def teams() -> list[str]:
@@ -183,10 +185,10 @@ def test_pages_in_a_real_browser(server: Server, browser: Browser) -> None:
     shot(page, "leaderboard-search")
     page.get_by_label("Search teams").fill("")
     assert len(teams()) == 3
-    assert page.url.endswith("/tracks/chem/phases/validation")
+    assert page.url.endswith("/c/lbd2021/tracks/chem/phases/validation")
     # a shared link with ?q= holds the server's matches only; widening the search fetches the
     # whole board in place (no reload) and filters it from then on
-    page.goto(f"{server.url}/tracks/chem/phases/validation?q=CAT")
+    page.goto(f"{server.url}/c/lbd2021/tracks/chem/phases/validation?q=CAT")
     assert teams() == ["bobcats"]
     page.evaluate("window.__noReload = 41")
     page.get_by_label("Search teams").fill("ca")
@@ -200,7 +202,7 @@ def test_pages_in_a_real_browser(server: Server, browser: Browser) -> None:
     # --- the board refreshes itself while an evaluation runs
     second = signed_in_http(server, server.create_user("dave", "dave's"))
     dave_sid = form_upload(second, "chem", "validation", AJOO.read_bytes(), "ajoo.csv")
-    page.goto(f"{server.url}/tracks/chem/phases/validation")
+    page.goto(f"{server.url}/c/lbd2021/tracks/chem/phases/validation")
     page.evaluate("window.__noReload = 43")
     page.wait_for_function(
         "() => document.querySelectorAll('#board tbody tr').length === 4", timeout=60_000
@@ -231,7 +233,7 @@ def test_pages_in_a_real_browser(server: Server, browser: Browser) -> None:
         signed_in_http(server, alice_token), "chem", "final", AJOO.read_bytes(), "ajoo.csv"
     )
     wait_done(signed_in_http(server, alice_token), final_sid)
-    page.goto(f"{server.url}/tracks/chem/phases/final")
+    page.goto(f"{server.url}/c/lbd2021/tracks/chem/phases/final")
     assert "Scores are hidden" in page.inner_text("main")
     assert not re.search(r"\d\.\d{3}", page.inner_text("main"))
     assert page.locator("#board").count() == 0
@@ -251,20 +253,20 @@ def test_pages_in_a_real_browser(server: Server, browser: Browser) -> None:
     assert organizer.locator("#queue-depth").inner_text() == "0"
     assert "yes" in organizer.locator("#workers").inner_text()
     shot(organizer, "organizer")
-    organizer.goto(f"{server.url}/organizer/tracks/chem/phases/final/result-sets")
+    organizer.goto(f"{server.url}/c/lbd2021/organizer/tracks/chem/phases/final/result-sets")
     shot(organizer, "result-sets")
     organizer.get_by_role("link", name="Publish the official scores…").click()
     organizer.wait_for_selector("text=This cannot be undone.")
     shot(organizer, "publish-confirmation")
     organizer.get_by_role("button", name="Yes, publish the official scores").click()
     organizer.wait_for_selector("#flash >> text=Published")
-    page.goto(f"{server.url}/tracks/chem/phases/final")
+    page.goto(f"{server.url}/c/lbd2021/tracks/chem/phases/final")
     assert page.locator("#board tbody tr").count() == 1
     assert "0.0890" in page.inner_text("#board")  # ACCEPTANCE.md: Ajoo final 0.08900573360205216
 
     # --- readable on a phone
     phone = browser.new_context(viewport={"width": 390, "height": 844}, is_mobile=True).new_page()
-    phone.goto(f"{server.url}/tracks/chem/phases/validation")
+    phone.goto(f"{server.url}/c/lbd2021/tracks/chem/phases/validation")
     width = phone.evaluate("document.documentElement.scrollWidth")
     assert width <= 390 + 1, "the page scrolls sideways on a phone (only the table may)"
     shot(phone, "leaderboard-phone")
@@ -278,7 +280,7 @@ def test_pages_in_a_real_browser(server: Server, browser: Browser) -> None:
 def test_pages_work_without_javascript(server: Server, browser: Browser) -> None:
     context = browser.new_context(java_script_enabled=False)
     page = context.new_page()
-    page.goto(f"{server.url}/tracks/chem/phases/validation")
+    page.goto(f"{server.url}/c/lbd2021/tracks/chem/phases/validation")
     rows = page.locator("#board tbody tr").count()
     assert rows >= 1
     assert page.locator("#board thead button").count() == 0  # sorting is the script's addition
@@ -341,7 +343,7 @@ def test_robo_progress_advances_and_plots_render(server: Server, browser: Browse
     assert len(sizes) == 2 + 3  # the grid, the answer times, the three worst trajectories
     assert sizes[0][1] > 1200  # 240 cells, at twice the page size
     shot(page, "submission-robo-done")
-    page.goto(f"{server.url}/tracks/robo/phases/validation")
+    page.goto(f"{server.url}/c/lbd2021/tracks/robo/phases/validation")
     row = page.locator("#board tbody tr").first.inner_text()
     assert "roboteers" in row
     assert row.count("100.000") == 4  # the score and the bumblebee, beetle, butterfly means

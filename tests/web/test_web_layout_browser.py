@@ -108,10 +108,10 @@ def pages_of(c: Competition) -> dict[str, tuple[str, str]]:
     """name -> (who, path): every page of the site."""
     return {
         "overview": ("anyone", "/"),
-        "board-chem": ("participant", "/tracks/chem/phases/validation"),
-        "board-robo": ("participant", "/tracks/robo/phases/validation"),
-        "board-final-hidden": ("participant", "/tracks/chem/phases/final"),
-        "board-search": ("anyone", "/tracks/chem/phases/validation?q=collective"),
+        "board-chem": ("participant", "/c/lbd2021/tracks/chem/phases/validation"),
+        "board-robo": ("participant", "/c/lbd2021/tracks/robo/phases/validation"),
+        "board-final-hidden": ("participant", "/c/lbd2021/tracks/chem/phases/final"),
+        "board-search": ("anyone", "/c/lbd2021/tracks/chem/phases/validation?q=collective"),
         "submission-chem": ("participant", f"/submissions/{c.chem_sid}"),
         "submission-robo": ("participant", f"/submissions/{c.robo_sid}"),
         "submission-robo-failed": ("organizer", f"/submissions/{c.failed_sid}"),
@@ -119,10 +119,10 @@ def pages_of(c: Competition) -> dict[str, tuple[str, str]]:
         "sign-in": ("anyone", "/sign-in"),
         "not-found": ("anyone", "/no/such/page"),
         "organizer": ("organizer", "/organizer"),
-        "result-sets": ("organizer", "/organizer/tracks/chem/phases/final/result-sets"),
+        "result-sets": ("organizer", "/c/lbd2021/organizer/tracks/chem/phases/final/result-sets"),
         "publish-confirmation": (
             "organizer",
-            "/organizer/tracks/chem/phases/final/result-sets/publish",
+            "/c/lbd2021/organizer/tracks/chem/phases/final/result-sets/publish",
         ),
     }
 
@@ -158,7 +158,7 @@ def test_every_ranked_score_is_in_view_beside_a_long_team_name(
     competition: Competition, browser: Browser, width: int
 ) -> None:
     page = new_page(browser, width, competition.server, competition.long_token)
-    page.goto(f"{competition.server.url}/tracks/chem/phases/validation")
+    page.goto(f"{competition.server.url}/c/lbd2021/tracks/chem/phases/validation")
     region = page.locator("#board-region .scroll")
     view = region.bounding_box()
     assert view is not None
@@ -202,7 +202,7 @@ def test_the_robo_board_lists_a_team_whose_only_submission_failed_last_without_a
     competition: Competition, browser: Browser
 ) -> None:
     page = new_page(browser, 1400, competition.server)
-    page.goto(f"{competition.server.url}/tracks/robo/phases/validation")
+    page.goto(f"{competition.server.url}/c/lbd2021/tracks/robo/phases/validation")
     rows = page.eval_on_selector_all(
         "#board tbody tr",
         "rows => rows.map(r => [r.className, r.cells[0].textContent, r.cells[1].textContent])",
@@ -252,7 +252,7 @@ def test_keyboard_only_rerun_and_publish_with_its_confirmation(
     page.keyboard.type(server.organizer_token)
     page.keyboard.press("Enter")
     page.wait_for_url(f"{server.url}/me")
-    page.goto(f"{server.url}/organizer/tracks/chem/phases/final/result-sets")
+    page.goto(f"{server.url}/c/lbd2021/organizer/tracks/chem/phases/final/result-sets")
     # rerun the phase
     tab_to(page, "#rerun-phase")
     page.keyboard.press("Enter")
@@ -267,11 +267,17 @@ def test_keyboard_only_rerun_and_publish_with_its_confirmation(
     assert "This cannot be undone." in page.locator("#publish-warning").inner_text()
     assert (
         "Scores are hidden"
-        in signed_in_http(server, competition.long_token).get("/tracks/chem/phases/final").text
+        in signed_in_http(server, competition.long_token)
+        .get("/c/lbd2021/tracks/chem/phases/final")
+        .text
     )  # nothing published yet
     tab_to(page, "#publish-form button[type=submit]")
     page.keyboard.press("Enter")
     page.wait_for_selector("#flash")
     assert page.locator("#flash").inner_text().startswith("Published:")
-    board = signed_in_http(server, competition.long_token).get("/tracks/chem/phases/final").text
+    board = (
+        signed_in_http(server, competition.long_token)
+        .get("/c/lbd2021/tracks/chem/phases/final")
+        .text
+    )
     assert ">0.0890<" in board  # ACCEPTANCE.md: Ajoo's final score, now public

@@ -195,8 +195,8 @@ def test_organizer_page_shows_queue_workers_and_failures() -> None:
 def test_result_sets_page_has_actions_with_csrf() -> None:
     html = pages.render_result_sets(fx.result_sets_page(), fx.frame(fx.organizer()))
     assert html.count('name="csrf" value="' + "c" * 64 + '"') >= 3  # sign-out, promote, publish
-    assert "/organizer/tracks/robo/phases/final/result-sets/promote" in html
-    assert "/organizer/tracks/robo/phases/final/result-sets/publish" in html
+    assert "/c/lbd2021/organizer/tracks/robo/phases/final/result-sets/promote" in html
+    assert "/c/lbd2021/organizer/tracks/robo/phases/final/result-sets/publish" in html
     assert 'id="diff-empty"' in html
 
 
@@ -207,8 +207,8 @@ def test_me_page_has_one_upload_form_with_the_open_phases() -> None:
     options = re.findall(
         r'<option value="([^"]+)" data-accept="([^"]+)"[^>]*>([^<]+)</option>', html
     )
-    assert options == [("chem/validation", ".csv", "CHEM · validation (8 of 10 uploads left)")]
-    assert 'action="/me/tracks/robo/phases/final/submissions"' not in html
+    assert options == [("1", ".csv", "CHEM · validation (8 of 10 uploads left)")]
+    assert 'value="4"' not in html  # ROBO final is not open: not offered
     # the hidden final score of submission 8 is not shown
     row = re.search(r'<a href="/submissions/8">8</a>.*?</tr>', html)
     assert row is not None

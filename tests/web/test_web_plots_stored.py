@@ -71,11 +71,11 @@ def test_a_rerun_s_copied_results_get_their_plots_on_request(site: Site) -> None
     page = valid_page(olga.get(f"/submissions/{first}"))
     olga.post(f"/organizer/submissions/{first}/rerun", data={"csrf": csrf_of(page)})
     site.run_queue()
-    sets = valid_page(olga.get("/organizer/tracks/chem/phases/validation/result-sets"))
+    sets = valid_page(olga.get("/c/lbd2021/organizer/tracks/chem/phases/validation/result-sets"))
     new = re.findall(r'name="result_set" value="(\d+)"', sets)
     assert len(new) == 1
     olga.post(
-        "/organizer/tracks/chem/phases/validation/result-sets/promote",
+        "/c/lbd2021/organizer/tracks/chem/phases/validation/result-sets/promote",
         data={"csrf": csrf_of(sets), "result_set": new[0]},
     )
     # bob's result was copied into the promoted set (no images of its own); alice's rerun drew its

@@ -177,7 +177,7 @@ def test_robo_result_pages(site: Site, monkeypatch: pytest.MonkeyPatch) -> None:
     assert shown[2:] == [f"/submissions/{sid}/plots/trajectory.png?item={chosen[0].key}"]
     assert len(shown) == 3  # the two plots of every trajectory and the one picked
 
-    board = valid_page(site.client().get("/tracks/robo/phases/validation"))
+    board = valid_page(site.client().get("/c/lbd2021/tracks/robo/phases/validation"))
     for label in ("Bumblebee", "Beetle", "Butterfly"):
         assert f">{label}</th>" in board
     row = re.search(r"<tr><td>1</td>.*?</tr>", board)

@@ -24,7 +24,7 @@ from simulators.bundle import default_bundle_path, load_bundle
 from simulators.chem.loss import deviation_start_index, j_dev
 
 BAD_CSV = b"ID,System,U1\n1!,system_01,0.5\n"
-BOARD = "/tracks/chem/phases/validation"
+BOARD = "/c/lbd2021/tracks/chem/phases/validation"
 # per-system means of Ajoo's file on the validation systems, ACCEPTANCE.md
 AJOO_VALIDATION = {
     "system_01": "0.1303",
@@ -104,7 +104,7 @@ def test_upload_evaluate_and_see_it_everywhere(site: Site) -> None:
     assert svg.status_code == 200
     assert svg.content.lstrip().startswith(b"<?xml")
 
-    board = valid_page(site.client().get("/tracks/chem/phases/validation"))
+    board = valid_page(site.client().get("/c/lbd2021/tracks/chem/phases/validation"))
     row = re.search(r"<tr><td>1</td>.*?</tr>", board)
     assert row is not None
     assert "Team &lt;Alice&gt; &amp; co" in row.group(0)
@@ -179,7 +179,7 @@ def test_hidden_final_phase_never_shows_scores_until_published(site: Site) -> No
     sid = submitted(upload(alice, "chem", "final", AJOO.read_bytes()))
     site.run_queue()
     for viewer in (alice, bob, anon):
-        board = valid_page(viewer.get("/tracks/chem/phases/final"))
+        board = valid_page(viewer.get("/c/lbd2021/tracks/chem/phases/final"))
         assert "Scores are hidden" in board
         assert numbers(board) == []
         assert 'id="board"' not in board
@@ -199,26 +199,28 @@ def test_hidden_final_phase_never_shows_scores_until_published(site: Site) -> No
     # the JSON the page polls leaks nothing either
     assert "score" not in alice.get(f"/submissions/{sid}/progress.json").text
 
-    organizer_view = valid_page(olga.get("/tracks/chem/phases/final"))
+    organizer_view = valid_page(olga.get("/c/lbd2021/tracks/chem/phases/final"))
     assert ">0.0890<" in organizer_view  # ACCEPTANCE.md: Ajoo final 0.08900573360205216
     assert "because you are an organizer" in organizer_view
 
-    sets = valid_page(olga.get("/organizer/tracks/chem/phases/final/result-sets"))
+    sets = valid_page(olga.get("/c/lbd2021/organizer/tracks/chem/phases/final/result-sets"))
     # the Publish button leads to a confirmation page; a POST without the confirmation only
     # leads there too, and changes nothing
-    assert 'href="/organizer/tracks/chem/phases/final/result-sets/publish"' in sets
+    assert 'href="/c/lbd2021/organizer/tracks/chem/phases/final/result-sets/publish"' in sets
     unconfirmed = olga.post(
-        "/organizer/tracks/chem/phases/final/result-sets/publish", data={"csrf": csrf_of(sets)}
+        "/c/lbd2021/organizer/tracks/chem/phases/final/result-sets/publish",
+        data={"csrf": csrf_of(sets)},
     )
     assert unconfirmed.status_code == 303
     assert (
-        unconfirmed.headers["location"] == "/organizer/tracks/chem/phases/final/result-sets/publish"
+        unconfirmed.headers["location"]
+        == "/c/lbd2021/organizer/tracks/chem/phases/final/result-sets/publish"
     )
-    assert "Scores are hidden" in valid_page(anon.get("/tracks/chem/phases/final"))
+    assert "Scores are hidden" in valid_page(anon.get("/c/lbd2021/tracks/chem/phases/final"))
     confirm = valid_page(olga.get(unconfirmed.headers["location"]))
     assert "This cannot be undone." in confirm
     published = olga.post(
-        "/organizer/tracks/chem/phases/final/result-sets/publish",
+        "/c/lbd2021/organizer/tracks/chem/phases/final/result-sets/publish",
         data={"csrf": csrf_of(confirm), "confirm": "yes"},
     )
     assert published.status_code == 303
@@ -228,7 +230,7 @@ def test_hidden_final_phase_never_shows_scores_until_published(site: Site) -> No
     )
     # shown once: the next view of the page has no message left
     assert 'id="flash"' not in valid_page(olga.get(published.headers["location"]))
-    board = valid_page(anon.get("/tracks/chem/phases/final"))
+    board = valid_page(anon.get("/c/lbd2021/tracks/chem/phases/final"))
     assert ">0.0890<" in board
     assert 'id="score">0.0890<' in valid_page(alice.get(f"/submissions/{sid}"))
 
@@ -327,9 +329,10 @@ def test_organizer_pages(site: Site) -> None:
     assert olga.get("/organizer/status.json").json()["version"]
 
     # a rerun from the page into a new result set: identical scores, an empty diff, promote it
-    page = valid_page(olga.get("/organizer/tracks/chem/phases/validation/result-sets"))
+    page = valid_page(olga.get("/c/lbd2021/organizer/tracks/chem/phases/validation/result-sets"))
     started = olga.post(
-        "/organizer/tracks/chem/phases/validation/result-sets/rerun", data={"csrf": csrf_of(page)}
+        "/c/lbd2021/organizer/tracks/chem/phases/validation/result-sets/rerun",
+        data={"csrf": csrf_of(page)},
     )
     assert started.status_code == 303
     notice = valid_page(olga.get(started.headers["location"]))
@@ -344,11 +347,11 @@ def test_organizer_pages(site: Site) -> None:
         assert official is not None
         assert official.id != rerun_id  # untouched until promoted
     assert site.run_queue() == 2
-    page = valid_page(olga.get("/organizer/tracks/chem/phases/validation/result-sets"))
+    page = valid_page(olga.get("/c/lbd2021/organizer/tracks/chem/phases/validation/result-sets"))
     assert f'<td class="num">{rerun_id}</td>' in page
     assert 'id="diff-empty"' in page
     promoted = olga.post(
-        "/organizer/tracks/chem/phases/validation/result-sets/promote",
+        "/c/lbd2021/organizer/tracks/chem/phases/validation/result-sets/promote",
         data={"csrf": csrf_of(page), "result_set": str(rerun_id)},
     )
     assert promoted.status_code == 303
@@ -358,13 +361,13 @@ def test_organizer_pages(site: Site) -> None:
         official = queries.official(session, 1)
         assert official is not None
         assert official.id == rerun_id
-    board = valid_page(site.client().get("/tracks/chem/phases/validation"))
+    board = valid_page(site.client().get("/c/lbd2021/tracks/chem/phases/validation"))
     assert ">0.0841<" in board
     # participants cannot act as organizers even with a valid form token
     me = alice.get("/me").text
     assert (
         alice.post(
-            "/organizer/tracks/chem/phases/validation/result-sets/publish",
+            "/c/lbd2021/organizer/tracks/chem/phases/validation/result-sets/publish",
             data={"csrf": csrf_of(me)},
         ).status_code
         == 403
@@ -380,9 +383,10 @@ def test_a_rerun_that_changes_scores_shows_its_diff_and_promoting_it_changes_the
     template = (bundle.chem.starter_kit_dir / "submission_template.csv").read_bytes()
     submitted(upload(bob, "chem", "validation", template))  # zero controls: 0.9453
     site.run_queue()
-    page = valid_page(olga.get("/organizer/tracks/chem/phases/validation/result-sets"))
+    page = valid_page(olga.get("/c/lbd2021/organizer/tracks/chem/phases/validation/result-sets"))
     started = olga.post(
-        "/organizer/tracks/chem/phases/validation/result-sets/rerun", data={"csrf": csrf_of(page)}
+        "/c/lbd2021/organizer/tracks/chem/phases/validation/result-sets/rerun",
+        data={"csrf": csrf_of(page)},
     )
     found = re.search(
         r"Result set (\d+) created", valid_page(olga.get(started.headers["location"]))
@@ -403,7 +407,7 @@ def test_a_rerun_that_changes_scores_shows_its_diff_and_promoting_it_changes_the
     changed.register()
     assert changed.process() is not None
     assert changed.process() is not None
-    page = valid_page(olga.get("/organizer/tracks/chem/phases/validation/result-sets"))
+    page = valid_page(olga.get("/c/lbd2021/organizer/tracks/chem/phases/validation/result-sets"))
     diff = re.search(r'<table id="diff".*?</table>', page, re.S)
     assert diff is not None, page
     assert re.search(rf"Rank and score changes from set \d+ to set {rerun_id}<", diff.group(0))
@@ -423,7 +427,7 @@ def test_a_rerun_that_changes_scores_shows_its_diff_and_promoting_it_changes_the
     assert first is not None
     assert "Alice" in first.group(0)
     promoted = olga.post(
-        "/organizer/tracks/chem/phases/validation/result-sets/promote",
+        "/c/lbd2021/organizer/tracks/chem/phases/validation/result-sets/promote",
         data={"csrf": csrf_of(page), "result_set": str(rerun_id)},
     )
     assert promoted.status_code == 303
@@ -539,7 +543,7 @@ def test_organizer_sees_the_running_evaluation_its_worker_lease_and_the_oldest_w
 
 def test_static_assets_and_unknown_pages(site: Site) -> None:
     anon = site.client()
-    page = anon.get("/tracks/robo/phases/validation")
+    page = anon.get("/c/lbd2021/tracks/robo/phases/validation")
     css = re.search(r'href="(/static/lbd\.css\?v=[0-9a-f]{16})"', page.text)
     js = re.search(r'src="(/static/lbd\.js\?v=[0-9a-f]{16})"', page.text)
     assert css
@@ -549,14 +553,14 @@ def test_static_assets_and_unknown_pages(site: Site) -> None:
     assert anon.get("/static/../server/app.py").status_code == 404
     assert anon.get("/static/app.py").status_code == 404
     assert "Content-Security-Policy" in page.headers
-    missing = anon.get("/tracks/nope/phases/validation")
+    missing = anon.get("/c/lbd2021/tracks/nope/phases/validation")
     assert missing.status_code == 404
     valid_page(missing)
     assert anon.get("/submissions/999").status_code == 404
     assert "No scored submissions yet" in valid_page(page)
 
 
-@pytest.mark.parametrize("path", ["/", "/tracks/chem/phases/final", "/sign-in"])
+@pytest.mark.parametrize("path", ["/", "/c/lbd2021/tracks/chem/phases/final", "/sign-in"])
 def test_anonymous_pages_are_valid(site: Site, path: str) -> None:
     valid_page(site.client().get(path))
 

@@ -12,9 +12,10 @@ from leaderboard import urls
 
 LINKS = {
     "home": urls.home(),
-    "board": urls.board("chem", "validation"),
-    "board search": urls.board("robo", "final", "a b&c"),
-    "board status": urls.board_status("chem", "final"),
+    "competition": urls.competition("lbd2021"),
+    "board": urls.board("lbd2021", "chem", "validation"),
+    "board search": urls.board("edition-7", "robo", "final", "a b&c"),
+    "board status": urls.board_status("lbd2021", "chem", "final"),
     "submission": urls.submission(12),
     "progress": urls.submission_progress(12),
     "plot": urls.plot(12, "grid"),
@@ -23,15 +24,16 @@ LINKS = {
     "me": urls.me(),
     "organizer": urls.organizer(),
     "organizer status": urls.organizer_status(),
-    "result sets": urls.result_sets("chem", "final"),
-    "publish confirmation": urls.publish_confirmation("chem", "final"),
+    "competition organizer": urls.competition_organizer("lbd2021"),
+    "result sets": urls.result_sets("lbd2021", "chem", "final"),
+    "publish confirmation": urls.publish_confirmation("lbd2021", "chem", "final"),
     "static": urls.static("lbd.css", "abc"),
 }
 POSTS = {
     "sign out": urls.sign_out(),
-    "upload": urls.upload("chem", "validation"),
-    "promote": urls.result_set_action("chem", "final", "promote"),
-    "publish": urls.result_set_action("chem", "final", "publish"),
+    "upload": urls.upload(3),
+    "promote": urls.result_set_action("lbd2021", "chem", "final", "promote"),
+    "publish": urls.result_set_action("lbd2021", "chem", "final", "publish"),
     "upload (picker)": urls.upload_chosen(),
     "cancel mine": urls.cancel_mine(5),
     "cancel": urls.submission_action(5, "cancel"),
@@ -69,6 +71,20 @@ def test_unroutable_path_is_caught() -> None:
 
 
 def test_segments_are_quoted() -> None:
-    assert urls.board("a/b", "c d") == "/tracks/a%2Fb/phases/c%20d"
-    assert urls.board("chem", "validation", "x&y") == "/tracks/chem/phases/validation?q=x%26y"
+    assert urls.board("x y", "a/b", "c d") == "/c/x%20y/tracks/a%2Fb/phases/c%20d"
+    assert (
+        urls.board("lbd2021", "chem", "validation", "x&y")
+        == "/c/lbd2021/tracks/chem/phases/validation?q=x%26y"
+    )
     assert urls.plot(1, "instance", item="12!") == "/submissions/1/plots/instance.png?item=12%21"
+
+
+@pytest.mark.parametrize("pattern", urls.LEGACY_PATTERNS)
+def test_every_old_url_is_routed_and_points_at_a_routed_page(site: Site, pattern: str) -> None:
+    """The paths of one competition per server are still served (by a redirect), and where they
+    redirect to is itself a page of the app."""
+    old = pattern.format(track="chem", phase="final", action="publish")
+    assert _routed(site, old, "GET"), old
+    new = urls.legacy_target("lbd2021", old)
+    assert new.startswith("/c/lbd2021/")
+    assert _routed(site, new, "GET" if not old.endswith("/publish") else "POST"), new
