@@ -91,6 +91,16 @@ class StatusPage:
     slug: str = ""
 
     @property
+    def by_competition(self) -> list[tuple[str, str, list[PhaseLink]]]:
+        """(slug, title, phase links) of each competition, in the order of ``phases``."""
+        out: list[tuple[str, str, list[PhaseLink]]] = []
+        for link in self.phases:
+            if not out or out[-1][0] != link.slug:
+                out.append((link.slug, link.competition, []))
+            out[-1][2].append(link)
+        return out
+
+    @property
     def active(self) -> int:
         return self.queued + self.running_count
 

@@ -82,7 +82,9 @@ def upload_in_page(page: Page, track: str, phase: str, name: str, data: bytes) -
 
 
 def uploads_left(page: Page, track: str, phase: str) -> str:
-    return page.locator("#upload-phase option", has_text=f"{track.upper()} · {phase} (").inner_text()
+    return page.locator(
+        "#upload-phase option", has_text=f"{track.upper()} · {phase} ("
+    ).inner_text()
 
 
 def test_pages_in_a_real_browser(server: Server, browser: Browser) -> None:
