@@ -9,7 +9,9 @@ real worker recording every result (so it draws and stores the page's plots, as 
 * ROBO validation: a result of all 240 trajectories, recorded through the real worker and its
   recording path with realized paths, controls and per-step answer times of the shapes the
   sandbox records (the evaluate step is replaced: running controllers is not what is timed), and a
-  team whose only submission failed.
+  team whose only submission failed;
+* beside lbd2021, a small generated edition (``lbd bundle new``'s recipe, seed 12) with one CHEM
+  result, so ``/`` is the list of competitions and /me and /organizer span two of them.
 
 Then, for each page as its viewer opens it, a *cold* request: a new app (no board kept) and an
 empty plot file cache, the page GET and the GET of every image it shows, timed in-process through
@@ -57,13 +59,19 @@ from server.queue.capabilities import Capabilities
 from server.queue.worker import Worker
 from server.services import accounts, board_columns
 from server.services.audit import SYSTEM
+from server.services.competition_setup import add_competition, verified_bundle
 from server.settings import Settings
-from simulators.bundle import KIND_NICKNAMES, load_bundle
+from simulators.bundle import KIND_NICKNAMES, default_bundle_path, load_bundle
+from simulators.editions.generate import EditionOptions, new_edition
 
 REPO = Path(__file__).resolve().parents[1]
 AJOO = REPO / "bundles" / "lbd2021" / "chem" / "prize_winners" / "1_Ajoo" / "submission.csv"
 CONTROLLER = b"class controller:\n    def __init__(self, s, p):\n        self.p = p\n    def get_input(self, a, b, c):\n        return [0.0] * self.p\n"
 TARGET_MS = 300.0
+EDITION = EditionOptions(
+    seed=12, chem_systems=2, robots=3, chem_instances=4, chem_training=1, robo_training=1,
+    title="Edition twelve",
+)  # fmt: skip
 
 
 def scaled(factor: float) -> bytes:
@@ -156,6 +164,7 @@ def upload(client: TestClient, phase: str, data: bytes, name: str) -> int:
 
 class Site:
     def __init__(self, root: Path) -> None:
+        self.root = root
         self.settings = Settings(
             data_dir=root / "data", database_url=f"sqlite:///{root / 'lbd.sqlite3'}", workers=0
         )
@@ -219,7 +228,30 @@ def populate(site: Site) -> dict[str, Any]:
             / 1024
             for track, sid in (("chem", chem), ("robo", robo))
         }
-    return {"chem": chem, "robo": robo, "failed": failed, "stored_kib": stored_kib}
+    edition = new_edition(site.root / "edition", load_bundle(default_bundle_path()), EDITION)
+    with site.db.write() as session:
+        competition, _ = add_competition(session, verified_bundle(edition.root), SYSTEM)
+        phase_id = next(
+            p.id
+            for t in competition.tracks
+            if t.name == "chem"
+            for p in t.phases
+            if p.name == "validation"
+        )
+    lines = (edition.root / "chem" / "starter_kit" / "submission_template.csv").read_text()
+    header, *rows = lines.splitlines()
+    u = [i for i, name in enumerate(header.split(",")) if re.fullmatch(r"U\d", name)]
+    zeros = [",".join("0" if i in u else c for i, c in enumerate(r.split(","))) for r in rows]
+    upload(bo, str(phase_id), ("\n".join([header, *zeros]) + "\n").encode(), "zeros.csv")
+    while chem_worker.process() is not None:
+        pass
+    return {
+        "chem": chem,
+        "robo": robo,
+        "failed": failed,
+        "stored_kib": stored_kib,
+        "edition": edition.name,
+    }
 
 
 def worker_render(site: Site, submission_id: int, repeat: int) -> tuple[float, float]:
@@ -256,7 +288,9 @@ def worker_render(site: Site, submission_id: int, repeat: int) -> tuple[float, f
 
 def pages_of(ids: dict[str, Any]) -> dict[str, tuple[str | None, str]]:
     return {
-        "overview": (None, "/"),
+        "competitions": (None, "/"),
+        "overview": (None, "/c/lbd2021/"),
+        "overview edition": (None, f"/c/{ids['edition']}/"),
         "board CHEM": ("ana", "/c/lbd2021/tracks/chem/phases/validation"),
         "board ROBO": ("ana", "/c/lbd2021/tracks/robo/phases/validation"),
         "board hidden": ("ana", "/c/lbd2021/tracks/chem/phases/final"),
@@ -266,6 +300,7 @@ def pages_of(ids: dict[str, Any]) -> dict[str, tuple[str | None, str]]:
         "me": ("ana", "/me"),
         "sign-in": (None, "/sign-in"),
         "organizer": ("olga", "/organizer"),
+        "organizer lbd2021": ("olga", "/c/lbd2021/organizer"),
         "result sets": ("olga", "/c/lbd2021/organizer/tracks/chem/phases/final/result-sets"),
     }
 

@@ -20,6 +20,7 @@ class RunningLine:
     done: int
     total: int
     attempts: int
+    competition: str = ""  # its competition's title (shown when the server hosts several)
 
 
 @dataclass(frozen=True)
@@ -31,6 +32,7 @@ class WaitingLine:
     phase: str
     queued_at: datetime | None
     attempts: int
+    competition: str = ""  # its competition's title (shown when the server hosts several)
 
 
 @dataclass(frozen=True)
@@ -60,6 +62,7 @@ class FailureLine:
     verdict: str
     message: str
     finished_at: datetime | None
+    competition: str = ""  # its competition's title (shown when the server hosts several)
 
 
 @dataclass(frozen=True)
@@ -89,6 +92,7 @@ class StatusPage:
     version: str = ""
     competition: str = ""  # the competition this page is about (its title); "" for the server's
     slug: str = ""
+    several: bool = False  # the server's page of several competitions: lines name theirs
 
     @property
     def by_competition(self) -> list[tuple[str, str, list[PhaseLink]]]:

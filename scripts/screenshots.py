@@ -10,7 +10,10 @@ and photographs each page with Debian's Chromium through Playwright::
     .venv/bin/python scripts/screenshots.py                 # -> docs/screenshots/
     .venv/bin/python scripts/screenshots.py --out /tmp/shots --keep   # keep the server running
 
-Pages: the overview, both validation boards, a CHEM and a ROBO submission (scored), a failed ROBO
+Beside lbd2021 the server hosts a small generated edition (added through the API, one CHEM
+result), so ``/`` is the list of competitions and /me and /organizer span both.
+
+Pages: the list of competitions, the overview, both validation boards, a CHEM and a ROBO submission (scored), a failed ROBO
 submission, /me, the organizer status page, a phase's result sets and the publish confirmation,
 sign-in and a 404, at 1400 px; the overview, the CHEM board and submission and /me at 390 px too.
 Screenshots are stored in 256 colours (a third of the bytes).
@@ -52,7 +55,7 @@ CHROMIUM_ARGS = [
 ]
 WIDTHS = (1400, 390)
 #: pages also photographed at phone width (the others look the same, narrower)
-PHONE_PAGES = {"overview", "board-chem", "submission-chem", "me"}
+PHONE_PAGES = {"competitions", "overview", "board-chem", "submission-chem", "me"}
 
 
 @dataclass
@@ -240,8 +243,49 @@ def populate(serve: Serve) -> Demo:
     organizer.post(f"{sets}/rerun", data={"csrf": csrf(organizer, sets)})
     for who, sid in sids:
         wait_done(clients[who], sid)
+    add_edition(serve, clients["bo"])
     time.sleep(3)
     return Demo(chem_sid, robo_sid, failed, tokens["lea"])
+
+
+def add_edition(serve: Serve, client: httpx.Client) -> None:
+    """A small generated edition hosted beside lbd2021, with one scored CHEM upload (all zeros)."""
+    sys.path.insert(0, str(REPO))
+    from simulators.bundle import default_bundle_path, load_bundle
+    from simulators.editions.generate import EditionOptions, new_edition
+
+    options = EditionOptions(
+        seed=12, chem_systems=2, robots=3, chem_instances=4, chem_training=1, robo_training=1,
+        title="Edition twelve",
+    )  # fmt: skip
+    root = Path(tempfile.mkdtemp(prefix="lbd-screenshots-edition-")) / "e"
+    edition = new_edition(root, load_bundle(default_bundle_path()), options).root
+    added = httpx.post(
+        f"{serve.url}/api/v1/competitions",
+        json={"bundle": str(edition)},
+        headers={"Authorization": f"Bearer {serve.organizer}"},
+        timeout=120,
+    )
+    assert added.status_code == 201, added.text[:500]
+    phase = next(
+        p["id"]
+        for t in added.json()["tracks"]
+        if t["name"] == "chem"
+        for p in t["phases"]
+        if p["name"] == "validation"
+    )
+    header, *rows = (
+        (edition / "chem" / "starter_kit" / "submission_template.csv").read_text().splitlines()
+    )
+    u = [i for i, name in enumerate(header.split(",")) if re.fullmatch(r"U\d", name)]
+    zeros = [",".join("0" if i in u else c for i, c in enumerate(r.split(","))) for r in rows]
+    response = client.post(
+        "/me/submissions",
+        data={"csrf": csrf(client), "phase": str(phase)},
+        files={"file": ("zeros.csv", ("\n".join([header, *zeros]) + "\n").encode(), "text/csv")},
+    )
+    assert response.status_code == 303, response.text[:500]
+    wait_done(client, int(response.headers["location"].rsplit("/", 1)[1]))
 
 
 def compact(path: Path) -> None:
@@ -260,7 +304,8 @@ def photograph(serve: Serve, demo: Demo, out: Path) -> list[Path]:
     from playwright.sync_api import sync_playwright
 
     pages = {
-        "overview": "/",
+        "competitions": "/",
+        "overview": "/c/lbd2021/",
         "board-chem": "/c/lbd2021/tracks/chem/phases/validation",
         "board-robo": "/c/lbd2021/tracks/robo/phases/validation",
         "submission-chem": f"/submissions/{demo.chem_sid}",
@@ -270,6 +315,7 @@ def photograph(serve: Serve, demo: Demo, out: Path) -> list[Path]:
     }
     organizer_pages = {
         "organizer": "/organizer",
+        "organizer-competition": "/c/lbd2021/organizer",
         "result-sets": "/c/lbd2021/organizer/tracks/chem/phases/final/result-sets",
         "publish-confirmation": "/c/lbd2021/organizer/tracks/chem/phases/final/result-sets/publish",
     }

@@ -78,6 +78,7 @@ def status(
                 done=r.evaluation.progress_done,
                 total=r.evaluation.progress_total,
                 attempts=r.evaluation.attempts,
+                competition=r.competition,
             )
             for r in queries.running(session, competition_id=only)
         ),
@@ -90,6 +91,7 @@ def status(
                 r.phase,
                 r.evaluation.queued_at,
                 r.evaluation.attempts,
+                r.competition,
             )
             for r in queries.waiting(session, competition_id=only)
         ),
@@ -117,6 +119,7 @@ def status(
                 r.evaluation.verdict or "—",
                 r.evaluation.message or "",
                 r.evaluation.finished_at,
+                r.competition,
             )
             for r in queries.recent_failures(session, since, competition_id=only)
         ),
@@ -124,6 +127,7 @@ def status(
         version=queries.status_version(session),
         competition=comp.title if comp is not None else "",
         slug=comp.slug if comp is not None else "",
+        several=comp is None and len(comps) > 1,
     )
 
 

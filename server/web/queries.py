@@ -174,6 +174,7 @@ class EvaluationRow:
     team: str
     track: str
     phase: str
+    competition: str = ""  # its title
 
 
 def _evaluation_rows(
@@ -182,16 +183,17 @@ def _evaluation_rows(
     if competition_id is not None:
         where = (*where, Track.competition_id == competition_id)
     rows = session.execute(
-        select(Evaluation, Team.name, Track.name, Phase.name)
+        select(Evaluation, Team.name, Track.name, Phase.name, Competition.title)
         .join(Submission, Evaluation.submission_id == Submission.id)
         .join(Team, Submission.team_id == Team.id)
         .join(Phase, Evaluation.phase_id == Phase.id)
         .join(Track, Phase.track_id == Track.id)
+        .join(Competition, Track.competition_id == Competition.id)
         .where(*where)  # type: ignore[arg-type]
         .order_by(order)  # type: ignore[arg-type]
         .limit(limit)
     ).all()
-    return [EvaluationRow(e, team, track, phase) for e, team, track, phase in rows]
+    return [EvaluationRow(e, team, track, phase, title) for e, team, track, phase, title in rows]
 
 
 def waiting(

@@ -139,11 +139,15 @@ def csrf(client: httpx.Client, path: str = "/me") -> str:
     return found.group(1)
 
 
-def form_upload(client: httpx.Client, track: str, phase: str, data: bytes, name: str) -> int:
-    """An upload through /me's form; returns the new submission's id."""
+def form_upload(client: httpx.Client, track: str, phase: str | int, data: bytes, name: str) -> int:
+    """An upload through /me's form; returns the new submission's id. ``phase`` is a phase id, or
+    a name of the first competition's phase (the form's value before phases were picked by id)."""
     response = client.post(
         "/me/submissions",
-        data={"csrf": csrf(client), "phase": f"{track}/{phase}"},
+        data={
+            "csrf": csrf(client),
+            "phase": str(phase) if isinstance(phase, int) else f"{track}/{phase}",
+        },
         files={"file": (name, data, "application/octet-stream")},
     )
     assert response.status_code == 303, response.text[:2000]

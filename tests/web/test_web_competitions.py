@@ -278,8 +278,13 @@ def test_organizer_pages_per_competition(two: Site, edition: Path) -> None:
         f"/c/{NEW}/organizer",
     ]
     assert f'href="/c/{NEW}/organizer/tracks/robo/phases/final/result-sets"' in phases.group(1)
-    assert f'href="/submissions/{waiting_new}"' in everything
-    assert f'href="/submissions/{waiting_old}"' in everything
+    waiting = re.search(r'<table id="waiting".*?</table>', everything, re.S)
+    assert waiting is not None
+    rows = re.findall(r'<a href="/submissions/(\d+)">.*?<td>([^<]*)</td>', waiting.group(0))
+    assert {int(sid): where for sid, where in rows} == {
+        waiting_new: "Edition twelve · CHEM · validation",
+        waiting_old: "Learning by Doing 2021 · CHEM · validation",
+    }
 
     own = valid_page(olga.get(f"/c/{NEW}/organizer"))
     assert "<h1>Organizer · Edition twelve</h1>" in own

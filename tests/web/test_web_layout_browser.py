@@ -5,7 +5,9 @@ work with the keyboard alone.
 
 One `lbd serve` (SQLite, one embedded worker, the real CHEM and ROBO evaluators, ROBO on the local
 runner with our own controllers) holds CHEM and ROBO results of four teams, a team whose only
-submission failed, and a hidden final phase. Screenshots go to ``test-artifacts/screenshots/``.
+submission failed, and a hidden final phase, and beside lbd2021 a generated edition (added by the
+organizer through the API) with a CHEM result: so ``/`` is the list of competitions. Screenshots
+go to ``test-artifacts/screenshots/``.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import re
 from collections.abc import Iterator
 from dataclasses import dataclass
 
+import httpx
 import pytest
 from _repo_on_path import REPO
 from browser_support import (
@@ -32,8 +35,16 @@ from browser_support import (
 from conftest import AJOO
 from playwright.sync_api import Browser, Page
 
+from simulators.bundle import default_bundle_path, load_bundle
+from simulators.editions.generate import EditionOptions, new_edition
+
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
+EDITION = EditionOptions(
+    seed=12, chem_systems=2, robots=3, chem_instances=4, chem_training=1, robo_training=1,
+    title="Edition twelve of the Learning-by-Doing control problems",
+)  # fmt: skip
+EDITION_SLUG = "edition-12"
 LONG_TEAM = "The Extraordinarily Long-Named Collective of Reaction Network Controllers"
 CORPUS = REPO / "tests" / "corpus" / "robo"
 WIDTHS = (390, 1400)
@@ -46,6 +57,7 @@ class Competition:
     chem_sid: int
     robo_sid: int
     failed_sid: int
+    edition_sid: int
 
 
 def scaled(factor: float) -> bytes:
@@ -60,6 +72,17 @@ def scaled(factor: float) -> bytes:
             ",".join(repr(float(c) * factor) if i in u and c else c for i, c in enumerate(cells))
         )
     return ("\n".join(out) + "\n").encode()
+
+
+def zeroed(template: bytes) -> bytes:
+    """A submission template with every control 0 (a valid, poor CHEM upload)."""
+    lines = template.decode().splitlines()
+    header = lines[0].split(",")
+    u = [i for i, name in enumerate(header) if re.fullmatch(r"U\d", name)]
+    rows = [
+        ",".join("0" if i in u else c for i, c in enumerate(line.split(","))) for line in lines[1:]
+    ]
+    return ("\n".join([lines[0], *rows]) + "\n").encode()
 
 
 @pytest.fixture(scope="module")
@@ -83,9 +106,25 @@ def competition(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Competitio
             ("lea", robo := form_upload(teams["lea"], "robo", "validation", zero, "controller.py")),
             ("di", failed := form_upload(teams["di"], "robo", "validation", crash, "controller.py")),
         ]  # fmt: skip
+        root = tmp_path_factory.mktemp("edition") / "e"
+        edition = new_edition(root, load_bundle(default_bundle_path()), EDITION).root
+        added = httpx.post(
+            f"{server.url}/api/v1/competitions",
+            json={"bundle": str(edition)},
+            headers={"Authorization": f"Bearer {server.organizer_token}"},
+            timeout=120,
+        )
+        assert added.status_code == 201, added.text
+        new_ids = {
+            (t["name"], p["name"]): p["id"] for t in added.json()["tracks"] for p in t["phases"]
+        }
+        template = (edition / "chem" / "starter_kit" / "submission_template.csv").read_bytes()
+        upload = zeroed(template)
+        ed_sid = form_upload(teams["bo"], "chem", new_ids["chem", "validation"], upload, "z.csv")
+        sids.append(("bo", ed_sid))
         for who, sid in sids:
             wait_done(teams[who], sid, timeout=600)
-        yield Competition(server, long_token, chem, robo, failed)
+        yield Competition(server, long_token, chem, robo, failed, ed_sid)
         for client in teams.values():
             client.close()
 
@@ -107,7 +146,12 @@ def new_page(browser: Browser, width: int, server: Server, token: str | None = N
 def pages_of(c: Competition) -> dict[str, tuple[str, str]]:
     """name -> (who, path): every page of the site."""
     return {
-        "overview": ("anyone", "/"),
+        "competitions": ("anyone", "/"),
+        "overview": ("anyone", "/c/lbd2021/"),
+        "overview-edition": ("participant", f"/c/{EDITION_SLUG}/"),
+        "board-edition": ("participant", f"/c/{EDITION_SLUG}/tracks/chem/phases/validation"),
+        "submission-edition": ("organizer", f"/submissions/{c.edition_sid}"),
+        "organizer-competition": ("organizer", f"/c/{EDITION_SLUG}/organizer"),
         "board-chem": ("participant", "/c/lbd2021/tracks/chem/phases/validation"),
         "board-robo": ("participant", "/c/lbd2021/tracks/robo/phases/validation"),
         "board-final-hidden": ("participant", "/c/lbd2021/tracks/chem/phases/final"),
@@ -227,9 +271,10 @@ def test_keyboard_only_sign_in_and_upload(competition: Competition, browser: Bro
     assert "keyboarders" in page.locator("h1").inner_text()
     # the upload form: the phase picked with the arrow keys, the file chosen from the keyboard
     tab_to(page, "#upload-phase")
-    assert page.locator("#upload-phase").input_value() == "chem/validation"
+    picked = page.locator("#upload-phase option:checked")
+    assert "Learning by Doing 2021 · CHEM · validation (" in picked.inner_text()
     page.keyboard.press("ArrowDown")  # CHEM · final
-    assert page.locator("#upload-phase").input_value() == "chem/final"
+    assert "Learning by Doing 2021 · CHEM · final (" in picked.inner_text()
     tab_to(page, "#upload-file")
     with page.expect_file_chooser() as chooser:
         page.keyboard.press("Space")
