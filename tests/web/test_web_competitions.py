@@ -296,3 +296,15 @@ def test_organizer_pages_per_competition(two: Site, edition: Path) -> None:
     assert f'href="/c/{NEW}/organizer"' in sets
     # participants are turned away from both
     assert alice.get(f"/c/{NEW}/organizer").status_code == 403
+
+
+def test_each_overview_tells_the_command_line_client_its_competition(two: Site) -> None:
+    """With two competitions the ``lbd`` client must be told which (LBD_COMPETITION); each
+    overview's example names its own, and its HTTP examples its own phases' ids."""
+    ids = _ids(two)
+    for slug in ("lbd2021", NEW):
+        page = valid_page(two.client().get(f"/c/{slug}/"))
+        assert f"export LBD_COMPETITION={slug}\n" in page
+        assert f"/api/v1/phases/{ids[slug, 'chem', 'validation']}/submissions" in page
+        other = NEW if slug == "lbd2021" else "lbd2021"
+        assert f"/api/v1/phases/{ids[other, 'chem', 'validation']}/submissions" not in page
