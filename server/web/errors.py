@@ -38,7 +38,7 @@ def _page(request: Request, status: int, title: str, detail: str) -> Response:
     web = web_session.current(ctx, request)
     with ctx.db.read() as session:
         return routes.message_page(
-            session, web, status, title, detail, link_url="/", link_text="Go to the overview"
+            session, web, status, title, detail, link_url="/", link_text="Go to the front page"
         )
 
 

@@ -107,7 +107,8 @@ def status(
             for w in queue_status.workers(session, ctx.settings, now)
         ),
         failure_counts=tuple(
-            FailureCount(v, n, last) for v, n, last in queries.failure_counts(session, since)
+            FailureCount(v, n, last)
+            for v, n, last in queries.failure_counts(session, since, competition_id=only)
         ),
         failures=tuple(
             FailureLine(

@@ -234,11 +234,20 @@ def recent_failures(
     )
 
 
-def failure_counts(session: Session, since: datetime) -> list[tuple[str, int, datetime | None]]:
-    """(verdict, count, latest) of failed evaluations finished since ``since``, most frequent first."""
+def failure_counts(
+    session: Session, since: datetime, *, competition_id: int | None = None
+) -> list[tuple[str, int, datetime | None]]:
+    """(verdict, count, latest) of failed evaluations finished since ``since``, most frequent
+    first; of one competition's phases with ``competition_id``."""
+    query = select(Evaluation.verdict, func.count(Evaluation.id), func.max(Evaluation.finished_at))
+    if competition_id is not None:
+        query = (
+            query.join(Phase, Evaluation.phase_id == Phase.id)
+            .join(Track, Phase.track_id == Track.id)
+            .where(Track.competition_id == competition_id)
+        )
     rows = session.execute(
-        select(Evaluation.verdict, func.count(Evaluation.id), func.max(Evaluation.finished_at))
-        .where(
+        query.where(
             Evaluation.state == EvaluationState.DONE,
             Evaluation.verdict != SCORED,
             Evaluation.finished_at >= since,

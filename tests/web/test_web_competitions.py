@@ -13,9 +13,10 @@ import numpy as np
 import pytest
 from conftest import AJOO, Site, csrf_of, valid_page
 from fastapi.testclient import TestClient
+from sqlalchemy import select
 from support.acceptance import AJOO_VALIDATION_PINNED
 
-from server.db.models import Phase, Role, Submission
+from server.db.models import Evaluation, Phase, Role, Submission
 from server.services import accounts
 from server.services.audit import SYSTEM
 from simulators.bundle import default_bundle_path, load_bundle
@@ -294,6 +295,22 @@ def test_organizer_pages_per_competition(two: Site, edition: Path) -> None:
     sets = valid_page(olga.get(f"/c/{NEW}/organizer/tracks/chem/phases/validation/result-sets"))
     assert f'action="/c/{NEW}/organizer/tracks/chem/phases/validation/result-sets/rerun"' in sets
     assert f'href="/c/{NEW}/organizer"' in sets
+    # a failed evaluation of lbd2021 shows on its page and the server's, not on the edition's
+    assert two.run_queue() == 2
+    with two.ctx.db.write() as session:
+        evaluation = session.scalars(
+            select(Evaluation).where(Evaluation.submission_id == waiting_old)
+        ).one()
+        evaluation.verdict, evaluation.message = "runtime_error", "recorded as failed by the test"
+    for path, shown in (
+        ("/organizer", True),
+        ("/c/lbd2021/organizer", True),
+        (f"/c/{NEW}/organizer", False),
+    ):
+        page = valid_page(olga.get(path))
+        counts = re.search(r'<table id="failure-counts">.*?</table>', page, re.S)
+        assert (counts is not None and "runtime_error" in counts.group(0)) is shown, path
+        assert (f'href="/submissions/{waiting_old}"' in page) is shown, path
     # participants are turned away from both
     assert alice.get(f"/c/{NEW}/organizer").status_code == 403
 
