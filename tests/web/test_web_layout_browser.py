@@ -15,8 +15,10 @@ from __future__ import annotations
 import re
 from collections.abc import Iterator
 from dataclasses import dataclass
+from pathlib import Path
 
 import httpx
+import numpy as np
 import pytest
 from _repo_on_path import REPO
 from browser_support import (
@@ -36,6 +38,7 @@ from conftest import AJOO
 from playwright.sync_api import Browser, Page
 
 from simulators.bundle import default_bundle_path, load_bundle
+from simulators.chem.scoring import score_controls
 from simulators.editions.generate import EditionOptions, new_edition
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
@@ -58,6 +61,7 @@ class Competition:
     robo_sid: int
     failed_sid: int
     edition_sid: int
+    edition: Path
 
 
 def scaled(factor: float) -> bytes:
@@ -124,7 +128,7 @@ def competition(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Competitio
         sids.append(("bo", ed_sid))
         for who, sid in sids:
             wait_done(teams[who], sid, timeout=600)
-        yield Competition(server, long_token, chem, robo, failed, ed_sid)
+        yield Competition(server, long_token, chem, robo, failed, ed_sid, edition)
         for client in teams.values():
             client.close()
 
@@ -326,3 +330,31 @@ def test_keyboard_only_rerun_and_publish_with_its_confirmation(
         .text
     )
     assert ">0.0890<" in board  # ACCEPTANCE.md: Ajoo's final score, now public
+
+
+def test_lbd_serve_lists_both_competitions_and_scores_each_upload_by_its_own_bundle(
+    competition: Competition,
+) -> None:
+    """The acceptance of issue 14 item 3 on a real ``lbd serve``: lbd2021 and the edition listed
+    by the API and on ``/``; the edition's upload (all zeros, through the page form) scored
+    against the edition's own instances; its board holds only its own submission."""
+    server = competition.server
+    organizer = {"Authorization": f"Bearer {server.organizer_token}"}
+    listed = httpx.get(f"{server.url}/api/v1/competitions", timeout=60).json()
+    assert [c["slug"] for c in listed] == ["lbd2021", EDITION_SLUG]
+    front = httpx.get(f"{server.url}/", timeout=60).text
+    assert 'id="competition-lbd2021"' in front
+    assert f'id="competition-{EDITION_SLUG}"' in front
+    got = httpx.get(
+        f"{server.url}/api/v1/submissions/{competition.edition_sid}", headers=organizer, timeout=60
+    ).json()
+    chem = load_bundle(competition.edition).chem
+    zero = score_controls(chem, np.zeros((len(chem.instances), chem.control_dim)), "validation")
+    assert got["score"] == zero.score
+    assert got["provenance"]["bundle_checksum"] == load_bundle(competition.edition).checksum
+    board = httpx.get(f"{server.url}/c/{EDITION_SLUG}/tracks/chem/phases/validation", timeout=60)
+    links = set(re.findall(r'href="/submissions/(\d+)"', board.text.split("<main", 1)[1]))
+    assert links == {str(competition.edition_sid)}
+    old = httpx.get(f"{server.url}/c/lbd2021/tracks/chem/phases/validation", timeout=60).text
+    assert f'href="/submissions/{competition.edition_sid}"' not in old
+    assert f'href="/submissions/{competition.chem_sid}"' in old
