@@ -25,6 +25,23 @@ from leaderboard.participant_page import MePage
 from leaderboard.static_files import version
 from leaderboard.submission_page import SubmissionPage
 
+__all__ = [
+    "RULE_TEXT",
+    "my_row",
+    "render_board",
+    "render_board_region",
+    "render_home",
+    "render_me",
+    "render_message",
+    "render_overview",
+    "render_publish_confirmation",
+    "render_result_sets",
+    "render_sign_in",
+    "render_status",
+    "render_submission",
+    "static_url",
+]
+
 TEMPLATES_DIR = Path(__file__).resolve().parent / "templates"
 RULE_TEXT: Mapping[str, str] = {
     "best": "the best scored submission",
@@ -101,7 +118,7 @@ def board_lines(board: Board) -> list[BoardLine]:
     missing = formatting.MISSING
 
     def number(value: float | None) -> str:
-        if value is None or value != value:  # None or NaN
+        if value is None or value != value:  # not formatting.is_score(value), inlined: hot loop
             return missing
         text = format(value, spec)
         return text if text[-1] != "f" else ("∞" if value > 0 else "−∞")  # "inf"
@@ -115,7 +132,7 @@ def board_lines(board: Board) -> list[BoardLine]:
         sid = r.submission_id
         team = escape(r.team)
         score = r.score
-        ranked = score is not None and score == score
+        ranked = score is not None and score == score  # formatting.is_score(score), inlined
         title = f' title="{team}"' if len(r.team) > LONG_TEAM else ""
         if sid is None:
             name = f"<span{title}>{team}</span>"
@@ -138,7 +155,7 @@ def board_lines(board: Board) -> list[BoardLine]:
 
 def ranked_count(board: Board) -> int:
     """Rows with a score (the others are listed after them, unranked)."""
-    return sum(1 for r in board.rows if r.score is not None and r.score == r.score)
+    return sum(1 for r in board.rows if formatting.is_score(r.score))
 
 
 def render_board_region(board: Board) -> Markup:

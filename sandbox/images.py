@@ -39,6 +39,25 @@ from typing import Any, Final, Literal
 from simulators.errors import Location, SubmissionError
 from simulators.image_policy import UNKNOWN_ACTIONS, CompetitionImages, UnknownAction
 
+__all__ = [
+    "IMAGE_REPOSITORY",
+    "IMPORT_NAME",
+    "PROFILES",
+    "PROFILE_NAMES",
+    "PYTHON_INTERPRETER",
+    "RUNTIMES",
+    "R_ENVIRONMENT",
+    "R_EXECUTABLE",
+    "ImageAllowlist",
+    "ImagePolicy",
+    "ImportedImage",
+    "Interpreter",
+    "Launch",
+    "ProfileName",
+    "RunnerProfile",
+    "UnknownImages",
+]
+
 ProfileName = Literal["current", "2021", "r"]
 PROFILE_NAMES: Final[tuple[ProfileName, ...]] = ("current", "2021", "r")
 IMAGE_REPOSITORY: Final = "lbd-runner"
@@ -369,9 +388,6 @@ class ImageAllowlist:
         if self.imported:
             out["imported"] = {name: image.as_dict() for name, image in self.imported.items()}
         return out
-
-    def patterns(self) -> Iterable[str]:
-        return (pattern for pattern, _ in self.entries)
 
     def with_import(self, image: ImportedImage, accepts: Sequence[str] = ()) -> ImageAllowlist:
         """This list with ``image`` recorded (replacing one of that name) and names mapped to it."""
