@@ -15,7 +15,15 @@ from datetime import datetime
 from leaderboard.board import BoardRow
 from leaderboard.participant_page import Download
 
-__all__ = ["OverviewPage", "PhaseSummary", "Rule", "TrackOverview"]
+__all__ = [
+    "CompetitionList",
+    "ListedCompetition",
+    "ListedPhase",
+    "OverviewPage",
+    "PhaseSummary",
+    "Rule",
+    "TrackOverview",
+]
 
 
 @dataclass(frozen=True)

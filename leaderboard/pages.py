@@ -30,6 +30,7 @@ __all__ = [
     "my_row",
     "render_board",
     "render_board_region",
+    "render_competitions",
     "render_home",
     "render_me",
     "render_message",

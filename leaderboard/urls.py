@@ -18,10 +18,14 @@ from urllib.parse import quote as _quote
 from urllib.parse import urlencode
 
 __all__ = [
+    "LEGACY_PATTERNS",
     "board",
     "board_status",
     "cancel_mine",
+    "competition",
+    "competition_organizer",
     "home",
+    "legacy_target",
     "me",
     "organizer",
     "organizer_status",
