@@ -53,6 +53,7 @@ class PhaseTab:
     phase: str
     label: str
     hidden: bool = False
+    competition: str = ""  # its competition's slug
 
 
 @dataclass(frozen=True)
@@ -82,6 +83,7 @@ class Board:
     query: str = ""
     tabs: tuple[PhaseTab, ...] = field(default_factory=tuple)
     total_rows: int | None = None
+    slug: str = ""  # the competition's, for its URLs (``competition`` is its title)
 
     def hide(self, message: str) -> Board:
         """The same board with every score removed and ``message`` saying why."""

@@ -33,6 +33,7 @@ class RunningLine:
     done: int
     total: int
     attempts: int
+    competition: str = ""  # its competition's title (shown when the server hosts several)
 
 
 @dataclass(frozen=True)
@@ -44,6 +45,7 @@ class WaitingLine:
     phase: str
     queued_at: datetime | None
     attempts: int
+    competition: str = ""  # its competition's title (shown when the server hosts several)
 
 
 @dataclass(frozen=True)
@@ -73,6 +75,7 @@ class FailureLine:
     verdict: str
     message: str
     finished_at: datetime | None
+    competition: str = ""  # its competition's title (shown when the server hosts several)
 
 
 @dataclass(frozen=True)
@@ -83,6 +86,8 @@ class PhaseLink:
     visibility: str  # the code: "public" | "on_publish"
     published: bool
     visibility_text: str = ""  # the same in words
+    slug: str = ""  # its competition's
+    competition: str = ""  # its competition's title
 
 
 @dataclass(frozen=True)
@@ -98,6 +103,19 @@ class StatusPage:
     failures: tuple[FailureLine, ...]
     phases: tuple[PhaseLink, ...]
     version: str = ""
+    competition: str = ""  # the competition this page is about (its title); "" for the server's
+    slug: str = ""
+    several: bool = False  # the server's page of several competitions: lines name theirs
+
+    @property
+    def by_competition(self) -> list[tuple[str, str, list[PhaseLink]]]:
+        """(slug, title, phase links) of each competition, in the order of ``phases``."""
+        out: list[tuple[str, str, list[PhaseLink]]] = []
+        for link in self.phases:
+            if not out or out[-1][0] != link.slug:
+                out.append((link.slug, link.competition, []))
+            out[-1][2].append(link)
+        return out
 
     @property
     def active(self) -> int:
@@ -147,3 +165,5 @@ class ResultSetsPage:
     diff_to: int | None = None
     diff: tuple[DiffLine, ...] | None = None
     diff_error: str = ""
+    slug: str = ""  # the phase's competition
+    competition: str = ""  # its title

@@ -21,7 +21,7 @@ from leaderboard.organizer_page import (
     WorkerLine,
 )
 from server.context import ServiceContext
-from server.db.models import Phase
+from server.db.models import Competition, Phase
 from server.services import queue_status, reruns
 from server.services.errors import ServiceError
 from server.web import queries
@@ -35,13 +35,18 @@ VISIBILITY_WORDS = {
 }
 
 
-def status(ctx: ServiceContext, session: Session, now: datetime) -> StatusPage:
+def status(
+    ctx: ServiceContext, session: Session, now: datetime, comp: Competition | None = None
+) -> StatusPage:
+    """The server's queue, workers and failures, and every competition's phases; with ``comp``,
+    the evaluations and phases of that competition only (the workers and counts stay the
+    server's: they are shared)."""
     counts = queue_status.by_state(session)
     since = queries.since(now, FAILURE_WINDOW_DAYS)
-    comp = queries.competition(session)
-    phases = queries.phases(session, comp.id) if comp is not None else []
+    comps = [comp] if comp is not None else queries.competitions(session)
+    only = comp.id if comp is not None else None
     links = []
-    for phase in phases:
+    for phase in (p for c in comps for p in queries.phases(session, c.id)):
         rs = queries.official(session, phase.id)
         links.append(
             PhaseLink(
@@ -51,6 +56,8 @@ def status(ctx: ServiceContext, session: Session, now: datetime) -> StatusPage:
                 phase.visibility.value,
                 bool(rs and rs.published),
                 VISIBILITY_WORDS.get(phase.visibility.value, phase.visibility.value),
+                slug=phase.track.competition.slug,
+                competition=phase.track.competition.title,
             )
         )
     return StatusPage(
@@ -71,8 +78,9 @@ def status(ctx: ServiceContext, session: Session, now: datetime) -> StatusPage:
                 done=r.evaluation.progress_done,
                 total=r.evaluation.progress_total,
                 attempts=r.evaluation.attempts,
+                competition=r.competition,
             )
-            for r in queries.running(session)
+            for r in queries.running(session, competition_id=only)
         ),
         waiting=tuple(
             WaitingLine(
@@ -83,8 +91,9 @@ def status(ctx: ServiceContext, session: Session, now: datetime) -> StatusPage:
                 r.phase,
                 r.evaluation.queued_at,
                 r.evaluation.attempts,
+                r.competition,
             )
-            for r in queries.waiting(session)
+            for r in queries.waiting(session, competition_id=only)
         ),
         workers=tuple(
             WorkerLine(
@@ -98,7 +107,8 @@ def status(ctx: ServiceContext, session: Session, now: datetime) -> StatusPage:
             for w in queue_status.workers(session, ctx.settings, now)
         ),
         failure_counts=tuple(
-            FailureCount(v, n, last) for v, n, last in queries.failure_counts(session, since)
+            FailureCount(v, n, last)
+            for v, n, last in queries.failure_counts(session, since, competition_id=only)
         ),
         failures=tuple(
             FailureLine(
@@ -110,11 +120,15 @@ def status(ctx: ServiceContext, session: Session, now: datetime) -> StatusPage:
                 r.evaluation.verdict or "—",
                 r.evaluation.message or "",
                 r.evaluation.finished_at,
+                r.competition,
             )
-            for r in queries.recent_failures(session, since)
+            for r in queries.recent_failures(session, since, competition_id=only)
         ),
         phases=tuple(links),
         version=queries.status_version(session),
+        competition=comp.title if comp is not None else "",
+        slug=comp.slug if comp is not None else "",
+        several=comp is None and len(comps) > 1,
     )
 
 
@@ -185,4 +199,6 @@ def result_sets(
         diff_to=diff_to,
         diff=diff,
         diff_error=error,
+        slug=phase.track.competition.slug,
+        competition=phase.track.competition.title,
     )

@@ -5,7 +5,9 @@ work with the keyboard alone.
 
 One `lbd serve` (SQLite, one embedded worker, the real CHEM and ROBO evaluators, ROBO on the local
 runner with our own controllers) holds CHEM and ROBO results of four teams, a team whose only
-submission failed, and a hidden final phase. Screenshots go to ``test-artifacts/screenshots/``.
+submission failed, and a hidden final phase, and beside lbd2021 a generated edition (added by the
+organizer through the API) with a CHEM result: so ``/`` is the list of competitions. Screenshots
+go to ``test-artifacts/screenshots/``.
 """
 
 from __future__ import annotations
@@ -13,7 +15,10 @@ from __future__ import annotations
 import re
 from collections.abc import Iterator
 from dataclasses import dataclass
+from pathlib import Path
 
+import httpx
+import numpy as np
 import pytest
 from _repo_on_path import REPO
 from browser_support import (
@@ -32,8 +37,17 @@ from browser_support import (
 from conftest import AJOO
 from playwright.sync_api import Browser, Page
 
+from simulators.bundle import default_bundle_path, load_bundle
+from simulators.chem.scoring import score_controls
+from simulators.editions.generate import EditionOptions, new_edition
+
 pytestmark = [pytest.mark.browser, pytest.mark.slow]
 
+EDITION = EditionOptions(
+    seed=12, chem_systems=2, robots=3, chem_instances=4, chem_training=1, robo_training=1,
+    title="Edition twelve of the Learning-by-Doing control problems",
+)  # fmt: skip
+EDITION_SLUG = "edition-12"
 LONG_TEAM = "The Extraordinarily Long-Named Collective of Reaction Network Controllers"
 CORPUS = REPO / "tests" / "corpus" / "robo"
 WIDTHS = (390, 1400)
@@ -46,6 +60,8 @@ class Competition:
     chem_sid: int
     robo_sid: int
     failed_sid: int
+    edition_sid: int
+    edition: Path
 
 
 def scaled(factor: float) -> bytes:
@@ -60,6 +76,17 @@ def scaled(factor: float) -> bytes:
             ",".join(repr(float(c) * factor) if i in u and c else c for i, c in enumerate(cells))
         )
     return ("\n".join(out) + "\n").encode()
+
+
+def zeroed(template: bytes) -> bytes:
+    """A submission template with every control 0 (a valid, poor CHEM upload)."""
+    lines = template.decode().splitlines()
+    header = lines[0].split(",")
+    u = [i for i, name in enumerate(header) if re.fullmatch(r"U\d", name)]
+    rows = [
+        ",".join("0" if i in u else c for i, c in enumerate(line.split(","))) for line in lines[1:]
+    ]
+    return ("\n".join([lines[0], *rows]) + "\n").encode()
 
 
 @pytest.fixture(scope="module")
@@ -83,9 +110,25 @@ def competition(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Competitio
             ("lea", robo := form_upload(teams["lea"], "robo", "validation", zero, "controller.py")),
             ("di", failed := form_upload(teams["di"], "robo", "validation", crash, "controller.py")),
         ]  # fmt: skip
+        root = tmp_path_factory.mktemp("edition") / "e"
+        edition = new_edition(root, load_bundle(default_bundle_path()), EDITION).root
+        added = httpx.post(
+            f"{server.url}/api/v1/competitions",
+            json={"bundle": str(edition)},
+            headers={"Authorization": f"Bearer {server.organizer_token}"},
+            timeout=120,
+        )
+        assert added.status_code == 201, added.text
+        new_ids = {
+            (t["name"], p["name"]): p["id"] for t in added.json()["tracks"] for p in t["phases"]
+        }
+        template = (edition / "chem" / "starter_kit" / "submission_template.csv").read_bytes()
+        upload = zeroed(template)
+        ed_sid = form_upload(teams["bo"], "chem", new_ids["chem", "validation"], upload, "z.csv")
+        sids.append(("bo", ed_sid))
         for who, sid in sids:
             wait_done(teams[who], sid, timeout=600)
-        yield Competition(server, long_token, chem, robo, failed)
+        yield Competition(server, long_token, chem, robo, failed, ed_sid, edition)
         for client in teams.values():
             client.close()
 
@@ -107,11 +150,16 @@ def new_page(browser: Browser, width: int, server: Server, token: str | None = N
 def pages_of(c: Competition) -> dict[str, tuple[str, str]]:
     """name -> (who, path): every page of the site."""
     return {
-        "overview": ("anyone", "/"),
-        "board-chem": ("participant", "/tracks/chem/phases/validation"),
-        "board-robo": ("participant", "/tracks/robo/phases/validation"),
-        "board-final-hidden": ("participant", "/tracks/chem/phases/final"),
-        "board-search": ("anyone", "/tracks/chem/phases/validation?q=collective"),
+        "competitions": ("anyone", "/"),
+        "overview": ("anyone", "/c/lbd2021/"),
+        "overview-edition": ("participant", f"/c/{EDITION_SLUG}/"),
+        "board-edition": ("participant", f"/c/{EDITION_SLUG}/tracks/chem/phases/validation"),
+        "submission-edition": ("organizer", f"/submissions/{c.edition_sid}"),
+        "organizer-competition": ("organizer", f"/c/{EDITION_SLUG}/organizer"),
+        "board-chem": ("participant", "/c/lbd2021/tracks/chem/phases/validation"),
+        "board-robo": ("participant", "/c/lbd2021/tracks/robo/phases/validation"),
+        "board-final-hidden": ("participant", "/c/lbd2021/tracks/chem/phases/final"),
+        "board-search": ("anyone", "/c/lbd2021/tracks/chem/phases/validation?q=collective"),
         "submission-chem": ("participant", f"/submissions/{c.chem_sid}"),
         "submission-robo": ("participant", f"/submissions/{c.robo_sid}"),
         "submission-robo-failed": ("organizer", f"/submissions/{c.failed_sid}"),
@@ -119,10 +167,10 @@ def pages_of(c: Competition) -> dict[str, tuple[str, str]]:
         "sign-in": ("anyone", "/sign-in"),
         "not-found": ("anyone", "/no/such/page"),
         "organizer": ("organizer", "/organizer"),
-        "result-sets": ("organizer", "/organizer/tracks/chem/phases/final/result-sets"),
+        "result-sets": ("organizer", "/c/lbd2021/organizer/tracks/chem/phases/final/result-sets"),
         "publish-confirmation": (
             "organizer",
-            "/organizer/tracks/chem/phases/final/result-sets/publish",
+            "/c/lbd2021/organizer/tracks/chem/phases/final/result-sets/publish",
         ),
     }
 
@@ -158,7 +206,7 @@ def test_every_ranked_score_is_in_view_beside_a_long_team_name(
     competition: Competition, browser: Browser, width: int
 ) -> None:
     page = new_page(browser, width, competition.server, competition.long_token)
-    page.goto(f"{competition.server.url}/tracks/chem/phases/validation")
+    page.goto(f"{competition.server.url}/c/lbd2021/tracks/chem/phases/validation")
     region = page.locator("#board-region .scroll")
     view = region.bounding_box()
     assert view is not None
@@ -202,7 +250,7 @@ def test_the_robo_board_lists_a_team_whose_only_submission_failed_last_without_a
     competition: Competition, browser: Browser
 ) -> None:
     page = new_page(browser, 1400, competition.server)
-    page.goto(f"{competition.server.url}/tracks/robo/phases/validation")
+    page.goto(f"{competition.server.url}/c/lbd2021/tracks/robo/phases/validation")
     rows = page.eval_on_selector_all(
         "#board tbody tr",
         "rows => rows.map(r => [r.className, r.cells[0].textContent, r.cells[1].textContent])",
@@ -227,9 +275,10 @@ def test_keyboard_only_sign_in_and_upload(competition: Competition, browser: Bro
     assert "keyboarders" in page.locator("h1").inner_text()
     # the upload form: the phase picked with the arrow keys, the file chosen from the keyboard
     tab_to(page, "#upload-phase")
-    assert page.locator("#upload-phase").input_value() == "chem/validation"
+    picked = page.locator("#upload-phase option:checked")
+    assert "Learning by Doing 2021 · CHEM · validation (" in picked.inner_text()
     page.keyboard.press("ArrowDown")  # CHEM · final
-    assert page.locator("#upload-phase").input_value() == "chem/final"
+    assert "Learning by Doing 2021 · CHEM · final (" in picked.inner_text()
     tab_to(page, "#upload-file")
     with page.expect_file_chooser() as chooser:
         page.keyboard.press("Space")
@@ -252,7 +301,7 @@ def test_keyboard_only_rerun_and_publish_with_its_confirmation(
     page.keyboard.type(server.organizer_token)
     page.keyboard.press("Enter")
     page.wait_for_url(f"{server.url}/me")
-    page.goto(f"{server.url}/organizer/tracks/chem/phases/final/result-sets")
+    page.goto(f"{server.url}/c/lbd2021/organizer/tracks/chem/phases/final/result-sets")
     # rerun the phase
     tab_to(page, "#rerun-phase")
     page.keyboard.press("Enter")
@@ -267,11 +316,45 @@ def test_keyboard_only_rerun_and_publish_with_its_confirmation(
     assert "This cannot be undone." in page.locator("#publish-warning").inner_text()
     assert (
         "Scores are hidden"
-        in signed_in_http(server, competition.long_token).get("/tracks/chem/phases/final").text
+        in signed_in_http(server, competition.long_token)
+        .get("/c/lbd2021/tracks/chem/phases/final")
+        .text
     )  # nothing published yet
     tab_to(page, "#publish-form button[type=submit]")
     page.keyboard.press("Enter")
     page.wait_for_selector("#flash")
     assert page.locator("#flash").inner_text().startswith("Published:")
-    board = signed_in_http(server, competition.long_token).get("/tracks/chem/phases/final").text
+    board = (
+        signed_in_http(server, competition.long_token)
+        .get("/c/lbd2021/tracks/chem/phases/final")
+        .text
+    )
     assert ">0.0890<" in board  # ACCEPTANCE.md: Ajoo's final score, now public
+
+
+def test_lbd_serve_lists_both_competitions_and_scores_each_upload_by_its_own_bundle(
+    competition: Competition,
+) -> None:
+    """The acceptance of issue 14 item 3 on a real ``lbd serve``: lbd2021 and the edition listed
+    by the API and on ``/``; the edition's upload (all zeros, through the page form) scored
+    against the edition's own instances; its board holds only its own submission."""
+    server = competition.server
+    organizer = {"Authorization": f"Bearer {server.organizer_token}"}
+    listed = httpx.get(f"{server.url}/api/v1/competitions", timeout=60).json()
+    assert [c["slug"] for c in listed] == ["lbd2021", EDITION_SLUG]
+    front = httpx.get(f"{server.url}/", timeout=60).text
+    assert 'id="competition-lbd2021"' in front
+    assert f'id="competition-{EDITION_SLUG}"' in front
+    got = httpx.get(
+        f"{server.url}/api/v1/submissions/{competition.edition_sid}", headers=organizer, timeout=60
+    ).json()
+    chem = load_bundle(competition.edition).chem
+    zero = score_controls(chem, np.zeros((len(chem.instances), chem.control_dim)), "validation")
+    assert got["score"] == zero.score
+    assert got["provenance"]["bundle_checksum"] == load_bundle(competition.edition).checksum
+    board = httpx.get(f"{server.url}/c/{EDITION_SLUG}/tracks/chem/phases/validation", timeout=60)
+    links = set(re.findall(r'href="/submissions/(\d+)"', board.text.split("<main", 1)[1]))
+    assert links == {str(competition.edition_sid)}
+    old = httpx.get(f"{server.url}/c/lbd2021/tracks/chem/phases/validation", timeout=60).text
+    assert f'href="/submissions/{competition.edition_sid}"' not in old
+    assert f'href="/submissions/{competition.chem_sid}"' in old
