@@ -10,6 +10,7 @@ a cookie session (:mod:`server.web.session`).
 from __future__ import annotations
 
 import io
+from collections.abc import Callable
 from typing import Annotated, Any
 from urllib.parse import urlencode
 
@@ -692,6 +693,27 @@ def _organizer_gate(request: Request, web: WebSession) -> Response | None:
     return None
 
 
+def _organizer_phase_page(
+    request: Request,
+    slug: str,
+    track: str,
+    phase: str,
+    render: Callable[[Session, WebSession, Phase], Response],
+) -> Response:
+    """An organizer's page of one phase: signed in as an organizer, the phase found, then
+    ``render`` in one read transaction (else the sign-in redirect, the 403 or the 404)."""
+    ctx = _ctx(request)
+    web = web_session.current(ctx, request)
+    refused = _organizer_gate(request, web)
+    if refused is not None:
+        return refused
+    with ctx.db.read() as session:
+        found = _phase(session, slug, track, phase)
+        if found is None:
+            return _not_found(session, web, "such phase")
+        return render(session, web, found)
+
+
 @router.get("/organizer", response_class=HTMLResponse)
 def organizer(request: Request) -> Response:
     ctx = _ctx(request)
@@ -743,18 +765,12 @@ def result_sets(
     diff_from: Annotated[DbId | None, Query(alias="from")] = None,
     diff_to: Annotated[DbId | None, Query(alias="to")] = None,
 ) -> Response:
-    ctx = _ctx(request)
-    web = web_session.current(ctx, request)
-    refused = _organizer_gate(request, web)
-    if refused is not None:
-        return refused
-    with ctx.db.read() as session:
-        found = _phase(session, slug, track, phase)
-        if found is None:
-            return _not_found(session, web, "such phase")
+    def render(session: Session, web: WebSession, found: Phase) -> Response:
         page = organizer_view.result_sets(session, found, diff_from=diff_from, diff_to=diff_to)
         frame = _frame(session, web, request=request, comp=found.track.competition)
         return _html(pages.render_result_sets(page, frame), request=request)
+
+    return _organizer_phase_page(request, slug, track, phase, render)
 
 
 @router.get(
@@ -763,18 +779,13 @@ def result_sets(
 )
 def publish_confirmation(request: Request, slug: str, track: str, phase: str) -> Response:
     """What publishing will show, and the one button that does it (it cannot be undone)."""
-    ctx = _ctx(request)
-    web = web_session.current(ctx, request)
-    refused = _organizer_gate(request, web)
-    if refused is not None:
-        return refused
-    with ctx.db.read() as session:
-        found = _phase(session, slug, track, phase)
-        if found is None:
-            return _not_found(session, web, "such phase")
+
+    def render(session: Session, web: WebSession, found: Phase) -> Response:
         page = organizer_view.result_sets(session, found, diff_from=None, diff_to=None)
         frame = _frame(session, web, comp=found.track.competition)
         return _html(pages.render_publish_confirmation(page, frame))
+
+    return _organizer_phase_page(request, slug, track, phase, render)
 
 
 @router.post("/c/{slug}/organizer/tracks/{track}/phases/{phase}/result-sets/{action}")

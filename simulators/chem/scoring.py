@@ -11,7 +11,7 @@ per instance and interval, :mod:`simulators.chem.reference`, the oracle).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Any, Literal
 
 import numpy as np
@@ -71,14 +71,7 @@ class ChemSystemScore:
     n_instances: int
 
     def as_dict(self) -> dict[str, Any]:
-        return {
-            "name": self.name,
-            "phase": self.phase,
-            "score": self.score,
-            "j_dev": self.j_dev,
-            "j_ctrl": self.j_ctrl,
-            "n_instances": self.n_instances,
-        }
+        return asdict(self)  # the fields, in their order
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,7 @@ reproducible function of the per-trajectory results, independent of the order th
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
@@ -34,10 +34,7 @@ class LossMeans:
     scaled_ctrl: float
 
     def as_dict(self) -> dict[str, Any]:
-        return {
-            "n_trajectories": self.n_trajectories,
-            **{term: getattr(self, term) for term in TERMS},
-        }
+        return asdict(self)  # the fields, in their order
 
 
 @dataclass(frozen=True)
