@@ -93,11 +93,16 @@ def site(tmp_path: Path) -> Iterator[Site]:
     ctx = ServiceContext.build(settings, db=db)
     worker = Worker(db, settings, Capabilities(None, "tests: CHEM only"), worker_id="test-worker")
     worker.register()
+    worker.warm_up()  # as a real worker: evaluators imported, the plot process started
+    worker.start_heartbeat()  # and its lease renewed while it evaluates and draws
     built = Site(ctx, settings, tokens, worker)
-    yield built
-    for client in built.clients:
-        client.close()
-    db.dispose()
+    try:
+        yield built
+    finally:
+        worker.stop_heartbeat()
+        for client in built.clients:
+            client.close()
+        db.dispose()
 
 
 def csrf_of(html: str) -> str:
