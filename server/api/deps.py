@@ -13,7 +13,6 @@ the commit succeeded.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Annotated
 
 from fastapi import Depends, Request
@@ -23,9 +22,8 @@ from starlette.concurrency import run_in_threadpool
 from server.api.openapi import OPTIONAL_SCHEME
 from server.api.problems import ApiProblemError
 from server.context import ServiceContext
-from server.db.models import Role
 from server.services import accounts
-from server.services.audit import Actor
+from server.services.principal import Principal
 
 
 async def get_ctx(request: Request) -> ServiceContext:
@@ -39,26 +37,7 @@ Ctx = Annotated[ServiceContext, Depends(get_ctx)]
 bearer = HTTPBearer(auto_error=False, description="an API token: `Authorization: Bearer lbd_...`")
 
 
-@dataclass(frozen=True)
-class Principal:
-    """The authenticated user, detached from any session."""
-
-    user_id: int
-    name: str
-    role: Role
-    team_id: int | None
-    team: str | None
-
-    @property
-    def is_organizer(self) -> bool:
-        return self.role is Role.ORGANIZER
-
-    @property
-    def actor(self) -> Actor:
-        return Actor(label=f"user:{self.user_id}:{self.name}", user_id=self.user_id)
-
-
-def _identify(ctx: ServiceContext, token: str) -> accounts.Identity | None:
+def _identify(ctx: ServiceContext, token: str) -> Principal | None:
     with ctx.db.read() as session:
         return accounts.identify(session, token)
 
@@ -94,10 +73,7 @@ async def _resolve(
     found = await run_in_threadpool(_identify, ctx, credentials.credentials)
     if found is None:
         raise ApiProblemError(401, "invalid_token", "the token is unknown or revoked")
-    return Principal(
-        user_id=found.user_id, name=found.name, role=found.role, team_id=found.team_id,
-        team=found.team,
-    )  # fmt: skip
+    return found
 
 
 async def _required(principal: Annotated[Principal | None, Depends(_principal)]) -> Principal:

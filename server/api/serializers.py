@@ -14,7 +14,6 @@ from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from server import filenames
-from server.api.deps import Principal
 from server.api.schemas.accounts import TokenOut, UserOut
 from server.api.schemas.competitions import PhaseOut
 from server.api.schemas.leaderboards import ResultSetOut
@@ -32,6 +31,7 @@ from server.db.models import (
 )
 from server.services import phases as phase_service
 from server.services import quota, reruns
+from server.services.principal import Principal
 from server.services.submissions import Accepted, PreparedUpload
 from server.services.visibility import scores_visible
 

@@ -3,8 +3,6 @@ revocation and deactivation (which end the browser sessions of :mod:`server.serv
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 from sqlalchemy import bindparam, select, update
 from sqlalchemy.orm import Session
 
@@ -13,6 +11,7 @@ from server.db.models import ApiToken, Role, Team, User
 from server.services import audit, sessions
 from server.services.audit import Actor
 from server.services.errors import ConflictError, NotFoundError
+from server.services.principal import Principal
 from server.services.tokens import display_prefix, hash_token, new_token
 
 
@@ -169,17 +168,6 @@ def authenticate(session: Session, token: str) -> User | None:
     return user
 
 
-@dataclass(frozen=True)
-class Identity:
-    """Who a token belongs to, read in one query (what every authenticated request needs)."""
-
-    user_id: int
-    name: str
-    role: Role
-    team_id: int | None
-    team: str | None
-
-
 #: the identity behind a token hash, built once (the statement every authenticated request runs)
 _IDENTIFY = (
     select(User.id, User.name, User.role, User.team_id, Team.name)
@@ -194,14 +182,14 @@ _IDENTIFY = (
 )
 
 
-def identify(session: Session, token: str) -> Identity | None:
+def identify(session: Session, token: str) -> Principal | None:
     """The active user owning an unrevoked ``token`` (with its team's name), else None.
 
     One prepared Core statement on the session's connection: no ORM work per request."""
     row = session.connection().execute(_IDENTIFY, {"token_hash": hash_token(token)}).first()
     if row is None:
         return None
-    return Identity(user_id=row[0], name=row[1], role=row[2], team_id=row[3], team=row[4])
+    return Principal(user_id=row[0], name=row[1], role=row[2], team_id=row[3], team=row[4])
 
 
 def has_organizer(session: Session) -> bool:

@@ -26,9 +26,10 @@ from sqlalchemy import delete, or_, select, update
 from sqlalchemy.orm import Session
 
 from server.db.engine import rowcount
-from server.db.models import ApiToken, Role, Team, User, WebSession
+from server.db.models import ApiToken, Team, User, WebSession
 from server.services import audit
 from server.services.audit import Actor
+from server.services.principal import Principal
 from server.services.tokens import hash_token
 from server.settings import Settings
 
@@ -63,11 +64,7 @@ class Current:
     """A valid session: whose it is, and whether its last use should be written now."""
 
     session_id: int
-    user_id: int
-    name: str
-    role: Role
-    team_id: int | None
-    team: str | None
+    principal: Principal
     renew: bool
 
 
@@ -142,11 +139,7 @@ def lookup(session: Session, settings: Settings, cookie: str, now: datetime) -> 
     renew_every = min(RENEW_EVERY_S, settings.session_idle_seconds / 10)
     return Current(
         session_id=session_id,
-        user_id=uid,
-        name=name,
-        role=role,
-        team_id=team_id,
-        team=team,
+        principal=Principal(user_id=uid, name=name, role=role, team_id=team_id, team=team),
         renew=(now - last_seen).total_seconds() >= renew_every,
     )
 

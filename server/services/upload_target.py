@@ -26,7 +26,7 @@ from sqlalchemy.engine import Dialect
 from server.db.engine import Database
 from server.db.loop_connections import LoopConnections, LoopStatement
 from server.db.models import ApiToken, Competition, Phase, QuotaCounter, Team, Track, User
-from server.services.accounts import Identity
+from server.services.principal import Principal
 from server.services.quota import QuotaState
 from server.services.tokens import hash_token
 
@@ -86,7 +86,7 @@ _phases: dict[int, tuple[tuple[Any, ...], Phase]] = {}
 class UploadTarget:
     """The uploader, and the phase (None: no such phase) with the team's quota counter."""
 
-    identity: Identity
+    identity: Principal
     phase: Phase | None
     quota: QuotaState | None
 
@@ -121,7 +121,7 @@ def read(db: Database, token: str, phase_id: int) -> UploadTarget | None:
 def _target(row: Sequence[Any] | None) -> UploadTarget | None:
     if row is None:
         return None
-    identity = Identity(user_id=row[0], name=row[1], role=row[2], team_id=row[3], team=row[4])
+    identity = Principal(user_id=row[0], name=row[1], role=row[2], team_id=row[3], team=row[4])
     if row[_P0] is None:
         return UploadTarget(identity=identity, phase=None, quota=None)
     phase = _phase(tuple(row[_P0:]))

@@ -16,12 +16,12 @@ from leaderboard.participant_page import Download, MePage, MySubmission, PhaseSl
 from sandbox.images import ImagePolicy
 from sandbox.verdicts import Verdict
 from server import filenames
-from server.api.deps import Principal
 from server.context import ServiceContext
 from server.db.models import Competition, Phase
 from server.services import downloads, quota
 from server.services.errors import ServiceError
 from server.services.phases import is_open
+from server.services.principal import Principal
 from server.services.visibility import scores_visible
 from server.web import queries, submission_view
 from server.web.board_view import label

@@ -18,10 +18,10 @@ from dataclasses import dataclass
 
 from fastapi import Request
 
-from server.api.deps import Principal
 from server.context import ServiceContext
 from server.db.base import utcnow
 from server.services import sessions
+from server.services.principal import Principal
 from server.services.sessions import Refused
 
 COOKIE = "lbd_session"
@@ -68,14 +68,7 @@ def current(ctx: ServiceContext, request: Request) -> WebSession:
     if found.renew:
         with ctx.db.write() as session:
             sessions.touch(session, found.session_id, now)
-    principal = Principal(
-        user_id=found.user_id,
-        name=found.name,
-        role=found.role,
-        team_id=found.team_id,
-        team=found.team,
-    )
-    return WebSession(principal, csrf_token(cookie))
+    return WebSession(found.principal, csrf_token(cookie))
 
 
 def sign_in(ctx: ServiceContext, api_token: str) -> str | Refused:

@@ -11,7 +11,7 @@ from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 from starlette.concurrency import run_in_threadpool
 
-from server.api.deps import Ctx, CurrentUser, Organizer, Principal, bearer
+from server.api.deps import Ctx, CurrentUser, Organizer, bearer
 from server.api.params import DbCount, DbId
 from server.api.problems import ApiProblemError, responses
 from server.api.schemas.submissions import (
@@ -31,6 +31,7 @@ from server.services import phases as phase_service
 from server.services import submissions as submission_service
 from server.services import upload_target
 from server.services.errors import NotFoundError
+from server.services.principal import Principal
 from server.services.upload_target import UploadTarget
 from server.services.visibility import can_see_submission, official_result_set, scores_visible
 
@@ -89,11 +90,7 @@ async def upload(
     ``code`` is the rule and whose ``location`` says where (file, row, column); it costs no quota
     and nothing is stored.
     """
-    found = target.identity
-    user = Principal(
-        user_id=found.user_id, name=found.name, role=found.role, team_id=found.team_id,
-        team=found.team,
-    )  # fmt: skip
+    user = target.identity
     async with upload_slot(user.user_id, ctx.settings.max_concurrent_uploads):
         form = await read_upload(request, max_bytes=ctx.settings.max_upload_bytes)
         accepts = ctx.upload_accepts
