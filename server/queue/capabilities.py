@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 from server.evaluation.job import RunnerName
 from server.settings import Settings
+from simulators.names import TRACKS, TrackName
 
 
 @functools.cache
@@ -55,8 +56,8 @@ class Capabilities:
     robo_problem: str | None  # why ROBO is not evaluated (or not isolated) here
 
     @property
-    def tracks(self) -> tuple[str, ...]:
-        return ("chem", "robo") if self.robo_runner is not None else ("chem",)
+    def tracks(self) -> tuple[TrackName, ...]:
+        return TRACKS if self.robo_runner is not None else ("chem",)
 
     @property
     def isolated(self) -> bool:

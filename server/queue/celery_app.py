@@ -23,9 +23,9 @@ from celery import Celery
 from kombu.entity import Queue
 
 from server.settings import Settings
+from simulators.names import TRACKS
 
 TASK = "lbd.evaluate"
-TRACKS = ("chem", "robo")
 
 
 def queue_name(track: str) -> str:

@@ -24,8 +24,9 @@ from sqlalchemy import select
 
 from server.db.engine import Database
 from server.db.models import Evaluation
-from server.queue.celery_app import TASK, TRACKS, make_celery, queue_name
+from server.queue.celery_app import TASK, make_celery, queue_name
 from server.settings import Settings
+from simulators.names import TRACKS
 
 log = logging.getLogger(__name__)
 

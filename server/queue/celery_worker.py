@@ -44,11 +44,12 @@ from server.db.engine import Database
 from server.db.migrate import current_revision, head_revision
 from server.db.models import Evaluation, EvaluationState
 from server.queue.capabilities import Capabilities, detect, requested_tracks
-from server.queue.celery_app import TASK, TRACKS, make_celery, queue_name
+from server.queue.celery_app import TASK, make_celery, queue_name
 from server.queue.celery_dispatch import CeleryDispatcher
 from server.queue.recording import Recorded
 from server.queue.worker import Worker
 from server.settings import Settings
+from simulators.names import TRACKS
 
 log = logging.getLogger(__name__)
 
