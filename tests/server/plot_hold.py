@@ -16,13 +16,16 @@ from server.plots.stored import render_page_set
 HOLD_SECONDS = 5.0
 
 
-def hold_the_interpreter_lock(seconds: float) -> None:
-    """Products of big integers, each one C call of one to three seconds that keeps the lock."""
+def hold_the_interpreter_lock(seconds: float, *, each: float = 1.2) -> None:
+    """Products of big integers, each one C call of at least ``each`` seconds of CPU that keeps
+    the lock. The operand is sized by this thread's CPU time, not the wall clock: on a loaded
+    machine a product that took ``each`` seconds of wall time may take far less once the load
+    is gone, and then not hold the lock as long as the test needs."""
     x = 7**400_000
-    while True:  # grow the operand until one product takes over a second
-        started = time.perf_counter()
+    while True:  # grow the operand until one product takes ``each`` seconds of CPU
+        started = time.thread_time()
         x * x
-        if time.perf_counter() - started >= 1.2 or x.bit_length() > 2**28:
+        if time.thread_time() - started >= each or x.bit_length() > 2**29:
             break
         x = x * x
     end = time.monotonic() + seconds

@@ -121,7 +121,8 @@ def test_control_the_same_hold_in_the_workers_process_starves_its_heartbeat(
     db: Database, short: Settings, renewals: list[float], queued_upload: int
 ) -> None:
     def holding(job: EvaluationJob, progress: Any, should_stop: Any) -> Outcome:
-        hold_the_interpreter_lock(HOLD_SECONDS)
+        # each product alone outlasts the lease: the heartbeat cannot renew in between
+        hold_the_interpreter_lock(HOLD_SECONDS, each=short.lease_seconds + 0.5)
         return Outcome(
             verdict=Verdict.SCORED, score=0.5, systems=(SystemOutcome("system_01", 0.5),)
         )
