@@ -21,7 +21,7 @@ clients with 10,000 submissions in the phase.
   first request after a change, computed by the server (``leaderboard_miss_ms``, median).
   In this process, on the same database, the service's board alone after a new result
   (``board_miss_ms``) and the same board computed the straightforward way
-  (``server.services.board_reference``, the code before it was made fast:
+  (``tests.support.board_reference``, the code before it was made fast:
   ``board_reference_ms``), both minima of a few runs.
 * **baseline, same run**: the same server started with ``LBD_API_PROCESSES=1`` and
   ``LBD_LEADERBOARD_CACHE=false`` (one API process, every board computed per request), measured
@@ -539,10 +539,13 @@ def measure_misses(
 
     from leaderboard_render import Results, timings_after
 
+    from server.boards import computation
     from server.db.engine import Database
     from server.db.models import Phase
-    from server.services import board_reference, leaderboards
     from server.services.visibility import official_result_set
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests.support: the checkout
+    from tests.support import board_reference
 
     db = Database(database_url)
     try:
@@ -560,7 +563,7 @@ def measure_misses(
                 return how(session, phase, official_result_set(session, phase_id))
 
         repeat = max(3, args.board_misses // 3)
-        fast = timings_after(results.record, lambda: compute(leaderboards.board), repeat)
+        fast = timings_after(results.record, lambda: compute(computation.board), repeat)
         reference = timings_after(
             results.record, lambda: compute(board_reference.reference_board), repeat
         )

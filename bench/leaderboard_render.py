@@ -16,11 +16,11 @@ best, ROBO per-kind columns, one tie in ten, some unscored teams), then times
   bumped: database read, ranking, render). ``route_uncached_ms`` is the same route with the
   cache disabled (``LBD_LEADERBOARD_CACHE=false``), the baseline for ``route_speedup``;
   ``route_miss_reference_ms`` the miss with the board computed the straightforward way
-  (``server.services.board_reference``, the service's code before it was made fast), in the
+  (``tests.support.board_reference``, the service's code before it was made fast), in the
   same run on the same database;
 * ``api_miss_ms`` / ``api_miss_reference_ms``: the same for the leaderboard JSON
   (``GET /api/v1/phases/{id}/leaderboard``);
-* ``board_miss_ms`` / ``board_reference_ms``: ``server.services.leaderboards.board`` alone after
+* ``board_miss_ms`` / ``board_reference_ms``: ``server.boards.computation.board`` alone after
   a new result, against ``board_reference.reference_board`` (both checked equal first);
   ``board_cold_ms``: the fast board with nothing kept from an earlier board (a process's first
   board of a result set). ``--no-route`` skips the database part.
@@ -240,8 +240,8 @@ class Results:
     def record(self) -> None:
         from sqlalchemy import insert
 
+        from server.boards import generation
         from server.db.models import Evaluation, EvaluationState, Submission, SystemResult
-        from server.services import board_cache
 
         team_id, user_id = self.rng.choice(self.members)
         self.now += timedelta(seconds=1)
@@ -266,13 +266,15 @@ class Results:
                 [{"evaluation_id": eid, "system": name, "kind": None,
                   "score": self.rng.uniform(0.01, 5.0), "terms": {}} for name in self.systems],
             )  # fmt: skip
-            board_cache.bump(session, self.phase_id)
+            generation.bump(session, self.phase_id)
 
 
 def _time_route(
     client: Any, results: Results, phase_id: int, teams: int, repeat: int, *, cached: bool
 ) -> dict[str, float]:
-    from server.services import board_reference, leaderboards
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests.support: the checkout
+    from server.boards import computation
+    from tests.support import board_reference
 
     def get() -> None:
         response = client.get("/c/lbd2021/tracks/chem/phases/validation")
@@ -294,21 +296,24 @@ def _time_route(
         "route_miss_ms": timings_after(results.record, get, misses)[1],
         "api_miss_ms": timings_after(results.record, get_json, misses)[1],
     }
-    fast = leaderboards.board
-    leaderboards.board = board_reference.reference_board  # the old computation, same app
+    fast = computation.board
+    computation.board = board_reference.reference_board  # the old computation, same app
     try:
         out["route_miss_reference_ms"] = timings_after(results.record, get, 3)[1]
         out["api_miss_reference_ms"] = timings_after(results.record, get_json, 3)[1]
     finally:
-        leaderboards.board = fast
+        computation.board = fast
     return out
 
 
 def service_timings(db: Any, results: Results, repeat: int) -> dict[str, float]:
-    """``leaderboards.board`` after a new result, without it kept figures, and the reference."""
+    """``computation.board`` after a new result, without it kept figures, and the reference."""
     from server.db.models import Phase
-    from server.services import board_columns, board_reference, leaderboards
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests.support: the checkout
+    from server.boards import computation, figures
     from server.services.visibility import official_result_set
+    from tests.support import board_reference
 
     def compute(how: Callable[..., Any]) -> Any:
         with db.read() as session:
@@ -316,17 +321,17 @@ def service_timings(db: Any, results: Results, repeat: int) -> dict[str, float]:
             return how(session, phase, official_result_set(session, results.phase_id))
 
     results.record()
-    assert compute(leaderboards.board) == compute(board_reference.reference_board)
+    assert compute(computation.board) == compute(board_reference.reference_board)
     with db.engine.connect() as conn:
-        kept = board_columns.store_for(conn)
+        kept = figures.store_for(conn)
     miss_median, miss_min, miss_cpu = timings_after(
-        results.record, lambda: compute(leaderboards.board), repeat
+        results.record, lambda: compute(computation.board), repeat
     )
     return {
         "board_miss_ms": miss_min,
         "board_miss_median_ms": miss_median,
         "board_miss_cpu_ms": miss_cpu,
-        "board_cold_ms": timings_after(kept.forget, lambda: compute(leaderboards.board), 3)[1],
+        "board_cold_ms": timings_after(kept.forget, lambda: compute(computation.board), 3)[1],
         "board_reference_ms": timings_after(
             results.record, lambda: compute(board_reference.reference_board), 3
         )[1],

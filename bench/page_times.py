@@ -48,6 +48,7 @@ from fastapi.testclient import TestClient
 
 from sandbox.verdicts import Verdict
 from server.app import create_app
+from server.boards import figures
 from server.bootstrap import load_competition, open_database
 from server.context import ServiceContext
 from server.db.models import Evaluation, PlotImage, Role
@@ -57,7 +58,7 @@ from server.evaluation.outcome import ItemOutcome, Outcome, SystemOutcome
 from server.plots import stored as stored_plots
 from server.queue.capabilities import Capabilities
 from server.queue.worker import Worker
-from server.services import accounts, board_columns
+from server.services import accounts
 from server.services.audit import SYSTEM
 from server.services.competition_setup import add_competition, verified_bundle
 from server.settings import Settings
@@ -310,7 +311,7 @@ def cold_view(site: Site, who: str | None, path: str) -> tuple[float, float, flo
     empty."""
     shutil.rmtree(site.settings.data_dir / "plots", ignore_errors=True)
     with site.db.engine.connect() as connection:
-        board_columns.store_for(connection).forget()  # the board service's figures, too
+        figures.store_for(connection).forget()  # the board service's figures, too
     client = site.client(who)  # a new app: no board kept
     # the app built and its thread pool started, as in a running server (a plain-def route)
     assert client.get("/static/lbd.css").status_code == 200

@@ -163,7 +163,7 @@ def render_board_region(board: Board) -> Markup:
     """The board's ``#board-region``: the row count and the table (or why there is none).
 
     It depends on the board alone, never on the viewer, so the server renders it once per board
-    generation and reuses it (:mod:`server.web.board_pages`); it is the 10,000-row part. The
+    generation and reuses it (:class:`server.boards.cache.BoardPages`); it is the 10,000-row part. The
     signed-in team's row is marked per request (:func:`mark_row`).
     """
     labels = [c.label for c in board.columns]

@@ -12,12 +12,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from server.boards.cache import BoardCache
+from server.boards.generation_reads import GenerationReads
 from server.db.engine import Database
 from server.db.loop_connections import LoopConnections
 from server.evaluation.bundles import cached_bundle, local_bundle_path
 from server.queue.dispatch import Dispatcher, NullDispatcher
-from server.services.board_cache import BoardCache
-from server.services.generation_reads import GenerationReads
 from server.settings import Settings
 from simulators.bundle import Bundle
 

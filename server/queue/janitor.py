@@ -27,12 +27,13 @@ from sqlalchemy import or_, select, update
 from sqlalchemy.orm import Session
 
 from sandbox.verdicts import Verdict
+from server.boards import generation
 from server.db.hooks import after_commit
 from server.db.models import Evaluation, EvaluationState, WorkerRecord
 from server.queue.deadlines import dispatch_deadline
 from server.queue.dispatch import Dispatcher
 from server.queue.recording import refund_if_charged
-from server.services import audit, board_cache
+from server.services import audit
 from server.services.audit import SYSTEM
 from server.settings import Settings
 
@@ -58,7 +59,7 @@ def _fail(session: Session, evaluation: Evaluation, code: str, message: str, now
     evaluation.lease_expires_at = None
     evaluation.deadline_at = None
     refunded = refund_if_charged(session, evaluation)
-    board_cache.bump(session, evaluation.phase_id)
+    generation.bump(session, evaluation.phase_id)
     audit.record(
         session,
         SYSTEM,

@@ -16,6 +16,7 @@ from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
 from sandbox.verdicts import Verdict
+from server.boards import generation
 from server.db.engine import rowcount
 from server.db.models import (
     Evaluation,
@@ -27,7 +28,7 @@ from server.db.models import (
 )
 from server.queue.deadlines import dispatch_deadline
 from server.queue.leases import Claim
-from server.services import audit, board_cache, quota
+from server.services import audit, quota
 from server.services.audit import Actor
 from server.services.jsonsafe import json_safe
 from server.settings import Settings
@@ -132,7 +133,7 @@ def record(
     if phase_id is None:
         audit.record(session, actor, "evaluation.late_result_discarded", subject)
         return Recorded.DISCARDED
-    board_cache.bump(session, phase_id)
+    generation.bump(session, phase_id)
     session.add_all(
         SystemResult(
             evaluation_id=lease.evaluation_id,

@@ -9,8 +9,9 @@ from sqlalchemy import bindparam, select
 from sqlalchemy.orm import Session, joinedload
 
 from sandbox.budgets import Budgets
+from server.boards import generation
 from server.db.models import Competition, Phase, Track
-from server.services import audit, board_cache
+from server.services import audit
 from server.services.audit import Actor
 from server.services.errors import ConflictError, NotFoundError
 from server.services.jsonsafe import json_safe
@@ -114,5 +115,5 @@ def update_phase(session: Session, phase: Phase, changes: dict[str, Any], actor:
         before=json_safe(before),
         after=json_safe(changes),
     )
-    board_cache.bump(session, phase.id)
+    generation.bump(session, phase.id)
     return phase

@@ -42,6 +42,7 @@ from datetime import datetime
 from sqlalchemy import and_, bindparam, exists, func, or_, select, update
 from sqlalchemy.orm import Session
 
+from server.boards import computation, generation
 from server.db.base import utcnow
 from server.db.hooks import after_commit
 from server.db.models import (
@@ -58,7 +59,7 @@ from server.db.models import (
 from server.evaluation.versions import evaluator_version
 from server.queue.deadlines import dispatch_deadline
 from server.queue.dispatch import Dispatcher
-from server.services import audit, board_cache, leaderboards
+from server.services import audit
 from server.services.audit import Actor
 from server.services.errors import ConflictError, NotFoundError
 from server.services.visibility import official_result_set
@@ -210,7 +211,7 @@ def create_rerun(
         copied=copied,
         submissions=None if submission_ids is None else [s.id for s in chosen],
     )
-    board_cache.bump(session, phase.id)
+    generation.bump(session, phase.id)
     track = phase.track.name
     after_commit(session, lambda: dispatcher.dispatch(queued, track))
     return result_set, queued
@@ -384,11 +385,11 @@ def promote(
             submissions=lacking,
             evaluations=queued,
         )
-        board_cache.bump(session, phase.id)
+        generation.bump(session, phase.id)
         track = phase.track.name
         after_commit(session, lambda: dispatcher.dispatch(queued, track))
         return Promotion(result_set, lacking)
-    active = leaderboards.active_count(session, result_set.id)
+    active = computation.active_count(session, result_set.id)
     if active:
         raise ConflictError(
             f"{active} evaluations of this result set are not finished",
@@ -417,7 +418,7 @@ def promote(
         previous=previous.id,
         published=result_set.published,
     )
-    board_cache.bump(session, result_set.phase_id)
+    generation.bump(session, result_set.phase_id)
     session.flush()
     return Promotion(result_set, [])
 
@@ -433,7 +434,7 @@ def publish(session: Session, phase: Phase, actor: Actor, *, published: bool = T
         f"phase:{phase.id}",
         result_set=result_set.id,
     )
-    board_cache.bump(session, phase.id)
+    generation.bump(session, phase.id)
     return result_set
 
 
@@ -490,8 +491,8 @@ def diff(
         raise ConflictError(
             "the result sets belong to different phases", code="result_sets_unrelated"
         )
-    board_before = {r.ranked.team: r.ranked for r in leaderboards.board(session, phase, before)}
-    board_after = {r.ranked.team: r.ranked for r in leaderboards.board(session, phase, after)}
+    board_before = {r.ranked.team: r.ranked for r in computation.board(session, phase, before)}
+    board_after = {r.ranked.team: r.ranked for r in computation.board(session, phase, after)}
     ranks = []
     for team in sorted(set(board_before) | set(board_after)):
         b, a = board_before.get(team), board_after.get(team)
@@ -508,7 +509,7 @@ def diff(
         if b2 is None or a2 is None or vb != va or not _same(sb2, sa2):
             team = (b2 or a2)[0]  # type: ignore[index]
             submissions.append(SubmissionChange(sid, team, vb, va, sb2, sa2))
-    pending = leaderboards.active_count(session, before.id) + leaderboards.active_count(
+    pending = computation.active_count(session, before.id) + computation.active_count(
         session, after.id
     )
     return ranks, submissions, pending

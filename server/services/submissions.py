@@ -30,6 +30,7 @@ from sqlalchemy.engine import Dialect
 from sqlalchemy.orm import Session
 
 from server import filenames
+from server.boards import generation
 from server.context import ServiceContext
 from server.db.base import UTCDateTime, utcnow
 from server.db.engine import rowcount
@@ -47,7 +48,7 @@ from server.db.models import (
 from server.evaluation.validate import check_upload
 from server.evaluation.versions import evaluator_version
 from server.queue.deadlines import dispatch_deadline
-from server.services import audit, board_cache, quota, reruns
+from server.services import audit, quota, reruns
 from server.services.audit import Actor
 from server.services.errors import (
     ConflictError,
@@ -302,7 +303,7 @@ def accept(session: Session, ctx: ServiceContext, upload: PreparedUpload, actor:
         quota_used=charged.used,
         **({"rerun_evaluations": dispatched[1:]} if reruns_in_progress else {}),
     )
-    board_cache.bump(session, upload.phase_id)  # submission counts, pending evaluations
+    generation.bump(session, upload.phase_id)  # submission counts, pending evaluations
     track = upload.track
     after_commit(session, lambda: ctx.dispatcher.dispatch(dispatched, track))
     return Accepted(
@@ -640,7 +641,7 @@ def cancel(session: Session, submission: Submission, *, refund: bool, actor: Act
         evaluations_cancelled=cancelled,
         refunded=refunded,
     )
-    board_cache.bump(session, submission.phase_id)
+    generation.bump(session, submission.phase_id)
     return cancelled
 
 
@@ -652,7 +653,7 @@ def disqualify(session: Session, submission: Submission, reason: str, actor: Act
     audit.record(
         session, actor, "submission.disqualified", f"submission:{submission.id}", reason=reason
     )
-    board_cache.bump(session, submission.phase_id)
+    generation.bump(session, submission.phase_id)
 
 
 def select_for_ranking(session: Session, submission: Submission, actor: Actor) -> None:
@@ -698,4 +699,4 @@ def select_for_ranking(session: Session, submission: Submission, actor: Actor) -
     )
     submission.selected = True
     audit.record(session, actor, "submission.selected", f"submission:{submission.id}")
-    board_cache.bump(session, submission.phase_id)
+    generation.bump(session, submission.phase_id)

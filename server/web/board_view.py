@@ -1,5 +1,5 @@
 """Builds the leaderboard page's data for a phase: the official result set ranked by the service
-(:func:`server.services.leaderboards.board`), the columns the 2021 evaluator printed (mean loss per
+(:func:`server.boards.computation.board`), the columns the 2021 evaluator printed (mean loss per
 robot kind for ROBO, per system for CHEM), and the visibility rule applied *before* rendering."""
 
 from __future__ import annotations
@@ -17,9 +17,9 @@ from leaderboard.board import (
     robo_kind_columns,
 )
 from leaderboard.formatting import precision_for
+from server.boards import computation
 from server.context import ServiceContext
 from server.db.models import Competition, Phase, ResultSet, Visibility
-from server.services import leaderboards
 from server.services.visibility import scores_visible
 from server.web import queries
 from simulators.bundle import KIND_NICKNAMES, ROBOT_KINDS
@@ -79,7 +79,7 @@ def columns_for(ctx: ServiceContext, phase: Phase) -> tuple[Column, ...]:
     return ()
 
 
-def _column_value(track: str, column: Column, row: leaderboards.BoardRow) -> float | None:
+def _column_value(track: str, column: Column, row: computation.BoardRow) -> float | None:
     if track == "robo":
         kinds = row.kinds
         if column.key in kinds:
@@ -148,7 +148,7 @@ def build(
             submitted_at=r.ranked.entry.submitted_at,
             submission_id=r.ranked.entry.submission_id,
         )
-        for r in leaderboards.board(session, phase, rs)
+        for r in computation.board(session, phase, rs)
     )
     return replace(board, rows=rows)
 

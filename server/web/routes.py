@@ -27,18 +27,19 @@ from leaderboard.static_files import asset
 from server.api.params import DbId
 from server.api.problems import ApiProblemError
 from server.api.uploads import UPLOAD_BODY, UploadForm, read_upload, upload_slot
+from server.boards import cache, generation
+from server.boards.cache import BoardPage
 from server.context import ServiceContext
 from server.db.base import utcnow
 from server.db.models import Competition, EvaluationState, Phase
 from server.plots import data as plot_data
 from server.plots import stored as stored_plots
-from server.services import board_cache, reruns
 from server.services import phases as phase_service
+from server.services import reruns
 from server.services import submissions as submission_service
 from server.services.errors import ServiceError
 from server.services.sessions import Refused
 from server.web import (
-    board_pages,
     board_view,
     flash,
     organizer_view,
@@ -48,7 +49,6 @@ from server.web import (
     submission_view,
 )
 from server.web import session as web_session
-from server.web.board_pages import BoardPage
 from server.web.session import WebSession
 
 router = APIRouter(include_in_schema=False)
@@ -219,16 +219,16 @@ def _cached_board(
     request: Request, session: Session, phase: Phase, *, organizer: bool
 ) -> BoardPage:
     """The phase's board and rendered table as ``organizer`` (or anyone else) sees it, computed
-    once per board generation and kept per process (:mod:`server.web.board_pages`)."""
+    once per board generation and kept per process (:class:`server.boards.cache.BoardPages`)."""
     ctx = _ctx(request)
     # the generation first: the board served is at least as new as every change committed before
-    current = board_cache.generation(session, phase.id)
+    current = generation.read(session, phase.id)
 
     def build() -> BoardPage:
         built = board_view.build(ctx, session, phase, organizer=organizer).search("")
         return BoardPage(current, built, pages.render_board_region(built))
 
-    return board_pages.of(request.app.state, enabled=ctx.boards.enabled).get(
+    return cache.pages_of(request.app.state, enabled=ctx.boards.enabled).get(
         (phase.id, organizer), current, build
     )
 

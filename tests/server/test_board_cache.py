@@ -17,13 +17,14 @@ from fastapi.testclient import TestClient
 from tests_server_helpers import auth
 
 from sandbox.verdicts import Verdict
+from server.boards import generation
+from server.boards.cache import BoardCache, CachedBody
+from server.boards.generation_reads import GenerationReader
 from server.db.base import utcnow
 from server.db.engine import Database
 from server.evaluation.job import EvaluationJob
 from server.evaluation.outcome import Outcome, SystemOutcome
 from server.queue import janitor, leases
-from server.services import board_cache
-from server.services.board_cache import BoardCache, GenerationReader
 from server.settings import Settings
 
 
@@ -189,7 +190,7 @@ def test_gzip_etag_and_not_modified(
     entry = cache.cached((phase, None, False), 0)
     assert entry is not None
     assert gzip.decompress(entry.gzipped()) == entry.body == plain.content
-    big = board_cache.CachedBody.of(1, b'{"rows": [' + b'{"team": "x"},' * 200 + b"{}]}")
+    big = CachedBody.of(1, b'{"rows": [' + b'{"team": "x"},' * 200 + b"{}]}")
     assert len(big.gzipped()) < len(big.body) / 10
     missing = client.get("/api/v1/phases/999999/leaderboard")
     assert missing.status_code == 404
@@ -233,11 +234,11 @@ def test_generation_reader_follows_bumps_and_recovers(
     reader = GenerationReader(db.engine)
     start = reader.read(phase)
     with db.write() as session:
-        board_cache.bump(session, phase)
-        board_cache.bump(session, phase)
+        generation.bump(session, phase)
+        generation.bump(session, phase)
     assert reader.read(phase) == start + 2
     with db.read() as session:
-        assert board_cache.generation(session, phase) == start + 2
+        assert generation.read(session, phase) == start + 2
     reader._connection().driver_connection.close()  # the connection breaks
     with pytest.raises(Exception):  # noqa: B017,PT011 (driver-specific error)
         reader.read(phase)

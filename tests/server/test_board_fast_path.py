@@ -1,5 +1,5 @@
-"""The fast leaderboard (:func:`server.services.leaderboards.board`) gives exactly the rows of the
-straightforward definition (:func:`server.services.board_reference.reference_board`: every
+"""The fast leaderboard (:func:`server.boards.computation.board`) gives exactly the rows of the
+straightforward definition (:func:`tests.support.board_reference.reference_board`: every
 finished evaluation an Entry, :func:`leaderboard.ranking.rank`, per-system scores read with one
 query), on randomized phases: tied scores and tied submission times, unscored, NaN and infinite
 scores, queued/running/cancelled evaluations, cancelled and disqualified submissions, selections,
@@ -21,6 +21,7 @@ from fastapi.testclient import TestClient
 from sqlalchemy import insert, select, update
 from tests_server_helpers import auth
 
+from server.boards import computation, figures
 from server.db.engine import Database
 from server.db.models import (
     Counting,
@@ -34,15 +35,14 @@ from server.db.models import (
     Team,
     User,
 )
-from server.services import board_columns, leaderboards
-from server.services.board_reference import reference_board
+from tests.support.board_reference import reference_board
 
 START = datetime(2021, 10, 1, tzinfo=UTC)
 SCORES = (0.25, 0.5, 0.5 + 1e-15, 1.0, 2.0, math.inf)  # few values: many ties
 KINDS = ("bumblebee", "beetle", "butterfly")
 
 
-def shape(rows: list[leaderboards.BoardRow]) -> list[tuple[Any, ...]]:
+def shape(rows: list[computation.BoardRow]) -> list[tuple[Any, ...]]:
     """Everything a row holds, in order (dict items as lists: their order is the JSON's), with
     NaN spelled out (NaN != NaN would make equal boards compare unequal)."""
 
@@ -287,7 +287,7 @@ class World:
                 rs = session.get(ResultSet, rs_id)
                 assert rs is not None
                 expected = shape(reference_board(session, phase, rs))
-                assert shape(leaderboards.board(session, phase, rs)) == expected
+                assert shape(computation.board(session, phase, rs)) == expected
                 self.note(expected)
 
     def note(self, rows: list[tuple[Any, ...]]) -> None:
@@ -303,22 +303,22 @@ class World:
 
 class ReadCount:
     """How many evaluations' figures the board service read from the database: it wraps
-    ``board_columns.read`` (the store keeps no count of its own)."""
+    ``figures.read`` (the store keeps no count of its own)."""
 
     def __init__(self, monkeypatch: pytest.MonkeyPatch) -> None:
         self.evaluations = 0
-        real = board_columns.read
+        real = figures.read
 
         def counting(connection: Any, wanted: Any) -> Any:
             self.evaluations += len(wanted)
             return real(connection, wanted)
 
-        monkeypatch.setattr(board_columns, "read", counting)
+        monkeypatch.setattr(figures, "read", counting)
 
 
-def store(db: Database) -> board_columns.ColumnStore:
+def store(db: Database) -> figures.ColumnStore:
     with db.engine.connect() as conn:
-        return board_columns.store_for(conn)
+        return figures.store_for(conn)
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
@@ -376,7 +376,7 @@ def test_a_new_result_reads_only_its_own_figures(
         for rs_id in world.result_sets:
             rs = session.get(ResultSet, rs_id)
             assert rs is not None
-            shown += len(leaderboards.board(session, phase, rs))
+            shown += len(computation.board(session, phase, rs))
     assert reads.evaluations - before == shown > 20
 
 
@@ -417,7 +417,7 @@ def test_a_kept_row_is_reused_only_while_all_it_shows_is_current(
     world.check()
     kept = store(db)
     official = world.result_sets[0]
-    forgeries: list[Callable[[leaderboards.BoardRow], leaderboards.BoardRow]] = [
+    forgeries: list[Callable[[computation.BoardRow], computation.BoardRow]] = [
         lambda r: dataclasses.replace(
             r, ranked=dataclasses.replace(r.ranked, rank=r.ranked.rank + 1)
         ),
@@ -429,7 +429,7 @@ def test_a_kept_row_is_reused_only_while_all_it_shows_is_current(
         lambda r: entry(r, score=-1.0),
     ]
 
-    def entry(r: leaderboards.BoardRow, **changes: Any) -> leaderboards.BoardRow:
+    def entry(r: computation.BoardRow, **changes: Any) -> computation.BoardRow:
         changed = dataclasses.replace(r.ranked.entry, **changes)
         return dataclasses.replace(r, ranked=dataclasses.replace(r.ranked, entry=changed))
 
@@ -511,7 +511,7 @@ def test_an_empty_result_set_has_an_empty_board(
         rs = session.scalars(
             select(ResultSet).where(ResultSet.phase_id == phase.id, ResultSet.official)
         ).one()
-        assert leaderboards.board(session, phase, rs) == reference_board(session, phase, rs) == []
+        assert computation.board(session, phase, rs) == reference_board(session, phase, rs) == []
 
 
 def test_a_result_set_of_another_phase_is_refused(
@@ -526,15 +526,16 @@ def test_a_result_set_of_another_phase_is_refused(
             )
         ).one()
         with pytest.raises(ValueError, match="is not one of phase"):
-            leaderboards.board(session, phase, other)
+            computation.board(session, phase, other)
 
 
-def test_a_submission_evaluated_twice_in_one_result_set_gets_the_reference_board(
+def test_a_submission_evaluated_twice_in_one_result_set_is_ranked_like_the_reference(
     db: Database, competition: dict[tuple[str, str], int]
 ) -> None:
     """No path makes two evaluations of one submission in one result set (another evaluator
-    version would be another result set); should a result set hold them, the board is the
-    straightforward computation's."""
+    version would be another result set); should a result set hold them, each is an entry and the
+    fast path ranks them as the straightforward computation does (it no longer falls back to it:
+    the best one counts, with its own evaluation id)."""
     world = World(db, competition[("chem", "validation")], 9)
     official = world.result_sets[0]
     with db.write() as session:
@@ -563,4 +564,6 @@ def test_a_submission_evaluated_twice_in_one_result_set_gets_the_reference_board
         rs = session.get(ResultSet, official)
         assert phase is not None
         assert rs is not None
-        assert leaderboards.board(session, phase, rs)[0].ranked.score == 0.001
+        first = computation.board(session, phase, rs)[0]
+        assert first.ranked.score == 0.001
+        assert session.get(Evaluation, first.evaluation_id).score == 0.001

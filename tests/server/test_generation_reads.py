@@ -9,9 +9,9 @@ from typing import Any
 
 import pytest
 
+from server.boards import generation
+from server.boards.generation_reads import CoalescedGenerationReader, GenerationReads
 from server.db.engine import Database
-from server.services import board_cache
-from server.services.generation_reads import CoalescedGenerationReader, GenerationReads
 
 
 @pytest.fixture
@@ -24,7 +24,7 @@ def pg(db: Database) -> Database:
 def bump(db: Database, phase: int, times: int = 1) -> None:
     with db.write() as session:
         for _ in range(times):
-            board_cache.bump(session, phase)
+            generation.bump(session, phase)
 
 
 class CountingReader(CoalescedGenerationReader):

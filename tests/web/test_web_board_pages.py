@@ -1,4 +1,4 @@
-"""The leaderboard page's cached board (server.web.board_pages): computed once per board generation,
+"""The leaderboard page's cached board (server.boards.cache.BoardPages): computed once per board generation,
 never stale after a change, kept apart per viewer class, honest about hidden phases, and the
 counted submission's count and time on the row."""
 
@@ -14,8 +14,8 @@ from markupsafe import Markup
 
 from leaderboard.board import Board
 from server.app import create_app
+from server.boards.cache import BoardPage, BoardPages
 from server.db.models import Submission
-from server.web.board_pages import BoardPage, BoardPages
 
 BOARD = "/c/lbd2021/tracks/chem/phases/validation"
 

@@ -13,8 +13,8 @@ from server.api.deps import Ctx, Viewer
 from server.api.params import DbId
 from server.api.problems import ApiProblemError, responses
 from server.api.schemas.leaderboards import Leaderboard, LeaderboardRow
+from server.boards import computation
 from server.context import ServiceContext
-from server.services import leaderboards
 from server.services import phases as phase_service
 from server.services.reruns import get_result_set
 from server.services.visibility import official_result_set, scores_visible
@@ -46,7 +46,7 @@ def _board(session: Session, phase_id: int, result_set: int | None, organizer: b
                 kinds=r.kinds,
                 systems=r.systems,
             )
-            for r in leaderboards.board(session, phase, rs)
+            for r in computation.board(session, phase, rs)
         ]
     board = Leaderboard(
         competition=phase.track.competition.slug,
@@ -56,7 +56,7 @@ def _board(session: Session, phase_id: int, result_set: int | None, organizer: b
         result_set_id=rs.id,
         counting_rule=phase.counting_rule.value,
         hidden=not visible,
-        active=leaderboards.active_count(session, rs.id) if visible else None,
+        active=computation.active_count(session, rs.id) if visible else None,
         rows=rows,
     )
     return board.model_dump_json().encode()
@@ -85,7 +85,7 @@ async def get_leaderboard(
     The route is async: a cached board costs one primary-key read on the event loop's own
     connection (cheaper than a hop to the thread pool; on PostgreSQL an awaited read shared by
     the requests that arrived while the previous one was in flight, see
-    :mod:`server.services.generation_reads`); computing a board runs in the pool."""
+    :mod:`server.boards.generation_reads`); computing a board runs in the pool."""
     organizer = viewer is not None and viewer.is_organizer
     if result_set is not None and not organizer:
         raise ApiProblemError(403, "organizer_only", "only organizers may view other result sets")

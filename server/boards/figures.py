@@ -33,7 +33,7 @@ CHUNK = 2000
 """Evaluations read per statement when many are new (bounded bind parameters per statement)."""
 
 BATCH = 256
-"""Rows fetched at a time (read rows are dropped young: see :data:`leaderboards.BATCH`)."""
+"""Rows fetched at a time (read rows are dropped young: see :data:`server.boards.computation.BATCH`)."""
 
 RESULT_SETS = 8
 """Result sets whose counting evaluations are kept per database, least recently used dropped
@@ -52,7 +52,7 @@ class Columns:
     kinds: dict[str, Any]
     systems: dict[str, float | None]
     columns: dict[str, Any]  # Entry.columns: "kind:<name>" -> mean loss
-    row: Any = None  # server.services.leaderboards.BoardRow
+    row: Any = None  # server.boards.computation.BoardRow
 
 
 _SUMMARIES = select(Evaluation.id, Evaluation.summary).where(

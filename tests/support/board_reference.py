@@ -3,7 +3,7 @@
 Every finished evaluation of the result set becomes a :class:`leaderboard.entries.Entry` (summary
 decoded, datetimes parsed), :func:`leaderboard.ranking.rank` ranks them, and the counting
 evaluations' per-system scores are read with one ``IN`` query. This was the service's board until
-:func:`server.services.leaderboards.board` replaced it with a faster computation of the same rows;
+:func:`server.boards.computation.board` replaced it with a faster computation of the same rows;
 it is kept, unchanged in what it returns, so that the tests can compare the two on randomized
 phases and ``bench/`` can measure the fast path against it in the same run.
 """
@@ -17,6 +17,7 @@ from sqlalchemy.orm import Session
 
 from leaderboard.ranking import Entry, rank
 from sandbox.verdicts import Verdict
+from server.boards.computation import BoardRow, submission_counts
 from server.db.models import (
     Evaluation,
     EvaluationState,
@@ -26,13 +27,13 @@ from server.db.models import (
     SystemResult,
     Team,
 )
-from server.services.leaderboards import BoardRow, submission_counts
 
 
 def entries(session: Session, result_set: ResultSet) -> tuple[list[Entry], dict[int, int]]:
     """Finished evaluations of non-cancelled, non-disqualified submissions of ``result_set``.
 
-    Returns the ranking entries and a map submission id -> evaluation id.
+    Returns the ranking entries and a map from each entry (by identity: a submission may have
+    several evaluations) to its evaluation id.
     """
     rows = session.execute(
         select(
@@ -47,6 +48,7 @@ def entries(session: Session, result_set: ResultSet) -> tuple[list[Entry], dict[
         )
         .join(Submission, Evaluation.submission_id == Submission.id)
         .join(Team, Submission.team_id == Team.id)
+        .order_by(Evaluation.id)
         .where(
             Evaluation.result_set_id == result_set.id,
             Evaluation.state == EvaluationState.DONE,
@@ -58,18 +60,17 @@ def entries(session: Session, result_set: ResultSet) -> tuple[list[Entry], dict[
     evaluation_of: dict[int, int] = {}
     for team, sid, created, selected, eid, verdict, score, summary in rows:
         kinds = (summary or {}).get("kinds", {}) if isinstance(summary, dict) else {}
-        out.append(
-            Entry(
-                team=team,
-                submission_id=sid,
-                submitted_at=created,
-                score=score if verdict == Verdict.SCORED.value else None,
-                selected=bool(selected),
-                columns={f"kind:{k}": v for k, v in kinds.items()},
-                order=sid,
-            )
+        entry = Entry(
+            team=team,
+            submission_id=sid,
+            submitted_at=created,
+            score=score if verdict == Verdict.SCORED.value else None,
+            selected=bool(selected),
+            columns={f"kind:{k}": v for k, v in kinds.items()},
+            order=sid,
         )
-        evaluation_of[sid] = eid
+        out.append(entry)
+        evaluation_of[id(entry)] = eid
     return out, evaluation_of
 
 
@@ -79,7 +80,7 @@ def reference_board(session: Session, phase: Phase, result_set: ResultSet) -> li
     ranked = rank(
         found, phase.counting_rule.value, submission_counts=submission_counts(session, phase.id)
     )
-    wanted = [evaluation_of[r.entry.submission_id] for r in ranked]
+    wanted = [evaluation_of[id(r.entry)] for r in ranked]
     systems: dict[int, dict[str, float | None]] = defaultdict(dict)
     if wanted:
         for eid, system, score in session.execute(
@@ -90,7 +91,7 @@ def reference_board(session: Session, phase: Phase, result_set: ResultSet) -> li
             systems[eid][system] = score
     rows = []
     for r in ranked:
-        eid = evaluation_of[r.entry.submission_id]
+        eid = evaluation_of[id(r.entry)]
         kinds = {
             k.removeprefix("kind:"): v for k, v in r.entry.columns.items() if k.startswith("kind:")
         }

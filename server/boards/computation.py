@@ -1,6 +1,6 @@
 """A phase's leaderboard from a result set: database rows in, ranked rows out.
 
-The rows are those of :func:`server.services.board_reference.reference_board` (every finished
+The rows are those of the straightforward definition (``tests/support/board_reference.py``: every finished
 evaluation an :class:`~leaderboard.entries.Entry`, ranked by :func:`leaderboard.ranking.rank`,
 per-system scores of the counting evaluations), computed in a way that costs tens of
 milliseconds for 10,000 teams instead of most of a second, because every upload and every result
@@ -17,7 +17,7 @@ invalidates the cached boards and the next view computes them again:
   scored, best and last selected entry: the counting rules without per-team lists or datetime
   comparisons, and no separate count query;
 * the counting evaluations' per-kind means, per-system scores and submission times never change
-  once an evaluation is done, so :mod:`server.services.board_columns` reads them only for
+  once an evaluation is done, so :mod:`server.boards.figures` reads them only for
   evaluations the previous board did not count (usually one), instead of an ``IN`` query over
   every team's evaluation; the board rows built from them are reused while their rank, count,
   team, selection and score are unchanged.
@@ -44,6 +44,7 @@ from sqlalchemy.types import NullType
 
 from leaderboard.entries import CountingRule, Entry, Ranked
 from sandbox.verdicts import Verdict
+from server.boards import figures
 from server.db.models import (
     ACTIVE_STATES,
     Evaluation,
@@ -53,7 +54,6 @@ from server.db.models import (
     Submission,
     Team,
 )
-from server.services import board_columns
 
 
 @dataclass(frozen=True, slots=True)
@@ -61,7 +61,7 @@ class BoardRow:
     """One ranked team with its counting evaluation's per-kind and per-system figures.
 
     Rows, and the per-kind and per-system maps they share with
-    :mod:`server.services.board_columns`, are reused by later boards while nothing in them
+    :mod:`server.boards.figures`, are reused by later boards while nothing in them
     changes: read them, never mutate them.
     """
 
@@ -171,13 +171,14 @@ class _Entries:
         return out
 
 
-def _entries(connection: Connection, phase_id: int, result_set_id: int) -> _Entries | None:
+def _entries(connection: Connection, phase_id: int, result_set_id: int) -> _Entries:
     """Every finished evaluation of an eligible (non-cancelled, not disqualified) submission of
     the result set becomes an entry; every non-cancelled submission counts for its team.
 
-    ``None`` if a submission has more than one finished evaluation in the result set: no path
-    makes such a result set (one evaluation per submission and result set), and ranking them
-    would need the straightforward computation's per-entry comparisons."""
+    No path makes two finished evaluations of one submission in one result set (another
+    evaluator version is another result set); should one hold them, each is an entry, in
+    evaluation order, and among a submission's entries (equal in time) the first one counts as
+    its latest, as :func:`leaderboard.ranking.counting_entry`'s ``max`` picks it."""
     evaluation_of: dict[int, int] = {}
     score_of: dict[int, Any] = {}
     evaluations = 0
@@ -188,8 +189,12 @@ def _entries(connection: Connection, phase_id: int, result_set_id: int) -> _Entr
         evaluation_of.update(zip(sids, eids, strict=True))
         score_of.update(zip(sids, scores_, strict=True))
         evaluations += len(batch)
-    if len(evaluation_of) != evaluations:
-        return None
+    several: dict[int, list[tuple[int, Any]]] = {}
+    if len(evaluation_of) != evaluations:  # see the docstring: read them again, all of them
+        for row_sid, row_eid, row_score in connection.execute(
+            _EVALUATIONS, {"result_set_id": result_set_id}
+        ):
+            several.setdefault(row_sid, []).append((row_eid, row_score))
     out = _Entries()
     submitted, latest, last_scored, best, last_selected = (
         out.submitted,
@@ -220,6 +225,9 @@ def _entries(connection: Connection, phase_id: int, result_set_id: int) -> _Entr
             eid = evaluation_of.get(sid) if ok else None
             if eid is None:
                 continue
+            if several and len(several[sid]) > 1:
+                _add_several(out, position, team_id, several[sid], chosen)
+                continue
             score = score_of[sid]
             index = len(scores)
             add_position(position)
@@ -237,17 +245,37 @@ def _entries(connection: Connection, phase_id: int, result_set_id: int) -> _Entr
     return out
 
 
+def _add_several(
+    out: _Entries, position: int, team_id: int, evaluations: list[tuple[int, Any]], chosen: Any
+) -> None:
+    """The entries of one submission with several finished evaluations (see :func:`_entries`)."""
+    scores, latest_scored = out.score, False
+    for k, (eid, score) in enumerate(evaluations):
+        index = len(scores)
+        out.position.append(position)
+        out.evaluation_id.append(eid)
+        scores.append(score)
+        if k == 0:
+            out.latest[team_id] = index
+            if chosen:
+                out.last_selected[team_id] = index
+        if score is not None and score == score:
+            if not latest_scored:
+                out.last_scored[team_id] = index
+                latest_scored = True
+            best = out.best.get(team_id)
+            if best is None or score < scores[best]:
+                out.best[team_id] = index
+
+
 def board(session: Session, phase: Phase, result_set: ResultSet) -> list[BoardRow]:
-    """The ranked rows of ``result_set`` (visibility is the caller's business): those of
-    :func:`server.services.board_reference.reference_board`, computed as the module says."""
+    """The ranked rows of ``result_set`` (visibility is the caller's business): those of the
+    straightforward definition (``tests/support/board_reference.py``), computed as the module
+    says."""
     if result_set.phase_id != phase.id:
         raise ValueError(f"result set {result_set.id} is not one of phase {phase.id}'s")
     connection = session.connection()
     found = _entries(connection, phase.id, result_set.id)
-    if found is None:
-        from server.services.board_reference import reference_board  # (it imports BoardRow)
-
-        return reference_board(session, phase, result_set)
     scores = found.score
     if not scores:
         return []
@@ -262,19 +290,21 @@ def board(session: Session, phase: Phase, result_set: ResultSet) -> list[BoardRo
     counting = [i for _, _, i in keyed]
     positions, eids = found.position, found.evaluation_id
     sids, created = found.submission_id, found.stored_created
-    store = board_columns.store_for(connection)
-    figures = store.columns(connection, result_set.id, counting, positions, eids, sids, created)
+    store = figures.store_for(connection)
+    read_figures = store.columns(
+        connection, result_set.id, counting, positions, eids, sids, created
+    )
     submitted, team_ids, names, selected_ = (
         found.submitted,
         found.team_id,
         found.team,
         found.selected,
     )
-    kept: dict[int, board_columns.Columns] = {}
+    kept: dict[int, figures.Columns] = {}
     out: list[BoardRow] = []
     previous: tuple[bool, float] | None = None
     current_rank = 0
-    for position, (index, columns) in enumerate(zip(counting, figures, strict=True), start=1):
+    for position, (index, columns) in enumerate(zip(counting, read_figures, strict=True), start=1):
         score = scores[index]
         score_key = (True, math.inf) if score is None or score != score else (False, score)
         if score_key != previous:

@@ -3,7 +3,7 @@
 A cached board may be served only if it was computed at a generation at least as new as one read
 *after the request arrived* (so it reflects every change committed before the request). On
 SQLite that read is a few tens of microseconds in-process, so :class:`GenerationReads` simply
-calls the synchronous :class:`~server.services.board_cache.GenerationReader`.
+calls the synchronous :class:`GenerationReader`.
 
 On PostgreSQL the read is a network round trip to a backend that shares the CPUs with everything
 else; done synchronously on the event loop, every concurrent GET queued behind it (the p99 of a
@@ -23,7 +23,53 @@ import contextlib
 from typing import Any
 
 from server.db.loop_connections import conninfo
-from server.services.board_cache import GenerationReader
+
+
+class GenerationReader:
+    """Reads phase generations on one dedicated autocommit connection (no session, no pool).
+
+    Used by the event-loop side of the leaderboard route: one single-row primary-key read per
+    request, tens of microseconds on SQLite, instead of a session's checkout, BEGIN and
+    ROLLBACK. Not thread-safe: one per event loop. A broken connection is replaced on the next
+    read (and the failing read raises).
+    """
+
+    SQL = "SELECT generation FROM board_generations WHERE phase_id = {mark}"
+
+    def __init__(self, engine: Any) -> None:
+        self.engine = engine
+        self._conn: Any = None
+        mark = "%s" if engine.dialect.paramstyle in ("format", "pyformat") else "?"
+        self.sql = self.SQL.format(mark=mark)
+
+    def _connection(self) -> Any:
+        if self._conn is None:
+            raw = self.engine.raw_connection()
+            driver = raw.driver_connection
+            if self.engine.dialect.name == "postgresql":
+                driver.autocommit = True
+            self._conn = raw
+        return self._conn
+
+    def read(self, phase_id: int) -> int:
+        try:
+            cursor = self._connection().driver_connection.cursor()
+            try:
+                cursor.execute(self.sql, (phase_id,))
+                row = cursor.fetchone()
+            finally:
+                cursor.close()
+        except Exception:
+            self.close()
+            raise
+        return int(row[0]) if row else 0
+
+    def close(self) -> None:
+        if self._conn is not None:
+            with contextlib.suppress(Exception):
+                self._conn.invalidate()
+            self._conn = None
+
 
 _SQL = GenerationReader.SQL.format(mark="%s")  # psycopg's placeholder
 
