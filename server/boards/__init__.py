@@ -6,3 +6,5 @@ finished evaluations it keeps per process (:mod:`.figures`).
 Imports only the database layer, the pure ``leaderboard`` package and ``sandbox.verdicts`` (an
 import-linter contract forbids services, web, api, queue and cli).
 """
+
+from server.boards import invalidation as invalidation  # its session events: imported, installed

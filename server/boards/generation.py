@@ -3,9 +3,8 @@ advances in the transaction that makes the change, so a board cached under the g
 before computing it can never be stale.
 
 Every transaction that changes anything a phase's board shows bumps the phase's generation
-(:func:`bump`): a new submission (counts, pending evaluations), a recorded or failed evaluation,
-a cancellation, a disqualification, a selection, a rerun, a promotion, a publication, a change
-of the phase's settings. A request reads the generation first (one primary-key read) and serves
+(:func:`bump`) once, just before it commits: the rule of what counts as such a change, and the
+session events that apply it, are :mod:`server.boards.invalidation`'s. A request reads the generation first (one primary-key read) and serves
 a cached board (:mod:`server.boards.cache`) only when it was computed at that generation or
 later; otherwise it computes the board in the same read transaction and caches it under the
 generation it read. Because the generation is read before the board, the cached board is never

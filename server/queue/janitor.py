@@ -27,7 +27,6 @@ from sqlalchemy import or_, select, update
 from sqlalchemy.orm import Session
 
 from sandbox.verdicts import Verdict
-from server.boards import generation
 from server.db.hooks import after_commit
 from server.db.models import Evaluation, EvaluationState, WorkerRecord
 from server.queue.deadlines import dispatch_deadline
@@ -59,7 +58,6 @@ def _fail(session: Session, evaluation: Evaluation, code: str, message: str, now
     evaluation.lease_expires_at = None
     evaluation.deadline_at = None
     refunded = refund_if_charged(session, evaluation)
-    generation.bump(session, evaluation.phase_id)
     audit.record(
         session,
         SYSTEM,

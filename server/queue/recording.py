@@ -16,7 +16,7 @@ from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
 from sandbox.verdicts import Verdict
-from server.boards import generation
+from server.boards import invalidation
 from server.db.engine import rowcount
 from server.db.models import (
     Evaluation,
@@ -133,7 +133,7 @@ def record(
     if phase_id is None:
         audit.record(session, actor, "evaluation.late_result_discarded", subject)
         return Recorded.DISCARDED
-    generation.bump(session, phase_id)
+    invalidation.changed(session, phase_id)  # a Core update
     session.add_all(
         SystemResult(
             evaluation_id=lease.evaluation_id,

@@ -9,7 +9,6 @@ from sqlalchemy import bindparam, select
 from sqlalchemy.orm import Session, joinedload
 
 from sandbox.budgets import Budgets
-from server.boards import generation
 from server.db.models import Competition, Phase, Track
 from server.services import audit
 from server.services.audit import Actor
@@ -115,5 +114,4 @@ def update_phase(session: Session, phase: Phase, changes: dict[str, Any], actor:
         before=json_safe(before),
         after=json_safe(changes),
     )
-    generation.bump(session, phase.id)
     return phase

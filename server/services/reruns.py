@@ -42,7 +42,7 @@ from datetime import datetime
 from sqlalchemy import and_, bindparam, exists, func, or_, select, update
 from sqlalchemy.orm import Session
 
-from server.boards import computation, generation
+from server.boards import computation
 from server.db.base import utcnow
 from server.db.hooks import after_commit
 from server.db.models import (
@@ -211,7 +211,6 @@ def create_rerun(
         copied=copied,
         submissions=None if submission_ids is None else [s.id for s in chosen],
     )
-    generation.bump(session, phase.id)
     track = phase.track.name
     after_commit(session, lambda: dispatcher.dispatch(queued, track))
     return result_set, queued
@@ -385,7 +384,6 @@ def promote(
             submissions=lacking,
             evaluations=queued,
         )
-        generation.bump(session, phase.id)
         track = phase.track.name
         after_commit(session, lambda: dispatcher.dispatch(queued, track))
         return Promotion(result_set, lacking)
@@ -418,7 +416,6 @@ def promote(
         previous=previous.id,
         published=result_set.published,
     )
-    generation.bump(session, result_set.phase_id)
     session.flush()
     return Promotion(result_set, [])
 
@@ -434,7 +431,6 @@ def publish(session: Session, phase: Phase, actor: Actor, *, published: bool = T
         f"phase:{phase.id}",
         result_set=result_set.id,
     )
-    generation.bump(session, phase.id)
     return result_set
 
 

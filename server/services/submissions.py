@@ -30,7 +30,7 @@ from sqlalchemy.engine import Dialect
 from sqlalchemy.orm import Session
 
 from server import filenames
-from server.boards import generation
+from server.boards import invalidation
 from server.context import ServiceContext
 from server.db.base import UTCDateTime, utcnow
 from server.db.engine import rowcount
@@ -303,7 +303,7 @@ def accept(session: Session, ctx: ServiceContext, upload: PreparedUpload, actor:
         quota_used=charged.used,
         **({"rerun_evaluations": dispatched[1:]} if reruns_in_progress else {}),
     )
-    generation.bump(session, upload.phase_id)  # submission counts, pending evaluations
+    invalidation.changed(session, upload.phase_id)  # Core inserts: counts, pending evaluations
     track = upload.track
     after_commit(session, lambda: ctx.dispatcher.dispatch(dispatched, track))
     return Accepted(
@@ -641,7 +641,7 @@ def cancel(session: Session, submission: Submission, *, refund: bool, actor: Act
         evaluations_cancelled=cancelled,
         refunded=refunded,
     )
-    generation.bump(session, submission.phase_id)
+    invalidation.changed(session, submission.phase_id)  # Core updates
     return cancelled
 
 
@@ -653,7 +653,6 @@ def disqualify(session: Session, submission: Submission, reason: str, actor: Act
     audit.record(
         session, actor, "submission.disqualified", f"submission:{submission.id}", reason=reason
     )
-    generation.bump(session, submission.phase_id)
 
 
 def select_for_ranking(session: Session, submission: Submission, actor: Actor) -> None:
@@ -699,4 +698,4 @@ def select_for_ranking(session: Session, submission: Submission, actor: Actor) -
     )
     submission.selected = True
     audit.record(session, actor, "submission.selected", f"submission:{submission.id}")
-    generation.bump(session, submission.phase_id)
+    invalidation.changed(session, submission.phase_id)  # the Core update of the others

@@ -126,6 +126,32 @@ def test_every_change_shows_at_once_and_nothing_else_recomputes(
     boards.unchanged()
 
 
+def test_a_selection_shows_at_once(
+    client: TestClient,
+    db: Database,
+    settings: Settings,
+    competition: dict[tuple[str, str], int],
+    organizer: str,
+    make_user: Callable[..., str],
+    chem_files: ChemFiles,
+) -> None:
+    phase = competition[("chem", "validation")]
+    boards = Boards(client, phase)
+    token = make_user("a", "Alpha")
+    a1 = upload(client, token, phase, chem_files.ajoo).json()["id"]
+    a2 = upload(client, token, phase, chem_files.zero).json()["id"]
+    run_queue(db, settings, evaluate=scored_by({a1: 0.5, a2: 0.1}))
+    client.patch(f"/api/v1/phases/{phase}", json={"counting_rule": "selected"},
+                 headers=auth(organizer))  # fmt: skip
+    assert boards.rows() == [("Alpha", 0.1, 2)]  # nothing selected: the last one counts
+    boards.unchanged()
+    for sid, score in ((a1, 0.5), (a2, 0.1)):
+        selected = client.post(f"/api/v1/submissions/{sid}/select", headers=auth(token))
+        assert selected.status_code == 200, selected.text
+        assert boards.rows() == [("Alpha", score, 2)]
+        boards.unchanged()
+
+
 def test_publication_and_visibility_show_at_once(
     client: TestClient,
     db: Database,

@@ -3,7 +3,7 @@
 Leaderboards are cached by (phase, result set, viewer class) and tagged with the generation they
 were computed at; a request compares the cached tag with this row (one primary-key read) and
 recomputes on any difference, so a cached board is never stale. The bump happens inside the
-transaction that makes the change (:func:`server.boards.generation.bump`).
+transaction that makes the change, just before it commits (:mod:`server.boards.invalidation`).
 """
 
 from __future__ import annotations
