@@ -19,7 +19,7 @@ from datetime import datetime
 
 from leaderboard.entries import CountingRule, Entry, Ranked
 
-__all__ = ["CountingRule", "Entry", "Ranked", "counting_entry", "rank"]
+__all__ = ["CountingRule", "Entry", "Ranked", "counting_entry", "rank", "standings"]
 
 
 def _time_key(entry: Entry) -> tuple[datetime, int, int]:
@@ -46,11 +46,29 @@ def counting_entry(entries: Sequence[Entry], rule: CountingRule | str) -> Entry:
     return max(scored, key=_time_key)
 
 
-def _score_key(entry: Entry) -> tuple[bool, float]:
-    """Scored before unscored, then by score; all unscored entries compare equal."""
-    if entry.score is None or math.isnan(entry.score):
-        return (True, math.inf)
-    return (False, entry.score)
+def standings(scores: Sequence[float | None], counting: Iterable[int]) -> list[tuple[int, int]]:
+    """The ranking rule on columns: ``(index, rank)`` of each counting entry, best first.
+
+    ``counting`` indexes ``scores``, one index per team (its counting entry), and index order is
+    the entries' time order (the tie-break): lower scores first; equal scores share a rank
+    (1, 2, 2, 4), the earlier first; missing and NaN scores after every scored one, sharing the
+    rank after the last scored one. Plain lists of plain values: the production board ranks
+    10,000 teams with it (:mod:`server.boards.computation`), and :func:`rank` is built on it.
+    """
+    keyed = [
+        (True, math.inf, i) if (s := scores[i]) is None or s != s else (False, s, i)
+        for i in counting
+    ]
+    keyed.sort()
+    out: list[tuple[int, int]] = []
+    previous: tuple[bool, float] | None = None
+    current = 0
+    for position, (unscored, score, index) in enumerate(keyed, start=1):
+        if (unscored, score) != previous:
+            current = position
+            previous = (unscored, score)
+        out.append((index, current))
+    return out
 
 
 def rank(
@@ -69,18 +87,13 @@ def rank(
         by_team[entry.team].append(entry)
     counting = sorted(
         (counting_entry(team_entries, rule) for team_entries in by_team.values()),
-        key=lambda e: (*_score_key(e), *_time_key(e), e.team),
+        key=lambda e: (*_time_key(e), e.team),
     )
     rows: list[Ranked] = []
-    previous: tuple[bool, float] | None = None
-    current_rank = 0
-    for position, entry in enumerate(counting, start=1):
-        key = _score_key(entry)
+    for index, current_rank in standings([e.score for e in counting], range(len(counting))):
+        entry = counting[index]
         count = len(by_team[entry.team])
         if submission_counts is not None:
             count = submission_counts.get(entry.team, count)
-        if key != previous:
-            current_rank = position
-            previous = key
         rows.append(Ranked(rank=current_rank, team=entry.team, entry=entry, submission_count=count))
     return rows

@@ -32,7 +32,6 @@ SQLite and PostgreSQL) that both computations give equal rows.
 
 from __future__ import annotations
 
-import math
 from collections import Counter
 from dataclasses import dataclass, field
 from typing import Any
@@ -43,6 +42,7 @@ from sqlalchemy.orm import Session
 from sqlalchemy.types import NullType
 
 from leaderboard.entries import CountingRule, Entry, Ranked
+from leaderboard.ranking import standings
 from sandbox.verdicts import Verdict
 from server.boards import figures
 from server.db.models import (
@@ -57,7 +57,7 @@ from server.db.models import (
 
 
 @dataclass(frozen=True, slots=True)
-class BoardRow:
+class RankedTeam:
     """One ranked team with its counting evaluation's per-kind and per-system figures.
 
     Rows, and the per-kind and per-system maps they share with
@@ -268,7 +268,7 @@ def _add_several(
                 out.best[team_id] = index
 
 
-def board(session: Session, phase: Phase, result_set: ResultSet) -> list[BoardRow]:
+def board(session: Session, phase: Phase, result_set: ResultSet) -> list[RankedTeam]:
     """The ranked rows of ``result_set`` (visibility is the caller's business): those of the
     straightforward definition (``tests/support/board_reference.py``), computed as the module
     says."""
@@ -279,15 +279,9 @@ def board(session: Session, phase: Phase, result_set: ResultSet) -> list[BoardRo
     scores = found.score
     if not scores:
         return []
-    # scored first, by score; then the entry index, which is time order: the ranking's tie-break
-    keyed = [
-        (True, math.inf, i)
-        if scores[i] is None or scores[i] != scores[i]
-        else (False, scores[i], i)
-        for i in found.counting(CountingRule(phase.counting_rule.value))
-    ]
-    keyed.sort()
-    counting = [i for _, _, i in keyed]
+    # the entry index is time order: the ranking's tie-break
+    ranked_indexes = standings(scores, found.counting(CountingRule(phase.counting_rule.value)))
+    counting = [i for i, _ in ranked_indexes]
     positions, eids = found.position, found.evaluation_id
     sids, created = found.submission_id, found.stored_created
     store = figures.store_for(connection)
@@ -301,15 +295,9 @@ def board(session: Session, phase: Phase, result_set: ResultSet) -> list[BoardRo
         found.selected,
     )
     kept: dict[int, figures.Columns] = {}
-    out: list[BoardRow] = []
-    previous: tuple[bool, float] | None = None
-    current_rank = 0
-    for position, (index, columns) in enumerate(zip(counting, read_figures, strict=True), start=1):
+    out: list[RankedTeam] = []
+    for (index, current_rank), columns in zip(ranked_indexes, read_figures, strict=True):
         score = scores[index]
-        score_key = (True, math.inf) if score is None or score != score else (False, score)
-        if score_key != previous:
-            current_rank = position
-            previous = score_key
         p = positions[index]
         team, selected = names[p], bool(selected_[p])
         count = submitted[team_ids[p]]
@@ -327,7 +315,7 @@ def board(session: Session, phase: Phase, result_set: ResultSet) -> list[BoardRo
         if row is None or row.ranked.rank != current_rank or row.ranked.submission_count != count:
             ranked = Ranked(current_rank, team, entry, count)
             eid = eids[index]
-            row = columns.row = BoardRow(ranked, eid, columns.kinds, columns.systems)
+            row = columns.row = RankedTeam(ranked, eid, columns.kinds, columns.systems)
         kept[eids[index]] = columns
         out.append(row)
     store.keep(result_set.id, kept)

@@ -52,7 +52,7 @@ class Columns:
     kinds: dict[str, Any]
     systems: dict[str, float | None]
     columns: dict[str, Any]  # Entry.columns: "kind:<name>" -> mean loss
-    row: Any = None  # server.boards.computation.BoardRow
+    row: Any = None  # server.boards.computation.RankedTeam
 
 
 _SUMMARIES = select(Evaluation.id, Evaluation.summary).where(

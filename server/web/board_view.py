@@ -79,7 +79,7 @@ def columns_for(ctx: ServiceContext, phase: Phase) -> tuple[Column, ...]:
     return ()
 
 
-def _column_value(track: str, column: Column, row: computation.BoardRow) -> float | None:
+def _column_value(track: str, column: Column, row: computation.RankedTeam) -> float | None:
     if track == "robo":
         kinds = row.kinds
         if column.key in kinds:

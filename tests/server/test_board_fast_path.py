@@ -42,7 +42,7 @@ SCORES = (0.25, 0.5, 0.5 + 1e-15, 1.0, 2.0, math.inf)  # few values: many ties
 KINDS = ("bumblebee", "beetle", "butterfly")
 
 
-def shape(rows: list[computation.BoardRow]) -> list[tuple[Any, ...]]:
+def shape(rows: list[computation.RankedTeam]) -> list[tuple[Any, ...]]:
     """Everything a row holds, in order (dict items as lists: their order is the JSON's), with
     NaN spelled out (NaN != NaN would make equal boards compare unequal)."""
 
@@ -417,7 +417,7 @@ def test_a_kept_row_is_reused_only_while_all_it_shows_is_current(
     world.check()
     kept = store(db)
     official = world.result_sets[0]
-    forgeries: list[Callable[[computation.BoardRow], computation.BoardRow]] = [
+    forgeries: list[Callable[[computation.RankedTeam], computation.RankedTeam]] = [
         lambda r: dataclasses.replace(
             r, ranked=dataclasses.replace(r.ranked, rank=r.ranked.rank + 1)
         ),
@@ -429,7 +429,7 @@ def test_a_kept_row_is_reused_only_while_all_it_shows_is_current(
         lambda r: entry(r, score=-1.0),
     ]
 
-    def entry(r: computation.BoardRow, **changes: Any) -> computation.BoardRow:
+    def entry(r: computation.RankedTeam, **changes: Any) -> computation.RankedTeam:
         changed = dataclasses.replace(r.ranked.entry, **changes)
         return dataclasses.replace(r, ranked=dataclasses.replace(r.ranked, entry=changed))
 

@@ -17,7 +17,7 @@ from sqlalchemy.orm import Session
 
 from leaderboard.ranking import Entry, rank
 from sandbox.verdicts import Verdict
-from server.boards.computation import BoardRow, submission_counts
+from server.boards.computation import RankedTeam, submission_counts
 from server.db.models import (
     Evaluation,
     EvaluationState,
@@ -74,7 +74,7 @@ def entries(session: Session, result_set: ResultSet) -> tuple[list[Entry], dict[
     return out, evaluation_of
 
 
-def reference_board(session: Session, phase: Phase, result_set: ResultSet) -> list[BoardRow]:
+def reference_board(session: Session, phase: Phase, result_set: ResultSet) -> list[RankedTeam]:
     """The ranked rows of ``result_set``, computed the straightforward way (see the module)."""
     found, evaluation_of = entries(session, result_set)
     ranked = rank(
@@ -95,5 +95,7 @@ def reference_board(session: Session, phase: Phase, result_set: ResultSet) -> li
         kinds = {
             k.removeprefix("kind:"): v for k, v in r.entry.columns.items() if k.startswith("kind:")
         }
-        rows.append(BoardRow(ranked=r, evaluation_id=eid, kinds=kinds, systems=dict(systems[eid])))
+        rows.append(
+            RankedTeam(ranked=r, evaluation_id=eid, kinds=kinds, systems=dict(systems[eid]))
+        )
     return rows
