@@ -17,13 +17,14 @@ from fastapi.testclient import TestClient
 from tests_server_helpers import auth
 
 from sandbox.verdicts import Verdict
+from server.boards import generation
+from server.boards.cache import BoardCache, CachedBody
+from server.boards.generation_reads import GenerationReader
 from server.db.base import utcnow
 from server.db.engine import Database
 from server.evaluation.job import EvaluationJob
 from server.evaluation.outcome import Outcome, SystemOutcome
 from server.queue import janitor, leases
-from server.services import board_cache
-from server.services.board_cache import BoardCache, GenerationReader
 from server.settings import Settings
 
 
@@ -125,6 +126,32 @@ def test_every_change_shows_at_once_and_nothing_else_recomputes(
     boards.unchanged()
 
 
+def test_a_selection_shows_at_once(
+    client: TestClient,
+    db: Database,
+    settings: Settings,
+    competition: dict[tuple[str, str], int],
+    organizer: str,
+    make_user: Callable[..., str],
+    chem_files: ChemFiles,
+) -> None:
+    phase = competition[("chem", "validation")]
+    boards = Boards(client, phase)
+    token = make_user("a", "Alpha")
+    a1 = upload(client, token, phase, chem_files.ajoo).json()["id"]
+    a2 = upload(client, token, phase, chem_files.zero).json()["id"]
+    run_queue(db, settings, evaluate=scored_by({a1: 0.5, a2: 0.1}))
+    client.patch(f"/api/v1/phases/{phase}", json={"counting_rule": "selected"},
+                 headers=auth(organizer))  # fmt: skip
+    assert boards.rows() == [("Alpha", 0.1, 2)]  # nothing selected: the last one counts
+    boards.unchanged()
+    for sid, score in ((a1, 0.5), (a2, 0.1)):
+        selected = client.post(f"/api/v1/submissions/{sid}/select", headers=auth(token))
+        assert selected.status_code == 200, selected.text
+        assert boards.rows() == [("Alpha", score, 2)]
+        boards.unchanged()
+
+
 def test_publication_and_visibility_show_at_once(
     client: TestClient,
     db: Database,
@@ -189,7 +216,7 @@ def test_gzip_etag_and_not_modified(
     entry = cache.cached((phase, None, False), 0)
     assert entry is not None
     assert gzip.decompress(entry.gzipped()) == entry.body == plain.content
-    big = board_cache.CachedBody.of(1, b'{"rows": [' + b'{"team": "x"},' * 200 + b"{}]}")
+    big = CachedBody.of(1, b'{"rows": [' + b'{"team": "x"},' * 200 + b"{}]}")
     assert len(big.gzipped()) < len(big.body) / 10
     missing = client.get("/api/v1/phases/999999/leaderboard")
     assert missing.status_code == 404
@@ -233,11 +260,11 @@ def test_generation_reader_follows_bumps_and_recovers(
     reader = GenerationReader(db.engine)
     start = reader.read(phase)
     with db.write() as session:
-        board_cache.bump(session, phase)
-        board_cache.bump(session, phase)
+        generation.bump(session, phase)
+        generation.bump(session, phase)
     assert reader.read(phase) == start + 2
     with db.read() as session:
-        assert board_cache.generation(session, phase) == start + 2
+        assert generation.read(session, phase) == start + 2
     reader._connection().driver_connection.close()  # the connection breaks
     with pytest.raises(Exception):  # noqa: B017,PT011 (driver-specific error)
         reader.read(phase)
