@@ -114,7 +114,7 @@ def test_platform_time_is_not_charged(
     timings = ev.provenance["trajectory_timings"][0]
     assert timings["own_ms"]["p99"] < 75
     # the summary shows the stranger's share as the steps do (its size beyond that is the
-    # kernel scheduler's: 9.7 to 20 ms at the 99th percentile on our machines)
+    # kernel scheduler's: one quiet CI run measured 9.7 ms at the 99th percentile)
     assert timings["platform_ms"]["p99"] > 3
     assert timings["late_by_cause"] == {"cpu": 0, "wait": 0, "platform": 0}
     assert ev.provenance["timing"]["rule"] == "own_time"
