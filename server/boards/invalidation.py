@@ -23,6 +23,7 @@ one-statement accept on the event loop's own connection
 
 from __future__ import annotations
 
+import itertools
 from typing import Any
 
 from sqlalchemy import event, inspect
@@ -79,11 +80,7 @@ def _shows_change(obj: object) -> bool:
 
 @event.listens_for(Session, "before_flush")
 def _mark_flushed(session: Session, _context: Any, _instances: Any) -> None:
-    for obj in session.new:
-        phase_id = _phase_of(obj)
-        if phase_id is not None:
-            changed(session, phase_id)
-    for obj in session.deleted:
+    for obj in itertools.chain(session.new, session.deleted):
         phase_id = _phase_of(obj)
         if phase_id is not None:
             changed(session, phase_id)
